@@ -12,6 +12,8 @@
 #include "catch.hpp"
 #include "test_support.hpp"
 
+#include <Eigen/QR>
+
 #include <cmath>
 
 using namespace magcal;
@@ -133,6 +135,53 @@ TEST_CASE("first-step states match the paper's definitions (eq. 14)", "[two_step
   x(5) = a(0) * a(0) * field * field - b(0) * b(0) - x(1) * b(1) * b(1) - x(3) * b(2) * b(2);
   CHECK((r.first_step - x).cwiseAbs().maxCoeff() < 1e-9);
   CHECK(r.residual_max < 1e-9);  // noise-free data fit exactly
+}
+
+namespace {
+// Eq. 14 on the raw readings, solved by Eigen's HouseholderQR of the whole N x 2D regression.
+template <int Dim>
+Eigen::Matrix<double, 2 * Dim, 1> eigen_qr_first_step(const Eigen::Matrix<double, Dim, Eigen::Dynamic>& h) {
+  const Eigen::Index n = h.cols();
+  Eigen::MatrixXd phi(n, 2 * Dim);
+  Eigen::VectorXd y(n);
+  for (Eigen::Index k = 0; k < n; ++k) {
+    phi(k, 0) = 2.0 * h(0, k);
+    for (int i = 1; i < Dim; ++i) {
+      phi(k, 2 * i - 1) = -h(i, k) * h(i, k);
+      phi(k, 2 * i) = 2.0 * h(i, k);
+    }
+    phi(k, 2 * Dim - 1) = 1.0;
+    y(k) = h(0, k) * h(0, k);
+  }
+  return Eigen::HouseholderQR<Eigen::MatrixXd>(phi).solve(y);
+}
+
+template <int Dim>
+void check_against_eigen_qr(Eigen::Index n, std::uint64_t seed) {
+  auto rng = magcal::test::seeded(seed, "batch QR against Eigen::HouseholderQR");
+  const auto truth = sim::random_axis_truth<Dim>(0.5, 0.8, 1.2, rng);
+  Eigen::Matrix<double, Dim, Eigen::Dynamic> u;
+  if constexpr (Dim == 3) u = sim::cap_directions(n, 120.0, rng);
+  else u = sim::arc_directions(n, 240.0, rng);
+  const auto h = sim::readings<double, Dim>(truth, 1.0, 0.02, u, rng);
+  TwoStepOptions<double> opt;
+  opt.field_strength = 1.0;
+  const auto r = two_step_fit<double, Dim>(h, opt);
+  INFO(Dim << "-D, " << n << " samples: " << r.reason());
+  REQUIRE(r.ok());
+  const Eigen::Matrix<double, 2 * Dim, 1> ref = eigen_qr_first_step<Dim>(h);
+  INFO("magcal " << r.first_step.transpose() << "\nEigen  " << ref.transpose());
+  CHECK((r.first_step - ref).cwiseAbs().maxCoeff() < 1e-10 * (1.0 + ref.cwiseAbs().maxCoeff()));
+}
+}  // namespace
+
+TEST_CASE("the blocked QR solves eq. 14 as Eigen::HouseholderQR of the whole regression does",
+          "[two_step]") {
+  // Sizes below one block, at a block boundary, one past it, and many blocks with a partial last.
+  for (const Eigen::Index n : {Eigen::Index(9), Eigen::Index(32), Eigen::Index(33), Eigen::Index(1001)}) {
+    check_against_eigen_qr<2>(n, 4200 + std::uint64_t(n));
+    check_against_eigen_qr<3>(n, 4300 + std::uint64_t(n));
+  }
 }
 
 TEST_CASE("the reusable TwoStep object gives the same answer as the one-shot fit", "[two_step]") {

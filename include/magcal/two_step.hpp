@@ -1,12 +1,13 @@
 // magcal: the batch two-step estimator of Gebre-Egziabher, Elkaim, Powell & Parkinson.
 //
 // Step one (eq. 14) is linear least squares in the first-step states; magcal solves it with
-// Householder QR (Eigen's Householder reflections), which works on the regression matrix itself, so the
+// Householder QR on Eigen matrices, which works on the regression matrix itself, so the
 // condition number is not squared as it is with the normal equations. The rows are reduced a
-// block at a time into the triangular factor (the R of [Phi | y] is updated with each block),
-// so memory stays O(1) and the fit never allocates; a singular-value check of the final R
-// reports a rank deficiency instead of returning garbage. Step two (eq. 15-18) extracts hard iron and scale
-// factors algebraically. See detail/axis_model.hpp for the algebra.
+// block at a time into the triangular factor (the R of [Phi | y] is updated with each block, a
+// reflector per column applied only to the rows it changes), so memory stays O(1) and the fit
+// never allocates; a conditioning check of the final R reports a rank deficiency instead of
+// returning garbage. Step two (eq. 15-18) extracts hard iron and scale factors algebraically.
+// See detail/axis_model.hpp for the algebra.
 //
 // Centring and scaling: the readings are centred on their mean and divided by their RMS spread
 // s before the regressor is formed. Raw values in nT would put x^2 terms near 1e9 against a
@@ -19,7 +20,6 @@
 #include "magcal/fit_result.hpp"
 
 #include <Eigen/Core>
-#include <Eigen/Householder>
 #include <Eigen/Cholesky>
 
 #include <algorithm>
@@ -79,27 +79,38 @@ class TwoStep {
  private:
   static constexpr int C = P + 1;        // columns of the augmented regression [Phi | y]
   static constexpr int kBlock = 32;      // rows reduced per QR step
-  using Work = Eigen::Matrix<Scalar, C + kBlock, C>;
-  Work work_;
+  Eigen::Matrix<Scalar, C, C> r_;        // upper triangular factor of [Phi | y] so far
+  Eigen::Matrix<Scalar, kBlock, C> block_;  // the next rows, column-major
 
-  /// Householder QR of work_ in place, column by column (Eigen's makeHouseholderInPlace and
-  /// applyHouseholderOnTheLeft, the kernel of its unblocked HouseholderQR), keeping R in the top
-  /// C rows and zeros below. The blocked HouseholderQR computes the same factor; this form
-  /// compiles several times faster on fixed sizes and never allocates.
+  /// One step of Householder QR of the stacked matrix [r_; block_], in place: afterwards r_
+  /// holds the triangular factor of all rows seen so far (up to the signs of its rows) and
+  /// block_ is spent. The reflector of column j touches only row j of r_ (the rows of r_ below
+  /// it are zero in that column and stay so) and the rows of the block, so each is applied to
+  /// those rows alone: about 2 C^2 flops per row of data. Stable as the unstructured Householder
+  /// QR (same reflectors, same formulas as Eigen's makeHouseholder; tests/test_two_step.cpp
+  /// compares the factor with Eigen::HouseholderQR of the whole regression).
   void householder_reduce() noexcept {
-    constexpr int rows = C + kBlock;
-    Eigen::Matrix<Scalar, 1, C> workspace;
     for (int j = 0; j < C; ++j) {
-      Scalar tau, beta;
-      work_.col(j).tail(rows - j).makeHouseholderInPlace(tau, beta);
-      if (j + 1 < C)
-        work_.bottomRightCorner(rows - j, C - j - 1)
-            .applyHouseholderOnTheLeft(work_.col(j).tail(rows - j - 1), tau, workspace.data());
-      work_(j, j) = beta;
-      work_.col(j).tail(rows - j - 1).setZero();
+      auto x = block_.col(j);
+      const Scalar x0 = r_(j, j);
+      const Scalar tail = x.squaredNorm();
+      if (tail <= std::numeric_limits<Scalar>::min()) continue;  // nothing to annihilate
+      Scalar beta = std::sqrt(x0 * x0 + tail);
+      if (x0 >= Scalar(0)) beta = -beta;
+      // H = I - tau v v^T with v = [1; x / (x0 - beta)] maps [x0; x] to [beta; 0].
+      const Scalar inv = Scalar(1) / (x0 - beta);
+      const Scalar tau = (beta - x0) / beta;
+      for (int k = j + 1; k < C; ++k) {
+        auto col = block_.col(k);
+        const Scalar t = tau * (r_(j, k) + inv * x.dot(col));
+        r_(j, k) -= t;
+        col -= (t * inv) * x;
+      }
+      r_(j, j) = beta;
     }
   }
 };
+
 
 /// One-shot batch fit (allocates its workspace). `samples`: one reading per column.
 template <typename Scalar, int Dim>
@@ -137,11 +148,16 @@ auto TwoStep<Scalar_, Dim_>::fit(const Eigen::Ref<const Samples>& samples, const
     r.set(Status::TooFewSamples, "no samples");
     return r;
   }
-  for (Eigen::Index k = 0; k < n; ++k) {
-    if (!samples.col(k).allFinite()) {
-      r.set(Status::NonFiniteInput, "sample %lld of %lld has a non-finite component",
-            static_cast<long long>(k), static_cast<long long>(n));
-      return r;
+  // One pass for the mean, which is non-finite if any reading is (or if the sum overflows);
+  // only then look for the culprit, to name it.
+  const Vector mean = samples.rowwise().sum() / Scalar(n);
+  if (!mean.allFinite()) {
+    for (Eigen::Index k = 0; k < n; ++k) {
+      if (!samples.col(k).allFinite()) {
+        r.set(Status::NonFiniteInput, "sample %lld of %lld has a non-finite component",
+              static_cast<long long>(k), static_cast<long long>(n));
+        return r;
+      }
     }
   }
   if (n < P) {
@@ -150,8 +166,7 @@ auto TwoStep<Scalar_, Dim_>::fit(const Eigen::Ref<const Samples>& samples, const
     return r;
   }
 
-  // Mean and covariance, two passes.
-  const Vector mean = samples.rowwise().mean();
+  // Covariance about the mean (the second pass).
   Eigen::Matrix<Scalar, Dim, Dim> cov = Eigen::Matrix<Scalar, Dim, Dim>::Zero();
   for (Eigen::Index k = 0; k < n; ++k) {
     const Vector d = samples.col(k) - mean;
@@ -169,36 +184,30 @@ auto TwoStep<Scalar_, Dim_>::fit(const Eigen::Ref<const Samples>& samples, const
     return r;
 
   // Centre and scale, then form eq. 14 (target x_1^2, regressors of detail::paper_map) and
-  // reduce it by Householder QR, a block of rows at a time: the top C rows of `work_` hold the
-  // triangular factor R of [Phi | y] so far, the rows below it the next block. Each step is an
-  // Eigen HouseholderQR of a fixed-size matrix, so the whole fit needs O(1) memory and no heap,
-  // and the R it ends with is that of the full regression (up to row signs).
+  // reduce it by Householder QR, a block of rows at a time: r_ holds the triangular factor R of
+  // [Phi | y] so far, block_ the next rows. The workspace is fixed, so the whole fit needs O(1)
+  // memory and no heap, and the R it ends with is that of the full regression (up to row signs).
   const Scalar s = std::sqrt(cov.trace() / Scalar(Dim));
-  work_.setZero();
-  Eigen::Index k = 0;
-  while (k < n) {
-    const Eigen::Index m = std::min<Eigen::Index>(kBlock, n - k);
-    for (Eigen::Index row = 0; row < kBlock; ++row) {
-      auto out = work_.row(C + row);
-      if (row >= m) {
-        out.setZero();
-        continue;
-      }
-      const Vector x = (samples.col(k + row) - mean) / s;
-      out(0) = Scalar(2) * x(0);
+  const Scalar inv_s = Scalar(1) / s;
+  r_.setZero();
+  for (Eigen::Index k = 0; k < n; k += kBlock) {
+    const int m = static_cast<int>(std::min<Eigen::Index>(kBlock, n - k));
+    for (int row = 0; row < m; ++row) {
+      const Vector x = (samples.col(k + row) - mean) * inv_s;
+      block_(row, 0) = Scalar(2) * x(0);
       for (int i = 1; i < Dim; ++i) {
-        out(2 * i - 1) = -x(i) * x(i);
-        out(2 * i) = Scalar(2) * x(i);
+        block_(row, 2 * i - 1) = -x(i) * x(i);
+        block_(row, 2 * i) = Scalar(2) * x(i);
       }
-      out(P - 1) = Scalar(1);
-      out(P) = x(0) * x(0);  // the target, as the last column of the augmented matrix
+      block_(row, P - 1) = Scalar(1);
+      block_(row, P) = x(0) * x(0);  // the target, as the last column of the augmented matrix
     }
+    if (m < kBlock) block_.bottomRows(kBlock - m).setZero();  // the last, partial block
     householder_reduce();
-    k += m;
   }
   // Rank: the conditioning of R^T R, equilibrated, by the test the accumulator applies to its
   // normal equations (so that batch and streaming fits refuse the same data).
-  const Eigen::Matrix<Scalar, P, P> rp = work_.template topLeftCorner<P, P>();
+  const Eigen::Matrix<Scalar, P, P> rp = r_.template topLeftCorner<P, P>();
   {
     Eigen::Matrix<Scalar, P, P> rtr = rp.transpose() * rp;
     const Eigen::Matrix<Scalar, P, 1> d = rtr.diagonal().cwiseMax(std::numeric_limits<Scalar>::min()).cwiseSqrt().cwiseInverse();
@@ -206,7 +215,7 @@ auto TwoStep<Scalar_, Dim_>::fit(const Eigen::Ref<const Samples>& samples, const
     const Eigen::LLT<Eigen::Matrix<Scalar, P, P>> llt(rtr);
     if (!detail::check_conditioning<Scalar, Dim>(llt, r)) return r;
   }
-  Eigen::Matrix<Scalar, P, 1> theta = work_.template block<P, 1>(0, P);
+  Eigen::Matrix<Scalar, P, 1> theta = r_.template block<P, 1>(0, P);
   rp.template triangularView<Eigen::Upper>().solveInPlace(theta);
 
   Scalar field = options.field_strength ? *options.field_strength / s : Scalar(0);
@@ -222,13 +231,18 @@ auto TwoStep<Scalar_, Dim_>::fit(const Eigen::Ref<const Samples>& samples, const
   r.first_step = detail::first_step_states<Scalar, Dim>(b, a, field);
   if (!detail::first_step_finite(b, field, r)) return r;
 
-  // Residuals of the calibrated magnitude, exact.
+  // Residuals of the calibrated magnitude, exact, a block at a time (so the square roots
+  // vectorise); the block's first column is free again once the QR is done.
   Scalar sum2 = 0, worst = 0;
   const Vector w = a.cwiseInverse();
-  for (Eigen::Index j = 0; j < n; ++j) {
-    const Scalar e = (w.cwiseProduct(samples.col(j) - b)).norm() - field;
-    sum2 += e * e;
-    worst = std::max(worst, std::abs(e));
+  auto e = block_.col(0).array();
+  for (Eigen::Index k = 0; k < n; k += kBlock) {
+    const int m = static_cast<int>(std::min<Eigen::Index>(kBlock, n - k));
+    for (int j = 0; j < m; ++j) e(j) = w.cwiseProduct(samples.col(k + j) - b).squaredNorm();
+    auto em = e.head(m);
+    em = em.sqrt() - field;
+    sum2 += em.square().sum();
+    worst = std::max(worst, em.abs().maxCoeff());
   }
   r.residual_rms = std::sqrt(sum2 / Scalar(n));
   r.residual_max = worst;
