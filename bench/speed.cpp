@@ -110,6 +110,52 @@ void bm_ekf(benchmark::State& state, std::shared_ptr<Eigen::Matrix<Scalar, Dim, 
   state.SetItemsProcessed(state.iterations() * h->cols());
 }
 
+/// For context only: the same filter step with the covariance update written as the textbook
+/// Joseph form, P+ = (I - K H) P (I - K H)' + K r K' with full n x n matrix products (O(n^3)),
+/// the way most EKF implementations and the 20x target assume. magcal's Ekf evaluates
+/// the same expression by rank-one updates (O(n^2)); the two agree to rounding.
+template <typename Scalar, int Dim>
+void bm_ekf_textbook(benchmark::State& state, std::shared_ptr<Eigen::Matrix<Scalar, Dim, Eigen::Dynamic>> h) {
+  using Filter = Ekf<Scalar, Dim>;
+  using StateVector = typename Filter::StateVector;
+  using StateMatrix = typename Filter::StateMatrix;
+  EkfOptions<Scalar, Dim> o;
+  o.field_strength = Scalar(kField);
+  o.noise_sigma = Scalar(0.005 * kField);
+  StateVector x = StateVector::Zero();
+  x.template tail<Dim>().setOnes();
+  StateMatrix p = EkfOptions<Scalar, Dim>::default_covariance(Scalar(0.2 * kField), Scalar(0.1));
+  const StateVector x0 = x;
+  const StateMatrix p0 = p;
+  int bad = 0;
+  for (auto _ : state) {
+    for (Eigen::Index k = 0; k < h->cols(); ++k) {
+      StateVector hrow;
+      Scalar rvar;
+      const Scalar innovation = -Filter::measurement(x, h->col(k), o, &hrow, &rvar);
+      const StateVector ph = p * hrow;
+      const Scalar sv = hrow.dot(ph) + rvar;
+      if (!(sv > Scalar(0))) {
+        ++bad;
+        continue;
+      }
+      const StateVector gain = ph / sv;
+      x += gain * innovation;
+      const StateMatrix ikh = StateMatrix::Identity() - gain * hrow.transpose();
+      StateMatrix pn = ikh * p * ikh.transpose();
+      pn.noalias() += (rvar * gain) * gain.transpose();
+      p = Scalar(0.5) * (pn + pn.transpose());
+    }
+    benchmark::DoNotOptimize(x.data());
+    benchmark::DoNotOptimize(p.data());
+    benchmark::ClobberMemory();
+    x = x0;  // the same filter run again, as bm_ekf's filter continues (both stay converged)
+    p = p0;
+  }
+  benchmark::DoNotOptimize(bad);
+  state.SetItemsProcessed(state.iterations() * h->cols());
+}
+
 template <typename Scalar, int Dim>
 void bm_batch(benchmark::State& state, std::shared_ptr<Eigen::Matrix<Scalar, Dim, Eigen::Dynamic>> h) {
   // The solver holds its fixed-size workspace (fit() allocates nothing); kept off this frame.
@@ -197,9 +243,10 @@ void register_per_sample(std::vector<Registered>& reg) {
   benchmark::RegisterBenchmark(("add/" + t).c_str(), bm_add<Scalar, Dim>, data);
   benchmark::RegisterBenchmark(("floor/" + t).c_str(), bm_floor<Scalar, Dim>, data);
   benchmark::RegisterBenchmark(("ekf/" + t).c_str(), bm_ekf<Scalar, Dim>, data);
+  benchmark::RegisterBenchmark(("ekf_textbook/" + t).c_str(), bm_ekf_textbook<Scalar, Dim>, data);
   benchmark::RegisterBenchmark(("solve/" + t).c_str(), bm_solve<Scalar, Dim>,
                                make_data<Scalar, Dim>(1000, 88 + Dim));
-  for (const char* what : {"add/", "floor/", "ekf/"}) reg.push_back({what + t, double(kBuffer)});
+  for (const char* what : {"add/", "floor/", "ekf/", "ekf_textbook/"}) reg.push_back({what + t, double(kBuffer)});
   reg.push_back({"solve/" + t, 1.0});
 }
 
@@ -264,8 +311,10 @@ nlohmann::json run_speed(const Settings& s, bool& ok) {
   row("accumulator add()", [&](const std::string& t) { return per_item["add/" + t]; });
   row("hand-written floor (same FMAs)", [&](const std::string& t) { return per_item["floor/" + t]; });
   row("EKF update()", [&](const std::string& t) { return per_item["ekf/" + t]; });
+  row("EKF, textbook Joseph O(n^3) [ctx]", [&](const std::string& t) { return per_item["ekf_textbook/" + t]; });
   row("ratio add / floor", [&](const std::string& t) { return per_item["add/" + t] / per_item["floor/" + t]; });
   row("ratio EKF / add", [&](const std::string& t) { return per_item["ekf/" + t] / per_item["add/" + t]; });
+  row("ratio textbook EKF / add [ctx]", [&](const std::string& t) { return per_item["ekf_textbook/" + t] / per_item["add/" + t]; });
   row("accumulator solve() [us per call]", [&](const std::string& t) { return per_item["solve/" + t] / 1e3; });
 
   std::printf("\n%-34s %12s %12s\n", "batch two-step (QR), R known", "ms per fit", "ns/sample");
