@@ -5,14 +5,13 @@
 #   2. sanitize  the whole test suite under ASan + UBSan (cmake --workflow --preset sanitize);
 #                ~15-19 min on CI's 2 cores, most of it the -O1 build
 #   3. cross     the core tests cross-built for aarch64 and armhf, run under qemu-user
-#                (cmake --workflow --preset cross-aarch64 / cross-armhf). 10-15 min per target on
-#                CI's 2 shared cores, so not in the default run (CI's budget): a separate job
-#                runs `./scripts/ci-reliability.sh cross`, or MAGCAL_CI_CROSS=1 adds it.
+#                (cmake --workflow --preset cross-aarch64 / cross-armhf); ~4 min per target on
+#                2 idle cores, 10-15 min on loaded ones. The whole of .ci/run stays well inside
+#                CI's 90 minutes (figures in docs/reliability.md).
 # Every step prints its wall time; a summary with the fuzz executions per target ends the run.
 #
-#   ./scripts/ci-reliability.sh                 fuzz and sanitize (what .ci/run calls)
-#   MAGCAL_CI_CROSS=1 ./scripts/ci-reliability.sh   fuzz, sanitize and cross
-#   MAGCAL_CI_SANITIZE=0 ./scripts/ci-reliability.sh   fuzz only (a quick local check)
+#   ./scripts/ci-reliability.sh                 fuzz, sanitize and cross (what .ci/run calls)
+#   MAGCAL_CI_SANITIZE=0 MAGCAL_CI_CROSS=0 ./scripts/ci-reliability.sh   fuzz only (quick, local)
 #   ./scripts/ci-reliability.sh cross           only the named steps
 #   MAGCAL_FUZZ_RUNS=-1 MAGCAL_FUZZ_SECONDS=600 ./scripts/ci-reliability.sh fuzz   (explore)
 set -eu
@@ -20,7 +19,7 @@ cd "$(dirname "$0")/.."
 
 default_steps="fuzz"
 if [ "${MAGCAL_CI_SANITIZE:-1}" != 0 ]; then default_steps="$default_steps sanitize"; fi
-if [ "${MAGCAL_CI_CROSS:-0}" = 1 ]; then default_steps="$default_steps cross"; fi
+if [ "${MAGCAL_CI_CROSS:-1}" != 0 ]; then default_steps="$default_steps cross"; fi
 steps="${*:-$default_steps}"
 fuzz_seconds="${MAGCAL_FUZZ_SECONDS:-300}"
 # CI runs a fixed number of inputs from a fixed seed, so that a run is reproducible and a green
