@@ -172,7 +172,7 @@ void check(const Diffs& d, const std::array<Tolerance, kEstimators>& tol) {
 TEST_CASE("float stays within the stated tolerance of double: 3-D grid", "[float_double]") {
   const Diffs d = run_grid(3);
   // Measured maxima over x86-64, aarch64 and armhf (gcc 12; see docs/reliability.md): batch
-  // 1.8e-4, accumulator 4.7e-3 (both in the 45-degree cap at 2 % noise, where the regression is
+  // 1.6e-4, accumulator 4.7e-3 (both in the 45-degree cap at 2 % noise, where the regression is
   // worst conditioned), EKF 4.2e-2 (full sphere, 0.1 % noise, hard iron 1 F: the float
   // covariance loses its digits when the measurement variance is ~1e-6 of the prior's; FMA
   // contraction on aarch64 changes the figure). Tolerances: about 2-3x those.
@@ -181,6 +181,6 @@ TEST_CASE("float stays within the stated tolerance of double: 3-D grid", "[float
 
 TEST_CASE("float stays within the stated tolerance of double: 2-D grid", "[float_double]") {
   const Diffs d = run_grid(2);
-  // Measured maxima: batch 9.2e-7, accumulator 1.0e-4, EKF 1.4e-2 (120-degree arcs).
+  // Measured maxima: batch 1.1e-6, accumulator 1.0e-4, EKF 1.4e-2 (120-degree arcs).
   check(d, {{{5e-6, 5e-6, 0}, {5e-4, 5e-4, 0}, {5e-2, 5e-2, 4}}});
 }
