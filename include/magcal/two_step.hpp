@@ -86,7 +86,7 @@ class TwoStep {
   /// holds the triangular factor of all rows seen so far (up to the signs of its rows) and
   /// block_ is spent. The reflector of column j touches only row j of r_ (the rows of r_ below
   /// it are zero in that column and stay so) and the rows of the block, so each is applied to
-  /// those rows alone: about 2 C^2 flops per row of data. Stable as the unstructured Householder
+  /// those rows alone: about 2 C^2 flops per row of data. As stable as the unstructured Householder
   /// QR (same reflectors, same formulas as Eigen's makeHouseholder; tests/test_two_step.cpp
   /// compares the factor with Eigen::HouseholderQR of the whole regression).
   void householder_reduce() noexcept {
