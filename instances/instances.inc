@@ -12,6 +12,7 @@
 #define MAGCAL_I_MATRIX Eigen::Matrix<MAGCAL_S, MAGCAL_D, Eigen::Dynamic>
 #define MAGCAL_I_REF Eigen::Ref<const MAGCAL_I_MATRIX>
 
+#if MAGCAL_I_COMMON
 // The batch two-step of every model; the axis-model accumulator.
 MAGCAL_INSTANCE class magcal::TwoStep<MAGCAL_S, MAGCAL_D, magcal::model::Axis>;
 MAGCAL_INSTANCE class magcal::TwoStep<MAGCAL_S, MAGCAL_D, magcal::model::Sphere>;
@@ -43,9 +44,16 @@ MAGCAL_I_REFINE(magcal::model::Sphere)
 MAGCAL_I_REFINE(magcal::model::Full)
 #undef MAGCAL_I_REFINE
 
-// Double only: what the tests, the CLI and the benchmark use in double alone (float users, if
-// any, compile their own copies).
-#if MAGCAL_I_DOUBLE
+
+// The EKF baseline, batch.
+MAGCAL_INSTANCE magcal::FitResult<MAGCAL_S, MAGCAL_D> magcal::ekf_fit<MAGCAL_S, MAGCAL_D>(
+    const MAGCAL_I_MATRIX&, const magcal::EkfOptions<MAGCAL_S, MAGCAL_D>&,
+    magcal::Ekf<MAGCAL_S, MAGCAL_D>*);
+#endif  // MAGCAL_I_COMMON
+
+// The extras: what the tests, the CLI and the benchmark use in double alone, and the Python
+// module in both scalars (other float users compile their own copies).
+#if MAGCAL_I_EXTRAS
 MAGCAL_INSTANCE class magcal::TwoStepAccumulator<MAGCAL_S, MAGCAL_D, magcal::model::Sphere>;
 MAGCAL_INSTANCE class magcal::TwoStepAccumulator<MAGCAL_S, MAGCAL_D, magcal::model::Full>;
 
@@ -71,12 +79,19 @@ MAGCAL_I_DIAGNOSE(magcal::model::Axis, MAGCAL_I_REF)
 MAGCAL_I_DIAGNOSE(magcal::model::Sphere, MAGCAL_I_REF)
 MAGCAL_I_DIAGNOSE(magcal::model::Full, MAGCAL_I_REF)
 #undef MAGCAL_I_DIAGNOSE
-#endif
 
-// The EKF baseline, batch.
-MAGCAL_INSTANCE magcal::FitResult<MAGCAL_S, MAGCAL_D> magcal::ekf_fit<MAGCAL_S, MAGCAL_D>(
-    const MAGCAL_I_MATRIX&, const magcal::EkfOptions<MAGCAL_S, MAGCAL_D>&,
-    magcal::Ekf<MAGCAL_S, MAGCAL_D>*);
+#if MAGCAL_D == 3
+// The magnetometer-to-IMU alignment (3-D only): test_alignment and test_broad.
+MAGCAL_INSTANCE magcal::AlignmentResult<MAGCAL_S> magcal::align<MAGCAL_S>(
+    const magcal::Calibration<MAGCAL_S, 3>&, const magcal::detail::View3X<MAGCAL_S>&,
+    const magcal::detail::View3X<MAGCAL_S>&, const magcal::AlignmentOptions<MAGCAL_S>&,
+    const magcal::detail::ViewX<MAGCAL_S>&);
+MAGCAL_INSTANCE magcal::AlignmentResult<MAGCAL_S> magcal::align_with_imu<MAGCAL_S>(
+    const magcal::Calibration<MAGCAL_S, 3>&, const magcal::detail::View3X<MAGCAL_S>&,
+    const magcal::detail::View3X<MAGCAL_S>&, const magcal::detail::View3X<MAGCAL_S>&,
+    const magcal::detail::ViewX<MAGCAL_S>&, const magcal::AlignmentOptions<MAGCAL_S>&);
+#endif
+#endif  // MAGCAL_I_EXTRAS
 
 #undef MAGCAL_I_REF
 #undef MAGCAL_I_MATRIX

@@ -3,6 +3,7 @@
 
 #define MAGCAL_INSTANCE template
 #define MAGCAL_S double
-#define MAGCAL_I_DOUBLE 1
+#define MAGCAL_I_COMMON 1
+#define MAGCAL_I_EXTRAS 1
 #define MAGCAL_D 3
 #include "instances.inc"

@@ -3,6 +3,7 @@
 
 #define MAGCAL_INSTANCE template
 #define MAGCAL_S float
-#define MAGCAL_I_DOUBLE 0
+#define MAGCAL_I_COMMON 1
+#define MAGCAL_I_EXTRAS 0
 #define MAGCAL_D 2
 #include "instances.inc"

@@ -46,6 +46,12 @@ find_package(nanobind CONFIG REQUIRED PATHS "${_pymagcal_nb_dir}" NO_DEFAULT_PAT
 include("${PROJECT_SOURCE_DIR}/python/module.cmake")
 set(_pymagcal_pkg "${CMAKE_CURRENT_BINARY_DIR}/python/pymagcal")
 pymagcal_add_module(pymagcal_core "${_pymagcal_pkg}")
+# The explicit instantiations the tests share (instances/), and their float extras, linked into
+# the module instead of compiled again in its four fit_*.cpp (position-independent for that).
+set_target_properties(magcal_instances_float magcal_instances_double magcal_instances_float_extras
+                      PROPERTIES POSITION_INDEPENDENT_CODE ON)
+target_link_libraries(pymagcal_core PRIVATE magcal_instances magcal_instances_float_extras)
+target_compile_definitions(pymagcal_core PRIVATE MAGCAL_PYMAGCAL_SHARED_INSTANCES)
 # The pure-Python part next to the extension, so the build tree holds an importable package.
 file(GLOB _pymagcal_py CONFIGURE_DEPENDS "${PROJECT_SOURCE_DIR}/python/pymagcal/*.py"
                                          "${PROJECT_SOURCE_DIR}/python/pymagcal/*.pyi"

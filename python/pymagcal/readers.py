@@ -9,12 +9,20 @@ done by each format's maintained library, installed as an optional extra:
   calibrated and is not what a calibration should be fitted to. Accelerometer and gyro from
   ``sensor_combined`` (m/s^2, rad/s) when logged.
 - ArduPilot DataFlash ``.bin`` (``pymavlink[ardupilot]``, DFReader): ``MAG`` messages carry the
-  field *after* the vehicle's calibration, in milligauss. ArduPilot corrects a reading as
-  (AP_Compass_Backend::correct_field)  m = M (s (r + o)) + c,  with o the offsets
-  (COMPASS_OFS*, logged per message as OfsX..Z), s the scale (COMPASS_SCALE*, 0 meaning 1),
-  M the symmetric matrix of COMPASS_DIA* on the diagonal and COMPASS_ODI* off it (0 meaning
-  identity), c the motor compensation (logged as MOX..Z). The reader undoes it:
+  field *after* the vehicle's calibration, in milligauss. ArduPilot (checked against
+  libraries/AP_Compass/AP_Compass_Backend.cpp, accumulate_sample() and correct_field(), and
+  AP_Compass_Logging.cpp, ArduPilot master of 2025) first rotates the sensor's reading into the
+  body frame (board orientation, the driver's rotation, COMPASS_ORIENT*), then corrects it:
+  m = M (s (r + o)) + c,  with o the offsets added (COMPASS_OFS*, logged per message as
+  OfsX..Z, as int16), s the scale (COMPASS_SCALE*, applied only inside [1/1.5, 1.5], else 1:
+  Compass::have_scale_factor), M the symmetric matrix [[DIA_X, ODI_X, ODI_Y], [ODI_X, DIA_Y,
+  ODI_Z], [ODI_Y, ODI_Z, DIA_Z]] of COMPASS_DIA*/ODI* (an all-zero diagonal meaning identity),
+  c the motor compensation added last (logged as MOX..Z). The reader undoes it:
   r = M^-1 (m - c) / s - o, with the parameters in force at each message (PARM messages).
+  r is the raw field in the *body* frame (the rotation is not undone: a fixed rotation leaves the
+  fit's locus an ellipsoid, and the body frame is where ArduPilot's own offsets live). Exact up
+  to the log's int16 truncation; firmware older than the scale factor (about 2019) added the
+  motor term before the matrix, which the reader does not model.
 - ROS 2 bags and MCAP (``pymagcal[ros]``, rosbags): ``sensor_msgs/msg/MagneticField`` in tesla
   (REP 145 / the message definition), time from the message header; IMU from
   ``sensor_msgs/msg/Imu`` (m/s^2, rad/s).
@@ -219,6 +227,12 @@ def read_ulog(path: str, instance: int = 0) -> LogSamples:
 
 # ---- ArduPilot DataFlash -----------------------------------------------------------------------
 
+# Compass::have_scale_factor(): COMPASS_SCALE applies only within COMPASS_MIN_SCALE_FACTOR ..
+# COMPASS_MAX_SCALE_FACTOR (AP_Compass.h: 1/1.5 .. 1.5); 0, the default, means no scaling.
+_AP_MAX_SCALE = 1.5
+_AP_MIN_SCALE = 1.0 / _AP_MAX_SCALE
+
+
 def _param_name(base: str, instance: int, axis: str = "") -> str:
     suffix = "" if instance == 0 else str(instance + 1)
     return f"COMPASS_{base}{suffix}" + (f"_{axis}" if axis else "")
@@ -263,7 +277,7 @@ def read_dataflash(path: str, instance: int = 0) -> LogSamples:
         if not np.any(dia):  # ArduPilot: an unset diagonal means no soft-iron correction
             dia = np.ones(3)
         mat = np.array([[dia[0], odi[0], odi[1]], [odi[0], dia[1], odi[2]], [odi[1], odi[2], dia[2]]])
-        s = scale if scale > 0 else 1.0
+        s = scale if _AP_MIN_SCALE <= scale <= _AP_MAX_SCALE else 1.0
         raw = np.linalg.solve(mat, field - mot) / s - ofs
         undone += int(np.any(ofs) or np.any(mot) or s != 1.0 or not np.allclose(mat, np.eye(3)))
         mags.append(raw)

@@ -7,6 +7,11 @@
 #include "bindings.hpp"
 
 #include <magcal/refine.hpp>
+// The module in the build tree (tests/python.cmake) links the explicit instantiations the tests
+// share (instances/) instead of compiling its own; the wheel (python/CMakeLists.txt) does not.
+#ifdef MAGCAL_PYMAGCAL_SHARED_INSTANCES
+#include "magcal_instances.hpp"
+#endif
 
 #include <nanobind/stl/optional.h>
 #include <nanobind/stl/string.h>
@@ -97,7 +102,9 @@ nb::dict fit_one(const SamplesIn<S, D>& a, const magcal::TwoStepOptions<S>& opti
     if constexpr (std::is_same_v<S, double>) {
       if (ra.enabled) r = refine_from<Model, D>(h, r, options, refine_options(ra));
     }
-    if (r.ok() && diagnostics) diag = magcal::diagnose<Model>(r, h);
+    // Through a Ref (no copy): the instantiation instances/ shares.
+    if (r.ok() && diagnostics)
+      diag = magcal::diagnose<Model>(r, Eigen::Ref<const Eigen::Matrix<S, D, Eigen::Dynamic>>(h));
   }
   nb::dict d = result_dict(r);
   add_refinement(d, r);

@@ -135,6 +135,20 @@ def test_ardupilot_bin_undoes_the_vehicle_calibration(rng, tmp_path):
     np.testing.assert_allclose(cal.correction, np.linalg.inv(a), atol=3e-3)
 
 
+def test_ardupilot_scale_outside_its_range_is_not_applied(rng, tmp_path):
+    pytest.importorskip("pymavlink", reason="pymavlink not installed (pymagcal[ardupilot])")
+    # Compass::have_scale_factor(): a COMPASS_SCALE outside [1/1.5, 1.5] is not applied by the
+    # vehicle, so the logged field carries no scale and the reader must not divide by it.
+    a, b = TRUTHS["axis"]
+    raw = simulate(rng, 400, a, b * 10, 500.0, 0.5)
+    ofs, mot = (12, -30, 8), (0, 0, 0)
+    logged = np.round(raw + ofs)
+    p = tmp_path / "00000002.BIN"
+    write_dataflash(p, logged, ofs, mot, {"COMPASS_SCALE": 2.0})
+    log = readers.read(str(p))
+    np.testing.assert_allclose(log.mag, raw, atol=0.51)
+
+
 def test_cli_reads_a_log(rng, tmp_path):
     pytest.importorskip("pyulog", reason="pyulog not installed (pymagcal[px4])")
     import json
