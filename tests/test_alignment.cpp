@@ -383,6 +383,29 @@ TEST_CASE("the gyroscope carries gravity through the motion and the magnetometer
   const auto chain = align_with_imu<double>(cal, mag, acc, gyr, time, o);
   REQUIRE(chain.ok());
   CHECK(std::abs(chain.delay_s - r.delay_s) < 1e-12);
+  // A gravity track with gaps (carried at most 1 s from a rest, so the middle 2 s of every
+  // 4 s of motion have none, as in the BROAD recordings): the sample set must not change with
+  // the delay, and an Ok must be at the minimum (the fit once stopped after one damped step).
+  {
+    AlignmentOptions<double> og = o;
+    og.max_carry_s = 1.0;
+    Mat3X gappy(3, n);
+    track_gravity<double>(acc, gyr, time, og, gappy);
+    Eigen::Index missing = 0;
+    for (Eigen::Index k = 0; k < n; ++k) missing += gappy.col(k).squaredNorm() == 0.0;
+    INFO("samples without gravity " << missing << " of " << n);
+    CHECK(missing > n / 4);
+    const auto q = align<double>(cal, mag, gappy, og, time);
+    INFO(q.reason());
+    REQUIRE(q.ok());
+    INFO("delay " << q.delay_s << " +- " << q.delay_sigma_s() << " s, " << q.iterations
+                  << " iterations, Newton step " << q.newton_step_sigma << " sigma");
+    CHECK(q.iterations > 1);
+    CHECK(q.newton_step_sigma <= kAlignmentConvergedSigma<double>);
+    CHECK(std::abs(q.delay_s - delay_true) <= 4.0 * q.delay_sigma_s() + 2e-3);
+    const Eigen::Vector3d eq = rotation_error(q.rotation, r_am);
+    for (int i = 0; i < 3; ++i) CHECK(std::abs(eq(i)) <= 4.5 * q.rotation_sigma_rad()(i) + deg_to_rad(0.2));
+  }
   // The quasi-static samples alone (no gyroscope): fewer samples, no delay to see at rest.
   Mat3X still(3, n);
   quasi_static_up<double>(acc, gyr, o, still);
@@ -484,4 +507,34 @@ TEST_CASE("bad input to the alignment never crashes and never gives NaN", "[alig
                   << rad_to_deg(r.dip_rad) << " deg");
     CHECK(std::abs(rad_to_deg(r.dip_rad) - 90.0) < 0.5);
   }
+}
+
+TEST_CASE("a dip far from the one expected at the place is refused", "[alignment]") {
+  auto rng = test::seeded(1270, "alignment dip plausibility");
+  const auto cal = random_cal(rng);
+  const Eigen::Matrix3d r_am = random_mount(3.0, 20.0, rng);
+  const double dip = deg_to_rad(65.0);
+  auto s = scene(400, cal, r_am, dip, 0.01, 0.01, rng, [&](Eigen::Index) { return random_rotation(rng); });
+  AlignmentOptions<double> o;
+  o.expected_dip_rad = deg_to_rad(62.0);  // the model's dip there; the local field is 3 deg off
+  const auto near = align<double>(cal, s.mag, s.up, o);
+  INFO(near.reason());
+  REQUIRE(near.ok());
+  CHECK(std::abs(near.dip_rad - dip) <= 4.0 * near.dip_sigma_rad() + 1e-9);
+  o.expected_dip_rad = deg_to_rad(50.0);  // the wrong place: 15 deg off, beyond the 5 allowed
+  const auto far = align<double>(cal, s.mag, s.up, o);
+  INFO(far.reason());
+  CHECK(far.status == Status::Degenerate);
+  CHECK(far.code == AlignmentCode::DipImplausible);
+  CHECK(std::string(far.reason()).find("deg from the 50.00 deg expected (more than 5.00)") != std::string::npos);
+  CHECK(std::abs(far.dip_rad - near.dip_rad) < 1e-12);  // the estimate is kept, and said to be wrong
+  o.max_dip_error_rad = deg_to_rad(20.0);
+  CHECK(align<double>(cal, s.mag, s.up, o).ok());
+  o.max_dip_error_rad = -1.0;
+  CHECK(align<double>(cal, s.mag, s.up, o).code == AlignmentCode::InvalidOption);
+  o.max_dip_error_rad = deg_to_rad(5.0);
+  o.expected_dip_rad = 2.0;  // beyond the vertical
+  const auto bad = align<double>(cal, s.mag, s.up, o);
+  CHECK(bad.code == AlignmentCode::InvalidOption);
+  CHECK(std::string(bad.reason()).find("expected_dip_rad") != std::string::npos);
 }

@@ -287,6 +287,10 @@ TEST_CASE("BROAD: refined full model and magnetometer-to-IMU alignment against t
     REQUIRE(refined.ok());
 
     AlignmentOptions<double> o;
+    // The dip expected there: IGRF-14 at TU Berlin (52.512 N, 13.327 E, 50 m) on 2020-06-01,
+    // 67.94 deg (`magcal field --location 52.512,13.327,50 --date 2020-06-01`); the lab's own
+    // field may differ by a few degrees (5 allowed, the default).
+    o.expected_dip_rad = deg_to_rad(67.94);
     Eigen::Matrix3Xd still(3, h.cols()), carried(3, h.cols());
     const auto sel = quasi_static_up<double>(t.acc, t.gyr, o, still);
     track_gravity<double>(t.acc, t.gyr, t.time, o, carried);
@@ -338,9 +342,12 @@ TEST_CASE("BROAD: refined full model and magnetometer-to-IMU alignment against t
                   static_cast<long long>(a->samples), a->residual_rms, a->excitation);
     }
     const double raw = rows[0].heading, ref = rows[4].heading;
-    // Every alignment ends in a value: Ok, or Degenerate with its reason; never NaN.
+    // Every alignment ends in a value: Ok, or a refusal with its reason; never NaN.
     for (const auto* a : {&a_static, &a_gyro, &a_delay}) {
-      CHECK((a->ok() || a->status == Status::Degenerate || a->status == Status::TooFewSamples));
+      CHECK((a->ok() || a->status == Status::Degenerate || a->status == Status::TooFewSamples ||
+             a->status == Status::NotConverged));
+      // An Ok alignment is at its minimum (the delay's fit once stopped after one damped step).
+      if (a->ok()) CHECK(a->newton_step_sigma <= kAlignmentConvergedSigma<double>);
       CHECK(a->rotation.allFinite());
       CHECK(std::isfinite(a->dip_rad));
     }

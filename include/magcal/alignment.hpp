@@ -109,7 +109,22 @@ struct AlignmentOptions {
   /// with its covariance but the status is Degenerate (code Uncertain): the attitudes are too few
   /// or too alike, or the field too close to the vertical, for the angles to mean anything.
   Scalar max_angle_sigma_rad = deg_to_rad(Scalar(1));
+  /// The dip expected where the data were taken (rad, positive down; e.g. the inclination
+  /// magcal::geomag gives for the place and date), and how far the estimate may lie from it
+  /// (rad, > 0): a larger difference is refused (Degenerate, code DipImplausible). A wrong
+  /// minimum gives itself away by its dip: with few attitudes near the pole, a rotation that
+  /// makes the field nearly parallel to gravity fits them all (dr/dphi ~ cos I -> 0). The local
+  /// field indoors can differ from the model by a few degrees, hence the default 5. NaN (the
+  /// default): not checked.
+  Scalar expected_dip_rad = std::numeric_limits<Scalar>::quiet_NaN();
+  Scalar max_dip_error_rad = deg_to_rad(Scalar(5));
 };
+
+/// The largest Gauss-Newton step from the estimate, in its own standard deviations, that an Ok
+/// alignment may leave (AlignmentResult::newton_step_sigma): 0.1 sigma adds 1 % to the
+/// estimate's mean squared error.
+template <typename Scalar>
+constexpr Scalar kAlignmentConvergedSigma = Scalar(0.1);
 
 /// Why the alignment returned what it did (AlignmentResult::code; text by reason()).
 enum class AlignmentCode : std::uint8_t {
@@ -120,9 +135,10 @@ enum class AlignmentCode : std::uint8_t {
   TooFewSamples,       ///< count = usable samples (finite, non-zero field and gravity), total = needed
   NoTime,              ///< the delay was asked for without a time column, or time not increasing
   Degenerate,          ///< value[0] = excitation, value[1] = its minimum; weakest = direction
-  NotConverged,        ///< count = iterations, value = {initial, final cost}
+  NotConverged,        ///< count = iterations, value = {initial, final cost, Newton step sigma}
   NumericalFailure,    ///< the information could not be factored on finite input
   Uncertain,           ///< value = {largest angle sigma, its maximum} (rad); weakest = its direction
+  DipImplausible,      ///< value = {dip, expected dip, largest difference} (rad)
 };
 
 constexpr const char* to_string(AlignmentCode c) noexcept {
@@ -137,6 +153,7 @@ constexpr const char* to_string(AlignmentCode c) noexcept {
     case AlignmentCode::NotConverged: return "not_converged";
     case AlignmentCode::NumericalFailure: return "numerical_failure";
     case AlignmentCode::Uncertain: return "uncertain";
+    case AlignmentCode::DipImplausible: return "dip_implausible";
   }
   return "unknown";
 }
@@ -172,6 +189,10 @@ struct AlignmentResult {
   std::int64_t rejected = 0;  ///< samples skipped (non-finite, zero field or gravity, ends)
   int iterations = 0;
   Termination termination = Termination::NotRun;
+  /// The Gauss-Newton step from the estimate, in its own standard deviations (sqrt(d' H d /
+  /// sigma^2)): how far the estimate may be from the cost's minimum. Ok needs it <=
+  /// kAlignmentConvergedSigma (0.1); 0 when the covariance was not computed.
+  Scalar newton_step_sigma = Scalar(0);
   Scalar initial_cost = Scalar(0), final_cost = Scalar(0);
   /// RMS of r_k at the solution (unitless: a cosine; about the angular noise in radians).
   Scalar residual_rms = Scalar(0);
@@ -223,8 +244,9 @@ struct AlignmentResult {
         static constexpr const char* names[] = {
             "gravity", "static_accel_tolerance", "static_rate_max", "anchor_gain", "max_carry_s",
             "max_iterations", "cost_tolerance", "step_tolerance", "initial_damping",
-            "initial_rotation", "max_delay_s", "min_excitation", "max_angle_sigma_rad"};
-        const char* name = (c >= 0 && c < 13) ? names[c] : "an option";
+            "initial_rotation", "max_delay_s", "min_excitation", "max_angle_sigma_rad",
+            "expected_dip_rad", "max_dip_error_rad"};
+        const char* name = (c >= 0 && c < 15) ? names[c] : "an option";
         print_to(out, size, "alignment option %s out of range (got %.3g)", name, double(v[0]));
         return;
       }
@@ -255,9 +277,9 @@ struct AlignmentResult {
         return;
       case AlignmentCode::NotConverged:
         print_to(out, size,
-                 "the alignment did not converge in %lld iterations (cost %.4g -> %.4g); the "
-                 "estimate is the best found",
-                 c, double(v[0]), double(v[1]));
+                 "the alignment did not converge in %lld iterations (cost %.4g -> %.4g; the "
+                 "Gauss-Newton step left is %.3g of its sigma); the estimate is the best found",
+                 c, double(v[0]), double(v[1]), double(v[2]));
         return;
       case AlignmentCode::NumericalFailure:
         print_to(out, size, "the alignment's information could not be factored");
@@ -268,6 +290,13 @@ struct AlignmentResult {
                  "%.2f %.2f) > %.3g deg: too few or too alike attitudes, or a near-vertical field",
                  double(v[0]) * 57.29577951308232, double(weakest(0)), double(weakest(1)),
                  double(weakest(2)), double(v[1]) * 57.29577951308232);
+        return;
+      case AlignmentCode::DipImplausible:
+        print_to(out, size,
+                 "the alignment's dip %.2f deg is %.2f deg from the %.2f deg expected (more than "
+                 "%.2f): a wrong minimum, e.g. few attitudes near the pole, or the wrong place",
+                 double(v[0]) * 57.29577951308232, std::abs(double(v[0] - v[1])) * 57.29577951308232,
+                 double(v[1]) * 57.29577951308232, double(v[2]) * 57.29577951308232);
         return;
     }
     print_to(out, size, "unknown reason");
@@ -385,6 +414,12 @@ int check_alignment_options(const AlignmentOptions<Scalar>& o, Scalar& value) no
     return 11;
   if (bad(fin(o.max_angle_sigma_rad) && o.max_angle_sigma_rad > Scalar(0), o.max_angle_sigma_rad))
     return 12;
+  if (bad(std::isnan(o.expected_dip_rad) ||
+              (std::abs(o.expected_dip_rad) <= pi<Scalar> / Scalar(2)),
+          o.expected_dip_rad))
+    return 13;
+  if (bad(fin(o.max_dip_error_rad) && o.max_dip_error_rad > Scalar(0), o.max_dip_error_rad))
+    return 14;
   return -1;
 }
 
@@ -449,6 +484,30 @@ struct AlignmentProblem {
     return true;
   }
 
+  /// With the delay, whether sample k takes part: its time is at least max_delay from either
+  /// end and every gravity column from the last at or before t_k - max_delay to the first at or
+  /// after t_k + max_delay is valid, so its residual exists for every delay considered and the
+  /// sample set does not change with the delay (a set that changed would make the cost jump as
+  /// the delay moves an interpolation point into a gap of the gravity track, and stall the fit
+  /// at tiny damped steps). Calls must come with increasing k; O(N) over a pass.
+  struct WindowScan {
+    const AlignmentProblem& p;
+    Eigen::Index lo = 0, hi = -1, last_bad = -1;
+    bool ok(Eigen::Index k) noexcept {
+      if (!p.with_delay) return true;
+      const Eigen::Index n = p.up.cols();
+      const Scalar tk = p.time(k);
+      if (!(tk - p.max_delay >= p.time(0)) || !(tk + p.max_delay <= p.time(n - 1))) return false;
+      while (hi + 1 < n && (hi < 0 || p.time(hi) < tk + p.max_delay)) {
+        ++hi;
+        Vector3 u;
+        if (!unit_up(p.up.col(hi), u)) last_bad = hi;
+      }
+      while (lo + 1 < n && p.time(lo + 1) <= tk - p.max_delay) ++lo;
+      return last_bad < lo;
+    }
+  };
+
   /// r_k and, when `jac`, its gradient for rotation `r`, dip, delay.
   bool residual(Eigen::Index k, const Matrix3& r, Scalar dip, Scalar delay, Scalar& res,
                 Row* jac) const noexcept {
@@ -476,8 +535,9 @@ struct AlignmentProblem {
     Eval e;
     Row j;
     Scalar res = Scalar(0);
+    WindowScan window{*this};
     for (Eigen::Index k = 0; k < mag.cols(); ++k) {
-      if (!residual(k, r, dip, delay, res, jac ? &j : nullptr)) continue;
+      if (!window.ok(k) || !residual(k, r, dip, delay, res, jac ? &j : nullptr)) continue;
       e.cost += res * res;
       ++e.used;
       if (jac) {
@@ -495,8 +555,9 @@ struct AlignmentProblem {
     Scalar s1 = Scalar(0), s2 = Scalar(0);
     std::int64_t n = 0;
     Vector3 m, u, du;
+    WindowScan window{*this};
     for (Eigen::Index k = 0; k < mag.cols(); ++k) {
-      if (!field_dir(k, m) || !up_at(k, Scalar(0), u, du)) continue;
+      if (!window.ok(k) || !field_dir(k, m) || !up_at(k, Scalar(0), u, du)) continue;
       const Scalar c = u.dot(r * m);
       s1 += c;
       s2 += c * c;
@@ -872,9 +933,25 @@ AlignmentResult<Scalar> align(const Calibration<Scalar, 3>& calibration,
     out.set(Status::Degenerate, AlignmentCode::Uncertain);
     return out;
   }
-  if (term == Termination::MaxIterations) {
+  if (!std::isnan(options.expected_dip_rad) &&
+      !(std::abs(dip - options.expected_dip_rad) <= options.max_dip_error_rad)) {
+    out.values[0] = dip;
+    out.values[1] = options.expected_dip_rad;
+    out.values[2] = options.max_dip_error_rad;
+    out.set(Status::Degenerate, AlignmentCode::DipImplausible);
+    return out;
+  }
+  // Converged only where the Gauss-Newton step from the estimate is a small fraction of its own
+  // standard deviation: a fit that stopped because no damped step lowered the cost, or because
+  // the last (heavily damped) step was tiny, is not at a minimum unless this holds too.
+  const Row newton = -(inv * (dinv.asDiagonal() * ev.g)).cwiseProduct(dinv);
+  out.newton_step_sigma =
+      variance > Scalar(0) ? std::sqrt(std::max(Scalar(0), newton.dot(ev.h * newton)) / variance)
+                           : Scalar(0);
+  if (term == Termination::MaxIterations || !(out.newton_step_sigma <= kAlignmentConvergedSigma<Scalar>)) {
     out.values[0] = out.initial_cost;
     out.values[1] = ev.cost;
+    out.values[2] = out.newton_step_sigma;
     out.set(Status::NotConverged, AlignmentCode::NotConverged);
   } else {
     out.set(Status::Ok, AlignmentCode::Ok);
