@@ -1,4 +1,4 @@
-// magcal apply --calibration cal.json [--columns mx,my,mz] [--strict] FILE.csv
+// magcal apply --calibration cal.json [--columns mx,my,mz] [--strict] FILE.csv|-
 // Writes FILE.csv to stdout with the field columns replaced by W (h - b). Rows whose field
 // values are NaN or Inf are dropped (counted on stderr); --strict refuses them.
 #include "commands.hpp"
@@ -125,12 +125,12 @@ int run_apply(const ApplyArgs& a) {
   std::string error;
   if (!load_calibration(a.calibration, b, w, names, error)) return apply_error(error);
   if (!a.columns.empty()) names = split_list(a.columns);
-  if (names.empty()) names = b.size() == 3 ? split_list("mx,my,mz") : split_list("mx,my");
-  if (static_cast<Eigen::Index>(names.size()) != b.size())
+  if (!names.empty() && static_cast<Eigen::Index>(names.size()) != b.size())
     return apply_error("--columns must name " + std::to_string(b.size()) + " columns");
 
   SampleSelection selection;
-  selection.columns = names;
+  selection.columns = names;  // empty: found by their common names, as magcal fit does
+  selection.find_dim = static_cast<int>(b.size());
   selection.strict = a.strict;
   LoadedSamples loaded;
   if (!load_samples(a.file, selection, loaded, error)) return apply_error(error);
@@ -167,7 +167,7 @@ CLI::App* add_apply_command(CLI::App& app, int* exit_code) {
   CLI::App* cmd = app.add_subcommand("apply", "Apply a calibration (JSON from `magcal fit`) to a CSV log");
   cmd->add_option("FILE", args->file, "CSV file with a header line")->required();
   cmd->add_option("--calibration", args->calibration, "JSON written by `magcal fit`")->required();
-  cmd->add_option("--columns", args->columns, "field columns (default: the calibration's, or mx,my,mz)");
+  cmd->add_option("--columns", args->columns, "field columns (default: the calibration's, or found by their common names as in fit)");
   cmd->add_flag("--strict", args->strict, "refuse rows with NaN or Inf instead of dropping them");
   cmd->callback([args, exit_code]() { *exit_code = run_apply(*args); });
   return cmd;

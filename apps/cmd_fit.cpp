@@ -1,7 +1,9 @@
 // magcal fit [--dim 2|3] [--field R | --location LAT,LON,ALT_M --date YYYY-MM-DD
-//            [--field-model igrf14|wmm2025] [--unit uT|nT|G|mG]] [--columns mx,my,mz]
+//            [--field-model igrf14|wmm2025] [--unit uT|nT|G|mG|T]] [--columns mx,my,mz]
 //            [--window T0,T1] [--model sphere|axis|full|auto] [--no-refine]
-//            [--robust none|huber|cauchy] [--strict] [--output F] FILE.csv
+//            [--robust none|huber|cauchy] [--strict] [--output F] FILE.csv|-
+// Without --columns the field columns are found by their common names (csv.hpp), and a unit
+// suffix in their names (mx_uT) is the data's unit.
 // Fits a calibration model by the two-step estimator (batch QR), refines it by maximum
 // likelihood (refine.hpp) unless --no-refine, and prints one JSON object.
 #include "commands.hpp"
@@ -37,6 +39,7 @@ struct FitArgs {
   std::string window;
   std::string output;
   std::string unit = "nT";
+  bool unit_given = false;  // --unit on the command line (else a column name's unit, else nT)
   bool strict = false;
   bool no_refine = false;
   std::string robust = "none";
@@ -46,11 +49,12 @@ struct FitArgs {
 #endif
 };
 
-/// nT per unit ("nT", "uT", "mG", "G"); 1 for anything else.
+/// nT per unit ("nT", "uT", "mG", "G", "T"); 1 for anything else.
 double nanotesla_per_unit_or_one(const std::string& unit) {
   if (unit == "uT") return 1000.0;
   if (unit == "mG") return 100.0;
   if (unit == "G") return 1.0e5;
+  if (unit == "T") return 1.0e9;
   return 1.0;
 }
 
@@ -190,7 +194,7 @@ nlohmann::json diagnostics_json(const magcal::Diagnostics<double, Dim>& d, doubl
         const double per_unit = nanotesla_per_unit_or_one(unit) / d.unit_ratio;
         const char* best = nullptr;
         double best_err = 0.3;  // within a factor of 2
-        for (const char* u : {"nT", "uT", "mG", "G"}) {
+        for (const char* u : {"nT", "uT", "mG", "G", "T"}) {
           const double err = std::abs(std::log10(nanotesla_per_unit_or_one(u) / per_unit));
           if (err < best_err) {
             best = u;
@@ -333,28 +337,9 @@ int run_fit(const FitArgs& a) {
   if (!(a.min_coverage >= 0 && a.min_coverage < 1))
     return usage_error("--min-coverage must lie in [0, 1)");
 
-  // The reference field strength: given, from a model at a place and date, or estimated.
-  std::optional<double> field = a.field;
-  nlohmann::json field_source = a.field ? "given" : "estimated";
-  nlohmann::json model_field;
-#ifdef MAGCAL_HAVE_GEOMAG
-  if (!a.where.location.empty()) {
-    if (a.field) return usage_error("--field and --location exclude each other");
-    const auto resolved = resolve_field(a.where);
-    if (!resolved) return usage_error(resolved.message());
-    const auto strength = reference_strength(resolved.value(), a.dim, a.unit);
-    if (!strength) return usage_error("unknown --unit '" + a.unit + "' (uT, nT, G or mG)");
-    if (!(*strength > 0))
-      return usage_error("the model's reference strength at that place is zero");
-    field = *strength;
-    field_source = magcal::to_string(resolved->model);
-    model_field = field_to_json(resolved.value());
-  }
-#endif
-
-  std::vector<std::string> names = split_list(a.columns.empty() ? (a.dim == 3 ? "mx,my,mz" : "mx,my")
-                                                                : a.columns);
-  if (static_cast<int>(names.size()) != a.dim)
+  // The field columns: named by --columns, else found by their common names (csv.hpp).
+  std::vector<std::string> names = split_list(a.columns);
+  if (!a.columns.empty() && static_cast<int>(names.size()) != a.dim)
     return usage_error("--columns must name " + std::to_string(a.dim) + " columns for --dim " +
                        std::to_string(a.dim));
   std::optional<double> t0, t1;
@@ -370,18 +355,47 @@ int run_fit(const FitArgs& a) {
 
   SampleSelection selection;
   selection.columns = names;
+  selection.find_dim = a.dim;
   selection.t0 = t0;
   selection.t1 = t1;
   selection.strict = a.strict;
   LoadedSamples loaded;
   std::string error;
   if (!load_samples(a.file, selection, loaded, error)) return usage_error(error);
+  names = loaded.names;
+  // The unit a column name carries (mx_uT) is the data's unit unless --unit says otherwise.
+  std::string unit = a.unit;
+  if (!loaded.unit.empty()) {
+    if (a.unit_given && a.unit != loaded.unit)
+      return usage_error("--unit " + a.unit + " but the columns' names say " + loaded.unit + " (" +
+                         names[0] + ")");
+    unit = loaded.unit;
+  }
   const std::vector<double>& values = loaded.values;
   const std::int64_t skipped = loaded.skipped;
   if (skipped > 0)
     std::cerr << "magcal fit: warning: skipped " << skipped
               << " row(s) with NaN or Inf in the field columns (first at line "
               << loaded.first_skipped_line << ")\n";
+
+  // The reference field strength: given, from a model at a place and date, or estimated.
+  std::optional<double> field = a.field;
+  nlohmann::json field_source = a.field ? "given" : "estimated";
+  nlohmann::json model_field;
+#ifdef MAGCAL_HAVE_GEOMAG
+  if (!a.where.location.empty()) {
+    if (a.field) return usage_error("--field and --location exclude each other");
+    const auto resolved = resolve_field(a.where);
+    if (!resolved) return usage_error(resolved.message());
+    const auto strength = reference_strength(resolved.value(), a.dim, unit);
+    if (!strength) return usage_error("unknown --unit '" + unit + "' (uT, nT, G, mG or T)");
+    if (!(*strength > 0))
+      return usage_error("the model's reference strength at that place is zero");
+    field = *strength;
+    field_source = magcal::to_string(resolved->model);
+    model_field = field_to_json(resolved.value());
+  }
+#endif
 
   bool ok = false;
   FitContext context;
@@ -392,7 +406,7 @@ int run_fit(const FitArgs& a) {
                             : a.robust == "cauchy" ? magcal::Loss::Cauchy
                                                    : magcal::Loss::None;
   context.field_source = field_source.get<std::string>();
-  context.unit = a.unit;
+  context.unit = unit;
   nlohmann::json j = a.dim == 3 ? fit_samples<3>(values, a.model, context, ok)
                                 : fit_samples<2>(values, a.model, context, ok);
   if (t0 && loaded.in_window == 0) {
@@ -403,7 +417,7 @@ int run_fit(const FitArgs& a) {
   }
   j["field_source"] = field_source;
   if (!model_field.is_null()) j["reference_field"] = model_field;
-  j["unit"] = a.unit;
+  j["unit"] = unit;
   j["columns"] = names;
   j["skipped_rows"] = skipped;
   j["rows"] = static_cast<std::int64_t>(loaded.table.rows.size());
@@ -422,7 +436,7 @@ int run_fit(const FitArgs& a) {
 CLI::App* add_fit_command(CLI::App& app, int* exit_code) {
   auto args = std::make_shared<FitArgs>();
   CLI::App* cmd = app.add_subcommand("fit", "Fit a calibration to a CSV log of magnetometer readings");
-  cmd->add_option("FILE", args->file, "CSV file with a header line")->required();
+  cmd->add_option("FILE", args->file, "CSV file with a header line ('-': standard input)")->required();
   cmd->add_option("--dim", args->dim, "2 (level two-axis pair) or 3 (triad); default 3")
       ->check(CLI::IsMember({2, 3}));
   cmd->add_option("--model", args->model,
@@ -433,7 +447,9 @@ CLI::App* add_fit_command(CLI::App& app, int* exit_code) {
   auto* field = cmd->add_option("--field", args->field,
                                 "reference field strength in the data's unit (3-D: total "
                                 "intensity, 2-D: horizontal); default: estimated with det(W) = 1");
-  cmd->add_option("--columns", args->columns, "field columns, e.g. mx,my,mz (the default)");
+  cmd->add_option("--columns", args->columns,
+                  "field columns, e.g. mx,my,mz (default: found by their common names, mx, mag_x, "
+                  "MagX, mx_uT, ..., the unit taken from a suffix)");
   cmd->add_option("--window", args->window, "T0,T1: use rows whose t (or t_s) lies in [T0, T1]");
   cmd->add_option("--output", args->output, "also write the JSON result to this file");
   cmd->add_flag("--no-refine", args->no_refine,
@@ -446,15 +462,20 @@ CLI::App* add_fit_command(CLI::App& app, int* exit_code) {
   cmd->add_flag("--strict", args->strict, "refuse rows with NaN or Inf instead of skipping them");
   cmd->add_option("--min-coverage", args->min_coverage,
                   "smallest accepted spread ratio of the samples (default 0.05)");
-  cmd->add_option("--unit", args->unit, "unit of the data for --location: uT, nT (default), G, mG")
-      ->check(CLI::IsMember({"uT", "nT", "G", "mG"}));
+  auto* unit = cmd->add_option("--unit", args->unit,
+                               "unit of the data for --location: uT, nT, G, mG, T (default: the "
+                               "columns' suffix, else nT)")
+                   ->check(CLI::IsMember({"uT", "nT", "G", "mG", "T"}));
 #ifdef MAGCAL_HAVE_GEOMAG
   add_field_options(*cmd, args->where);
   field->excludes(cmd->get_option("--location"));
 #else
   (void)field;
 #endif
-  cmd->callback([args, exit_code]() { *exit_code = run_fit(*args); });
+  cmd->callback([args, exit_code, unit]() {
+    args->unit_given = unit->count() > 0;
+    *exit_code = run_fit(*args);
+  });
   return cmd;
 }
 

@@ -3,7 +3,9 @@
 #include <cerrno>
 #include <cmath>
 #include <cstdlib>
+#include <cctype>
 #include <fstream>
+#include <iostream>
 #include <set>
 #include <streambuf>
 #include <string>
@@ -140,25 +142,132 @@ bool parse_number(const std::string& cell, double& value) {
   return true;
 }
 
+namespace {
+
+std::string lower(std::string s) {
+  for (char& c : s) c = static_cast<char>(std::tolower(static_cast<unsigned char>(c)));
+  return s;
+}
+
+/// Splits a lower-cased column name into its stem and a unit suffix (unit "" when it has none,
+/// or an unknown one: then the stem is the whole name).
+void split_unit(const std::string& name, std::string& stem, std::string& unit) {
+  static const std::pair<const char*, const char*> units[] = {
+      {"ut", "uT"}, {"nt", "nT"}, {"mg", "mG"}, {"g", "G"}, {"t", "T"}, {"gauss", "G"},
+      {"mgauss", "mG"}, {"milligauss", "mG"}, {"tesla", "T"}, {"microtesla", "uT"},
+      {"nanotesla", "nT"}};
+  stem = name;
+  unit.clear();
+  std::string body = name;
+  // Brackets: "mx[ut]", "mx (ut)".
+  if (!body.empty() && (body.back() == ']' || body.back() == ')')) {
+    const char open = body.back() == ']' ? '[' : '(';
+    const std::size_t at = body.rfind(open);
+    if (at == std::string::npos) return;
+    const std::string u = body.substr(at + 1, body.size() - at - 2);
+    std::string s = body.substr(0, at);
+    while (!s.empty() && (s.back() == ' ' || s.back() == '_')) s.pop_back();
+    for (const auto& [k, v] : units)
+      if (u == k) {
+        stem = s;
+        unit = v;
+        return;
+      }
+    return;
+  }
+  const std::size_t sep = body.find_last_of("_ -");
+  if (sep == std::string::npos || sep == 0) return;
+  const std::string u = body.substr(sep + 1);
+  for (const auto& [k, v] : units)
+    if (u == k) {
+      stem = body.substr(0, sep);
+      unit = v;
+      return;
+    }
+}
+
+}  // namespace
+
+bool find_field_columns(const CsvTable& table, int dim, std::vector<std::string>& names,
+                        std::string& unit, std::string& error) {
+  static const char* const families[] = {
+      "m%",  "mag%", "mag_%", "mag.%", "m_%", "magnetometer_%", "magnetometer.%",
+      "magnetic_field_%", "magnetic_field.%", "field_%", "field.%", "%"};
+  const char axes[3] = {'x', 'y', 'z'};
+  std::vector<std::string> stems(table.header.size()), units(table.header.size());
+  for (std::size_t i = 0; i < table.header.size(); ++i) {
+    split_unit(lower(table.header[i]), stems[i], units[i]);
+    for (char& c : stems[i]) c = c == ' ' ? '_' : c;  // "Mag X" reads as mag_x
+  }
+  for (const char* family : families) {
+    std::vector<std::string> found;
+    std::string found_unit;
+    bool complete = true;
+    for (int a = 0; a < dim && complete; ++a) {
+      std::string want = family;
+      want.replace(want.find('%'), 1, 1, axes[a]);
+      std::size_t hits = 0, at = 0;
+      for (std::size_t i = 0; i < stems.size(); ++i)
+        if (stems[i] == want) {
+          ++hits;
+          at = i;
+        }
+      if (hits != 1 || (a > 0 && units[at] != found_unit)) {
+        complete = false;
+        break;
+      }
+      if (a == 0) found_unit = units[at];
+      found.push_back(table.header[at]);
+    }
+    if (complete) {
+      names = found;
+      unit = found_unit;
+      return true;
+    }
+  }
+  std::string list;
+  for (std::size_t i = 0; i < table.header.size() && i < 40; ++i)
+    list += (i ? ", " : "") + table.header[i];
+  if (table.header.size() > 40) list += ", ...";
+  error = "no magnetometer columns found by name (mx, mag_x, MagX, mx_uT, ...) among the header's " +
+          std::to_string(table.header.size()) + " columns: " + list + "; name them with --columns";
+  return false;
+}
+
 bool load_samples(const std::string& path, const SampleSelection& selection, LoadedSamples& out,
                   std::string& error) {
   out = LoadedSamples{};
-  std::ifstream in(path, std::ios::binary);
-  if (!in) {
-    error = "cannot open '" + path + "'";
-    return false;
+  const bool from_stdin = path == "-";
+  const std::string label = from_stdin ? std::string("<stdin>") : path;
+  std::ifstream file;
+  if (!from_stdin) {
+    file.open(path, std::ios::binary);
+    if (!file) {
+      error = "cannot open '" + path + "'";
+      return false;
+    }
   }
+  std::istream& in = from_stdin ? std::cin : static_cast<std::istream&>(file);
   CsvError err;
   if (!read_csv(in, out.table, err)) {
-    error = path + (err.line > 0 ? ":" + std::to_string(err.line) : std::string()) + ": " +
+    error = label + (err.line > 0 ? ":" + std::to_string(err.line) : std::string()) + ": " +
             err.message;
     return false;
   }
   const auto& table = out.table;
-  for (const auto& name : selection.columns) {
+  out.names = selection.columns;
+  if (out.names.empty() && selection.find_dim > 0) {
+    std::string why;
+    if (!find_field_columns(table, selection.find_dim, out.names, out.unit, why)) {
+      error = label + ": " + why;
+      return false;
+    }
+  }
+  const std::string& path_label = label;
+  for (const auto& name : out.names) {
     const auto idx = column_index(table, name);
     if (!idx) {
-      error = path + ": no column named '" + name + "' in the header";
+      error = path_label + ": no column named '" + name + "' in the header";
       return false;
     }
     out.columns.push_back(*idx);
@@ -168,7 +277,7 @@ bool load_samples(const std::string& path, const SampleSelection& selection, Loa
     tcol = column_index(table, "t");
     if (!tcol) tcol = column_index(table, "t_s");
     if (!tcol) {
-      error = path + ": --window needs a time column named 't' or 't_s'";
+      error = path_label + ": --window needs a time column named 't' or 't_s'";
       return false;
     }
   }
@@ -177,7 +286,7 @@ bool load_samples(const std::string& path, const SampleSelection& selection, Loa
   std::vector<double> v(dim);
   for (std::size_t r = 0; r < table.rows.size(); ++r) {
     const auto& row = table.rows[r];
-    const auto where = [&]() { return path + ":" + std::to_string(table.line_numbers[r]); };
+    const auto where = [&]() { return path_label + ":" + std::to_string(table.line_numbers[r]); };
     if (tcol) {
       double t = 0;
       if (!parse_number(row[*tcol], t) || !std::isfinite(t)) {
@@ -191,7 +300,7 @@ bool load_samples(const std::string& path, const SampleSelection& selection, Loa
     for (std::size_t c = 0; c < dim; ++c) {
       if (!parse_number(row[out.columns[c]], v[c])) {
         error = where() + ": cell '" + row[out.columns[c]].substr(0, 40) + "' in column '" +
-                selection.columns[c] + "' is not a number";
+                out.names[c] + "' is not a number";
         return false;
       }
       finite = finite && std::isfinite(v[c]);

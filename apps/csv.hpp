@@ -46,6 +46,9 @@ std::vector<std::string> split_list(const std::string& text);
 /// is refused (strict) or skipped and counted.
 struct SampleSelection {
   std::vector<std::string> columns;
+  /// With `columns` empty: find this many field columns by their common names
+  /// (find_field_columns()); 0 means `columns` is required.
+  int find_dim = 0;
   std::optional<double> t0, t1;
   bool strict = false;
 };
@@ -55,6 +58,8 @@ struct SampleSelection {
 struct LoadedSamples {
   CsvTable table;
   std::vector<std::size_t> columns;
+  std::vector<std::string> names;  ///< the field columns' names (given or found)
+  std::string unit;                ///< the unit their names carry ("uT", ...), or empty
   std::vector<std::size_t> rows;
   std::vector<double> values;
   std::int64_t in_window = 0;           ///< rows inside the window (all rows without one)
@@ -62,7 +67,17 @@ struct LoadedSamples {
   std::int64_t first_skipped_line = 0;  ///< line of the first of them
 };
 
-/// Reads `path` and takes its readings. On failure returns false with a message that names the
+/// The `dim` magnetometer columns of a header found by their common names, for a log read
+/// without --columns: per axis a of x, y, z (case ignored, a space read as '_') m<a>, mag<a>, mag_<a>, mag.<a>, m_<a>,
+/// magnetometer_<a>, magnetometer.<a>, magnetic_field_<a>, magnetic_field.<a>, field_<a>,
+/// field.<a> (in that order of preference), then plain x, y, z; each with an optional unit suffix
+/// (_uT, _nT, _mG, _G, _T, _gauss, _tesla, or in brackets: mx[uT], mx (uT)) that must be the same
+/// on every axis and is returned in `unit` ("uT", "nT", "mG", "G", "T"; empty without one). On
+/// failure the message lists the header's columns.
+bool find_field_columns(const CsvTable& table, int dim, std::vector<std::string>& names,
+                        std::string& unit, std::string& error);
+
+/// Reads `path` ("-": standard input) and takes its readings. On failure returns false with a message that names the
 /// file and, where there is one, the line (the CLI's usage-error text).
 bool load_samples(const std::string& path, const SampleSelection& selection, LoadedSamples& out,
                   std::string& error);

@@ -105,12 +105,13 @@ inline magcal::GeomagResult<ResolvedField> resolve_field(const FieldOptions& opt
 }
 
 /// nT per unit of the magnetometer data: "uT" 1000, "nT" 1, "G" 1e5 (1 gauss = 1e-4 T),
-/// "mG" 100; nullopt for anything else.
+/// "mG" 100, "T" 1e9; nullopt for anything else.
 inline std::optional<double> nanotesla_per_unit(std::string_view unit) noexcept {
   if (unit == "nT") return 1.0;
   if (unit == "uT") return 1000.0;
   if (unit == "G") return 1.0e5;
   if (unit == "mG") return 100.0;
+  if (unit == "T") return 1.0e9;
   return std::nullopt;
 }
 

@@ -3,14 +3,29 @@
 
 #ifdef MAGCAL_HAVE_GEOMAG
 #include "geomag_cli.hpp"
+#if __has_include(<GeographicLib/Config.h>)
+#include <GeographicLib/Config.h>
+#endif
 #endif
 
+#include <Eigen/Core>
+
 #include <exception>
+#include <string>
 #include <iostream>
 
 int main(int argc, char** argv) {
   CLI::App app{"magcal: calibrate strapdown magnetometers without a heading reference"};
   app.require_subcommand(1);
+  // magcal --version: the tool's version and what it was built with (for a bug report).
+  std::string version = std::string("magcal ") + MAGCAL_VERSION + " (Eigen " +
+                        std::to_string(EIGEN_WORLD_VERSION) + "." + std::to_string(EIGEN_MAJOR_VERSION) +
+                        "." + std::to_string(EIGEN_MINOR_VERSION);
+#ifdef GEOGRAPHICLIB_VERSION_STRING
+  version += std::string(", GeographicLib ") + GEOGRAPHICLIB_VERSION_STRING;
+#endif
+  version += ")";
+  app.set_version_flag("--version", version);
   int rc = magcal_cli::kExitOk;
   magcal_cli::add_fit_command(app, &rc);
   magcal_cli::add_apply_command(app, &rc);

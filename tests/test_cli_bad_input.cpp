@@ -329,7 +329,87 @@ TEST_CASE("fit: header problems", "[cli][fit]") {
   const auto empty_name = write_file("empty_name.csv", "mx,,mz\n1,2,3\n");
   expect_malformed(magcal({"fit", empty_name}), line_ref(empty_name, 1), "empty column name");
   const auto missing = write_file("missing.csv", "mx,my,bz\n1,2,3\n");
-  expect_malformed(magcal({"fit", missing}), missing, "no column named 'mz'");
+  expect_malformed(magcal({"fit", "--columns", "mx,my,mz", missing}), missing, "no column named 'mz'");
+  // Without --columns: none found by name, and the message lists what the header has.
+  expect_malformed(magcal({"fit", missing}), missing, "no magnetometer columns found");
+  expect_malformed(magcal({"fit", missing}), missing, "3 columns: mx, my, bz");
+}
+
+namespace {
+/// good_csv() with the field columns renamed.
+std::string renamed_csv(int dim, int n, const std::vector<std::string>& names) {
+  std::string text = good_csv(dim, n);
+  const std::string old = dim == 3 ? "t,mx,my,mz,temp" : "t,mx,my,temp";
+  std::string header = "t";
+  for (const auto& name : names) header += "," + name;
+  return header + ",temp" + text.substr(old.size());
+}
+}  // namespace
+
+TEST_CASE("fit: the field columns are found by their common names, with a unit suffix", "[cli][fit]") {
+  struct Case {
+    std::vector<std::string> names;
+    std::string unit;
+  };
+  const Case cases[] = {{{"MagX", "MagY", "MagZ"}, "nT"},
+                        {{"mag_x", "mag_y", "mag_z"}, "nT"},
+                        {{"mx_uT", "my_uT", "mz_uT"}, "uT"},
+                        {{"magnetic_field.x", "magnetic_field.y", "magnetic_field.z"}, "nT"},
+                        {{"Mag X [mG]", "Mag Y [mG]", "Mag Z [mG]"}, "mG"},
+                        {{"mx (G)", "my (G)", "mz (G)"}, "G"},
+                        {{"x", "y", "z"}, "nT"}};
+  for (const auto& c : cases) {
+    const auto f = write_file("named.csv", renamed_csv(3, 300, c.names));
+    const Run r = magcal({"fit", "--field", "50", f});
+    INFO(c.names[0] << ": " << r.err);
+    REQUIRE(r.code == kOk);
+    const auto j = r.json();
+    CHECK(j["columns"] == nlohmann::json(c.names));
+    CHECK(j["unit"] == c.unit);
+    CHECK(std::abs(j["hard_iron"][0].get<double>() - 12) < 0.5);
+  }
+  // 2-D: the first two.
+  const auto f2 = write_file("named2.csv", renamed_csv(2, 300, {"mag_x_uT", "mag_y_uT"}));
+  const Run r2 = magcal({"fit", "--dim", "2", "--field", "50", f2});
+  INFO(r2.err);
+  REQUIRE(r2.code == kOk);
+  CHECK(r2.json()["unit"] == "uT");
+  // Units that differ between the axes, or two candidates for an axis: not a match.
+  const auto mixed = write_file("mixed.csv", renamed_csv(3, 50, {"mx_uT", "my_nT", "mz_uT"}));
+  expect_malformed(magcal({"fit", mixed}), mixed, "no magnetometer columns found");
+  // A --unit that contradicts the columns' names is refused; one that agrees is fine.
+  const auto ut = write_file("ut.csv", renamed_csv(3, 300, {"mx_uT", "my_uT", "mz_uT"}));
+  expect_malformed(magcal({"fit", "--unit", "nT", ut}), "magcal fit", "the columns' names say uT");
+  CHECK(magcal({"fit", "--unit", "uT", "--field", "50", ut}).code == kOk);
+  // apply finds them the same way (the calibration JSON names them too).
+  const auto cal = write_file("named_cal.json", R"({"status": "ok", "hard_iron": [1, 2, 3],
+    "correction": [[1, 0, 0], [0, 1, 0], [0, 0, 1]]})");
+  const Run a = magcal({"apply", "--calibration", cal, ut});
+  INFO(a.err);
+  REQUIRE(a.code == kOk);
+  CHECK(a.out.rfind("t,mx_uT,my_uT,mz_uT,temp\n", 0) == 0);
+}
+
+TEST_CASE("fit and apply read standard input for '-'; --version", "[cli]") {
+  const auto f = write_file("stdin.csv", good_csv(3, 300));
+  const Run file_run = magcal({"fit", "--field", "50", f});
+  REQUIRE(file_run.code == kOk);
+  const fs::path out = temp().path / "stdin_out.txt", err = temp().path / "stdin_err.txt";
+  const std::string cmd = quote(MAGCAL_CLI_PATH) + " fit --field 50 - <" + quote(f) + " >" +
+                          quote(out.string()) + " 2>" + quote(err.string());
+  const int status = std::system(cmd.c_str());
+  INFO(read_file(err));
+  REQUIRE(WIFEXITED(status));
+  REQUIRE(WEXITSTATUS(status) == kOk);
+  const auto j = nlohmann::json::parse(read_file(out));
+  CHECK(j["hard_iron"] == file_run.json()["hard_iron"]);
+  // An empty standard input is an empty file, said as such.
+  const Run empty = magcal({"fit", "-"});  // magcal() gives </dev/null
+  expect_malformed(empty, "<stdin>", "empty");
+  const Run v = magcal({"--version"});
+  CHECK(v.code == kOk);
+  CHECK(v.out.rfind("magcal ", 0) == 0);
+  CHECK(has(v.out, "Eigen 3."));
 }
 
 TEST_CASE("fit: values of 1e300 overflow: a numerical failure, never a NaN", "[cli][fit]") {

@@ -20,7 +20,7 @@ from . import Calibration, GeomagError, field as reference_field, fit as fit_sam
 from . import readers
 
 EXIT_OK, EXIT_USAGE, EXIT_CANNOT_CALIBRATE = 0, 2, 3
-_NT_PER_UNIT = {"nT": 1.0, "uT": 1000.0, "mG": 100.0, "G": 1.0e5}
+_NT_PER_UNIT = {"nT": 1.0, "uT": 1000.0, "mG": 100.0, "G": 1.0e5, "T": 1.0e9}
 
 
 class UsageError(Exception):
@@ -206,17 +206,21 @@ def run_fit(args: argparse.Namespace) -> int:
             raise UsageError(f"--window must be T0,T1 with finite T0 <= T1 (got '{args.window}')")
         window = (t0, t1)
 
-    names = (args.columns.split(",") if args.columns else (["mx", "my", "mz"] if args.dim == 3 else ["mx", "my"]))
-    names = [n.strip() for n in names]
-    if len(names) != args.dim:
+    # The field columns: --columns, else found by their common names (as magcal fit does).
+    names: Optional[List[str]] = [n.strip() for n in args.columns.split(",")] if args.columns else None
+    if names is not None and len(names) != args.dim:
         raise UsageError(f"--columns must name {args.dim} columns for --dim {args.dim}")
 
     log_info: Optional[Dict[str, Any]] = None
     try:
         kind = readers.detect(args.file)
         if kind == "csv":
-            loaded = readers.read_csv(args.file, names, window=window, strict=args.strict)
-            h, unit = loaded.mag, args.unit
+            loaded = readers.read_csv(args.file, names, window=window, strict=args.strict, dim=args.dim)
+            names = loaded.meta["columns"]
+            named = loaded.meta["named_unit"]
+            if named and args.unit_given and args.unit != named:
+                raise UsageError(f"--unit {args.unit} but the columns' names say {named} ({names[0]})")
+            h, unit = loaded.mag, (named or args.unit)
             skipped, rows, in_window = loaded.meta["skipped_rows"], loaded.meta["rows"], loaded.meta["in_window"]
             if skipped:
                 print(f"magcal fit: warning: skipped {skipped} row(s) with NaN or Inf in the field "
@@ -296,9 +300,10 @@ def main(argv: Optional[Sequence[str]] = None) -> int:
     f.add_argument("--location", help="LAT,LON,ALT_M (WGS84 degrees, metres above the ellipsoid)")
     f.add_argument("--date", help="YYYY-MM-DD (UTC) of the reference field")
     f.add_argument("--field-model", choices=("igrf14", "wmm2025"), default="igrf14")
-    f.add_argument("--unit", choices=("uT", "nT", "G", "mG"), default=None,
+    f.add_argument("--unit", choices=("uT", "nT", "G", "mG", "T"), default=None,
                    help="unit of the data (CSV: default nT; a log: its own unit, converted if given)")
-    f.add_argument("--columns", help="CSV field columns, e.g. mx,my,mz (the default)")
+    f.add_argument("--columns", help="CSV field columns, e.g. mx,my,mz (default: found by their "
+                   "common names, mx, mag_x, MagX, mx_uT, ..., the unit taken from a suffix)")
     f.add_argument("--window", help="T0,T1: rows whose time (CSV: t or t_s; logs: seconds) lies in [T0, T1]")
     f.add_argument("--instance", type=int, default=0, help="magnetometer instance in a log (default 0)")
     f.add_argument("--output", help="also write the JSON result to this file")

@@ -107,11 +107,63 @@ def read(path: str, instance: int = 0) -> LogSamples:
 
 # ---- CSV ---------------------------------------------------------------------------------------
 
-def read_csv(path: str, columns: Sequence[str] = ("mx", "my", "mz"), unit: str = "nT",
-             window: Optional[Tuple[float, float]] = None, strict: bool = False) -> LogSamples:
+_NAME_UNITS = {"ut": "uT", "nt": "nT", "mg": "mG", "g": "G", "t": "T", "gauss": "G",
+               "mgauss": "mG", "milligauss": "mG", "tesla": "T", "microtesla": "uT",
+               "nanotesla": "nT"}
+_NAME_FAMILIES = ("m%", "mag%", "mag_%", "mag.%", "m_%", "magnetometer_%", "magnetometer.%",
+                  "magnetic_field_%", "magnetic_field.%", "field_%", "field.%", "%")
+
+
+def _split_unit(name: str) -> Tuple[str, str]:
+    """(stem, unit) of a lower-cased column name, as apps/csv.cpp's split_unit."""
+    body = name
+    if body.endswith("]") or body.endswith(")"):
+        at = body.rfind("[" if body.endswith("]") else "(")
+        if at >= 0 and body[at + 1:-1] in _NAME_UNITS:
+            return body[:at].rstrip(" _"), _NAME_UNITS[body[at + 1:-1]]
+        return body, ""
+    sep = max(body.rfind("_"), body.rfind(" "), body.rfind("-"))
+    if sep > 0 and body[sep + 1:] in _NAME_UNITS:
+        return body[:sep], _NAME_UNITS[body[sep + 1:]]
+    return body, ""
+
+
+def find_field_columns(header: Sequence[str], dim: int = 3) -> Tuple[List[str], str]:
+    """The ``dim`` magnetometer columns of a CSV header found by their common names, as
+    ``magcal fit`` finds them without --columns (apps/csv.hpp): per axis a of x, y, z, case
+    ignored and a space read as '_', m<a>, mag<a>, mag_<a>, mag.<a>, m_<a>, magnetometer_<a>,
+    magnetometer.<a>, magnetic_field_<a>, magnetic_field.<a>, field_<a>, field.<a>, then plain
+    x, y, z; each with an optional unit suffix (_uT, _nT, _mG, _G, _T, [uT], (uT)) the same on
+    every axis. Returns (names, unit or ""); raises ReaderError listing the header otherwise."""
+    split = [_split_unit(h.lower()) for h in header]
+    stems = [st.replace(" ", "_") for st, _ in split]
+    for family in _NAME_FAMILIES:
+        found: List[str] = []
+        unit = ""
+        for a in "xyz"[:dim]:
+            want = family.replace("%", a)
+            hits = [i for i, st in enumerate(stems) if st == want]
+            if len(hits) != 1 or (found and split[hits[0]][1] != unit):
+                break
+            if not found:
+                unit = split[hits[0]][1]
+            found.append(header[hits[0]])
+        if len(found) == dim:
+            return found, unit
+    listed = ", ".join(header[:40]) + (", ..." if len(header) > 40 else "")
+    raise ReaderError(f"no magnetometer columns found by name (mx, mag_x, MagX, mx_uT, ...) among "
+                      f"the header's {len(header)} columns: {listed}; name them with --columns")
+
+
+def read_csv(path: str, columns: Optional[Sequence[str]] = None, unit: str = "nT",
+             window: Optional[Tuple[float, float]] = None, strict: bool = False,
+             dim: int = 3) -> LogSamples:
     """A CSV of readings by the C++ CLI's rules (apps/csv.cpp): a header line of unique names,
     comma-separated cells, blank lines ignored; rows with a non-finite field cell skipped (or,
-    ``strict``, refused); ``window`` keeps rows whose ``t`` (or ``t_s``) lies in [t0, t1]."""
+    ``strict``, refused); ``window`` keeps rows whose ``t`` (or ``t_s``) lies in [t0, t1].
+    ``columns`` None: the ``dim`` field columns found by name (find_field_columns()); the unit
+    their names carry, if any, is the result's ``unit`` (else ``unit``) and
+    ``meta["named_unit"]``; ``meta["columns"]`` names the columns read."""
     try:
         with open(path, "rb") as f:
             raw = f.read()
@@ -141,6 +193,13 @@ def read_csv(path: str, columns: Sequence[str] = ("mx", "my", "mz"), unit: str =
         lines.append(no)
     if header is None:
         raise ReaderError(f"{path}: the file is empty: a header line of column names is needed")
+    named_unit = ""
+    if columns is None:
+        try:
+            columns, named_unit = find_field_columns(header, dim)
+        except ReaderError as e:
+            raise ReaderError(f"{path}: {e}") from None
+        unit = named_unit or unit
     idx = []
     for name in columns:
         if name not in header:
@@ -190,7 +249,8 @@ def read_csv(path: str, columns: Sequence[str] = ("mx", "my", "mz"), unit: str =
     m = np.asarray(mag, dtype=np.float64).reshape(-1, len(columns))
     return LogSamples(mag=m, t=np.asarray(ts, dtype=np.float64), unit=unit, source=path,
                       meta={"rows": len(rows), "skipped_rows": skipped,
-                            "first_skipped_line": first_skipped, "in_window": in_window})
+                            "first_skipped_line": first_skipped, "in_window": in_window,
+                            "columns": list(columns), "named_unit": named_unit})
 
 
 # ---- PX4 ULog ----------------------------------------------------------------------------------

@@ -171,3 +171,25 @@ def test_missing_file_and_unknown_unit(tmp_path):
     with pytest.raises(readers.ReaderError, match="unknown unit"):
         readers.unit_factor("Oe", "T")
     assert readers.unit_factor("G", "uT") == pytest.approx(100.0)
+
+
+def test_csv_columns_found_by_their_common_names(rng, tmp_path):
+    # The rules of magcal fit without --columns (apps/csv.hpp): the same names, the same unit.
+    assert readers.find_field_columns(["t", "MagX", "MagY", "MagZ"]) == (["MagX", "MagY", "MagZ"], "")
+    assert readers.find_field_columns(["t_s", "mx_uT", "my_uT", "mz_uT", "ax_mps2"]) == (
+        ["mx_uT", "my_uT", "mz_uT"], "uT")
+    assert readers.find_field_columns(["Mag X [mG]", "Mag Y [mG]", "Mag Z [mG]"]) == (
+        ["Mag X [mG]", "Mag Y [mG]", "Mag Z [mG]"], "mG")
+    assert readers.find_field_columns(["mag_x", "mag_y"], dim=2) == (["mag_x", "mag_y"], "")
+    with pytest.raises(readers.ReaderError, match="3 columns: mx, my, bz"):
+        readers.find_field_columns(["mx", "my", "bz"])
+    with pytest.raises(readers.ReaderError, match="no magnetometer columns"):
+        readers.find_field_columns(["mx_uT", "my_nT", "mz_uT"])  # units differ between axes
+    a, b = TRUTHS["axis"]
+    h = simulate(rng, 300, a, b, 50.0, 0.05)
+    p = tmp_path / "named.csv"
+    p.write_text("t_s,mx_uT,my_uT,mz_uT\n" + "".join(
+        f"{0.01 * k},{x},{y},{z}\n" for k, (x, y, z) in enumerate(h)))
+    log = readers.read_csv(str(p))
+    assert log.unit == "uT" and log.meta["columns"] == ["mx_uT", "my_uT", "mz_uT"]
+    np.testing.assert_allclose(log.mag, h)
