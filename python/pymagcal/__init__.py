@@ -291,7 +291,9 @@ def fit(samples: Any, field: Optional[float] = None, location: Optional[Sequence
     1-sigma) and the covariance; with ``model="auto"`` every candidate is refined and the model is
     chosen on the refined likelihoods (as ``magcal fit`` does). ``robust``: None, "huber" or "cauchy" (a robust start, then
     the loss), with ``robust_scale`` (0: 1.4826 x the median |residual|). ``max_iterations``: the
-    refinement's limit (status "not_converged" when reached). The refinement runs in float64:
+    refinement's limit (when reached the estimate is kept, with the higher likelihood of the two,
+    ``status`` stays "ok" and ``refinement["termination"]`` says "max_iterations", as in
+    ``magcal fit``). The refinement runs in float64:
     float32 samples are converted for it (a copy) and the result is given back in float32.
     ``refine=False`` is the plain two-step fit (``magcal fit --no-refine``).
 

@@ -34,7 +34,7 @@ struct RefineArgs {
   bool enabled = false;
   std::string loss = "none";
   double loss_scale = 0;
-  int max_iterations = 100;
+  int max_iterations = 200;
 };
 
 inline magcal::RefineOptions<double> refine_options(const RefineArgs& a) {
@@ -46,24 +46,6 @@ inline magcal::RefineOptions<double> refine_options(const RefineArgs& a) {
   o.loss_scale = a.loss_scale;
   o.max_iterations = a.max_iterations;
   return o;
-}
-
-/// refined_fit()'s path from an Ok two-step start (robust start when a loss is asked for).
-template <typename Model, int D, typename Samples>
-magcal::FitResult<double, D, Model> refine_from(const Samples& h,
-                                                const magcal::FitResult<double, D, Model>& start,
-                                                const magcal::TwoStepOptions<double>& fit_options,
-                                                const magcal::RefineOptions<double>& o) {
-  if (!start.ok()) return start;
-  auto s = start;
-  int reweighted = 0;
-  if (o.loss != magcal::Loss::None && o.robust_start_iterations > 0) {
-    s = magcal::robust_two_step<Model>(h, s, fit_options, o.robust_start_iterations);
-    reweighted = s.refinement.start_reweightings;
-  }
-  auto out = magcal::refine<Model>(h, s, o);
-  out.refinement.start_reweightings = reweighted;
-  return out;
 }
 
 template <typename S, int D, typename Model>
@@ -93,18 +75,23 @@ void add_refinement(nb::dict& d, const magcal::FitResult<S, D, Model>& r) {
 template <typename S, int D, typename Model>
 nb::dict fit_one(const SamplesIn<S, D>& a, const magcal::TwoStepOptions<S>& options,
                  bool diagnostics, const RefineArgs& ra) {
-  const auto h = as_columns<S, D>(a);
+  // Through a Ref (no copy): the signatures of the instantiations instances/ shares.
+  const Eigen::Ref<const Eigen::Matrix<S, D, Eigen::Dynamic>> h = as_columns<S, D>(a);
+  // model_fit(): the path magcal fit --model takes (the two-step, refined when asked; a
+  // refinement that reached its iteration limit is kept and Ok, its termination saying so).
+  magcal::AutoOptions<S> opt;
+  opt.fit = options;
+  opt.refine = false;
+  if constexpr (std::is_same_v<S, double>) {
+    opt.refine = ra.enabled;
+    if (ra.enabled) opt.refinement = refine_options(ra);
+  }
   magcal::FitResult<S, D, Model> r;
   magcal::Diagnostics<S, D> diag;
   {
     nb::gil_scoped_release release;
-    r = magcal::TwoStep<S, D, Model>().fit(h, options);
-    if constexpr (std::is_same_v<S, double>) {
-      if (ra.enabled) r = refine_from<Model, D>(h, r, options, refine_options(ra));
-    }
-    // Through a Ref (no copy): the instantiation instances/ shares.
-    if (r.ok() && diagnostics)
-      diag = magcal::diagnose<Model>(r, Eigen::Ref<const Eigen::Matrix<S, D, Eigen::Dynamic>>(h));
+    r = magcal::model_fit<Model, S, D>(h, opt);
+    if (r.ok() && diagnostics) diag = magcal::diagnose<Model>(r, h);
   }
   nb::dict d = result_dict(r);
   add_refinement(d, r);
