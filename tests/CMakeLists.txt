@@ -33,19 +33,28 @@ magcal_add_test(test_two_step SOURCES test_two_step.cpp)
 magcal_add_test(test_accumulator SOURCES test_accumulator.cpp)
 magcal_add_test(test_degenerate SOURCES test_degenerate.cpp)
 # Bit for bit against golden outputs recorded on x86-64 without FMA: it skips anywhere else, so
-# a cross build for another processor does not build it (it could not fail there).
-if(NOT CMAKE_CROSSCOMPILING OR CMAKE_SYSTEM_PROCESSOR MATCHES "^(x86_64|AMD64|amd64)$")
+# a cross build for another processor does not build it (it could not fail there). The sanitize
+# preset leaves it out too: its paths are test_two_step's and test_accumulator's, sanitized there.
+option(MAGCAL_TEST_AXIS_REGRESSION "Build tests/test_axis_regression.cpp (x86-64 only)" ON)
+if(MAGCAL_TEST_AXIS_REGRESSION AND
+   (NOT CMAKE_CROSSCOMPILING OR CMAKE_SYSTEM_PROCESSOR MATCHES "^(x86_64|AMD64|amd64)$"))
   magcal_add_test(test_axis_regression SOURCES test_axis_regression.cpp)
   target_compile_definitions(test_axis_regression PRIVATE MAGCAL_TEST_DATA_DIR="${CMAKE_CURRENT_SOURCE_DIR}/data")
 endif()
 magcal_add_test(test_models SOURCES test_models.cpp)
 magcal_add_test(test_auto SOURCES test_auto.cpp)
 # Eigen's allocation guard over the hot paths. Heap use of fixed-size Eigen code is decided at
-# compile time by the sizes, not the processor; the cross-aarch64 preset leaves it to x86-64 and
-# armhf (32-bit, no NEON: the target nearest the embedded profile).
+# compile time by the sizes, not the processor: the sanitize and cross presets leave it to the
+# Release build (MAGCAL_TEST_NO_MALLOC=OFF; docs/reliability.md).
 option(MAGCAL_TEST_NO_MALLOC "Build tests/test_no_malloc.cpp" ON)
 if(MAGCAL_TEST_NO_MALLOC)
   magcal_add_test(test_no_malloc SOURCES test_no_malloc.cpp OWN_INSTANCES)
+  # At -O1 (the last -O wins): whether Eigen allocates is decided by the types, and an optimiser
+  # removes temporaries rather than adds them, so -O1 is the stricter check; it is also the
+  # largest test translation unit (about 240 s at -O3).
+  if(CMAKE_CXX_COMPILER_ID MATCHES "GNU|Clang")
+    target_compile_options(test_no_malloc PRIVATE -O1)
+  endif()
 endif()
 magcal_add_test(test_headers SOURCES test_headers_a.cpp test_headers_b.cpp)
 magcal_add_test(test_heading SOURCES test_heading.cpp)
