@@ -338,7 +338,8 @@ int run_fit(const FitArgs& a) {
     return usage_error("--min-coverage must lie in [0, 1)");
 
   // The field columns: named by --columns, else found by their common names (csv.hpp).
-  std::vector<std::string> names = split_list(a.columns);
+  std::vector<std::string> names;
+  if (!a.columns.empty()) names = split_list(a.columns);
   if (!a.columns.empty() && static_cast<int>(names.size()) != a.dim)
     return usage_error("--columns must name " + std::to_string(a.dim) + " columns for --dim " +
                        std::to_string(a.dim));

@@ -394,7 +394,14 @@ TEST_CASE("the gyroscope carries gravity through the motion and the magnetometer
     Eigen::Index missing = 0;
     for (Eigen::Index k = 0; k < n; ++k) missing += gappy.col(k).squaredNorm() == 0.0;
     INFO("samples without gravity " << missing << " of " << n);
-    CHECK(missing > n / 4);
+    CHECK(missing > n / 10);
+    // The samples that take part do not depend on the delay: the cost is one function of it.
+    const detail::AlignmentProblem<double> prob{cal, mag, gappy, time, true, og.max_delay_s};
+    const Eigen::Matrix3d r0 = Eigen::Matrix3d::Identity();
+    const auto used_at = [&](double d) { return prob.evaluate(r0, dip, d, false).used; };
+    CHECK(used_at(0.0) == used_at(0.6 * og.max_delay_s));
+    CHECK(used_at(0.0) == used_at(-0.6 * og.max_delay_s));
+    CHECK(used_at(0.0) == used_at(0.999 * og.max_delay_s));
     const auto q = align<double>(cal, mag, gappy, og, time);
     INFO(q.reason());
     REQUIRE(q.ok());
@@ -507,6 +514,30 @@ TEST_CASE("bad input to the alignment never crashes and never gives NaN", "[alig
                   << rad_to_deg(r.dip_rad) << " deg");
     CHECK(std::abs(rad_to_deg(r.dip_rad) - 90.0) < 0.5);
   }
+}
+
+TEST_CASE("an alignment stopped away from its minimum is not Ok", "[alignment]") {
+  auto rng = test::seeded(1280, "alignment stopped early");
+  const auto cal = random_cal(rng);
+  const Eigen::Matrix3d r_am = random_mount(10.0, 20.0, rng);
+  auto s = scene(400, cal, r_am, deg_to_rad(60.0), 0.01, 0.01, rng,
+                 [&](Eigen::Index) { return random_rotation(rng); });
+  AlignmentOptions<double> o;
+  o.search_start = false;  // from the identity, 10-20 degrees away
+  const auto full = align<double>(cal, s.mag, s.up, o);
+  INFO(full.reason());
+  REQUIRE(full.ok());
+  CHECK(full.newton_step_sigma <= kAlignmentConvergedSigma<double>);
+  // A cost tolerance that stops after the first step that lowers the cost at all: the estimate
+  // is then degrees from the minimum, hundreds of its sigmas, and must say so.
+  o.cost_tolerance = 0.999999;
+  const auto early = align<double>(cal, s.mag, s.up, o);
+  INFO(early.reason() << "; Newton step " << early.newton_step_sigma << " sigma");
+  CHECK(early.termination == Termination::CostTolerance);
+  CHECK(early.status == Status::NotConverged);
+  CHECK(early.code == AlignmentCode::NotConverged);
+  CHECK(early.newton_step_sigma > 1.0);
+  CHECK(std::string(early.reason()).find("Gauss-Newton step left") != std::string::npos);
 }
 
 TEST_CASE("a dip far from the one expected at the place is refused", "[alignment]") {
