@@ -57,20 +57,20 @@ int main() {
 
   // 1. The magnetometer's calibration (no IMU needed).
   const auto cal = magcal::refined_fit<magcal::model::Full>(mag);
-  std::printf("calibration: %s (%s)\n", magcal::to_string(cal.status), cal.reason());
+  std::printf("calibration: %s\n", cal.reason());
   if (!cal.ok()) return 3;
   // 2. Its rotation into the IMU's frame, with the delay.
   magcal::AlignmentOptions<double> options;
   options.estimate_delay = true;
   const auto a = magcal::align_with_imu<double>(cal.calibration, mag, acc, gyr, time, options);
-  std::printf("alignment: %s (%s)\n", magcal::to_string(a.status), a.reason());
+  std::printf("alignment: %s\n", a.reason());
   if (!a.ok()) return 3;
   const Eigen::Vector3d s = a.rotation_sigma_rad();
   std::printf("rotation %.3f deg about (%.3f %.3f %.3f); 1-sigma per axis %.3f %.3f %.3f deg\n",
               rad_to_deg(a.angle_rad()), a.rotation_vector(0) / a.angle_rad(),
               a.rotation_vector(1) / a.angle_rad(), a.rotation_vector(2) / a.angle_rad(),
               rad_to_deg(s(0)), rad_to_deg(s(1)), rad_to_deg(s(2)));
-  std::printf("dip %.3f +- %.3f deg (truth %.1f), delay %.1f +- %.1f ms (truth %.0f)\n",
+  std::printf("dip %.3f +- %.3f deg (truth %.1f), delay %.2f +- %.2f ms (truth %.0f)\n",
               rad_to_deg(a.dip_rad), rad_to_deg(a.dip_sigma_rad()), rad_to_deg(dip), 1e3 * a.delay_s,
               1e3 * a.delay_sigma_s(), 1e3 * lag);
   // a.calibration applies both: W' = R W, the field in the body (IMU) frame.

@@ -83,8 +83,7 @@ int main(int argc, char** argv) {
   magcal::AutoOptions<double> options;  // refine every candidate: the default
   if (field > 0) options.fit.field_strength = field;
   const auto fit = magcal::auto_fit<double, 3>(h, options);
-  std::printf("%lld readings: %s (%s)\n", static_cast<long long>(h.cols()),
-              magcal::to_string(fit.status()), fit.reason());
+  std::printf("%lld readings: %s\n", static_cast<long long>(h.cols()), fit.reason());
   if (!fit.ok()) return 3;  // the reason says why: too little motion, planar data, ...
 
   return fit.visit([&](const auto& r) {

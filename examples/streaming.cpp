@@ -10,9 +10,11 @@
 #include <magcal/magcal.hpp>
 #include <magcal/simulation.hpp>
 
+#include <algorithm>
 #include <cmath>
 #include <cstdio>
 #include <random>
+#include <vector>
 
 int main() {
   using Accumulator = magcal::TwoStepAccumulator<float, 3, magcal::model::Axis>;
@@ -20,8 +22,15 @@ int main() {
   std::mt19937_64 rng(3);
   const auto truth = magcal::sim::random_axis_truth<3>(0.4, 0.85, 1.15, rng);
   const float field = 0.5f;
-  // A slow tumble that visits more and more of the sphere (a user turning the device over).
-  const auto directions = magcal::sim::cap_directions(3000, 180.0, rng);
+  // A slow tumble that visits more and more of the sphere (a user turning the device over): the
+  // directions ordered from the +z pole down, so the visited cap grows with time.
+  Eigen::Matrix3Xd directions = magcal::sim::cap_directions(3000, 180.0, rng);
+  std::vector<Eigen::Index> order(static_cast<std::size_t>(directions.cols()));
+  for (std::size_t i = 0; i < order.size(); ++i) order[i] = static_cast<Eigen::Index>(i);
+  std::sort(order.begin(), order.end(),
+            [&](Eigen::Index a, Eigen::Index b) { return directions(2, a) > directions(2, b); });
+  const Eigen::Matrix3Xd sorted = directions(Eigen::all, order);
+  directions = sorted;
   const auto readings = magcal::sim::readings<float, 3>(truth, field, 0.0025, directions, rng);
 
   static Accumulator acc;  // in .bss on a target: fixed size, no heap
@@ -39,8 +48,8 @@ int main() {
       in_use = r.calibration;
       ++updates;
     }
-    std::printf("%5lld readings: %-16s coverage %.2f%s\n", static_cast<long long>(k + 1),
-                magcal::to_string(r.status), double(r.coverage), r.ok() ? "  -> calibration updated" : "");
+    std::printf("%5lld readings: %s%s\n", static_cast<long long>(k + 1), r.reason(),
+                r.ok() ? "  -> calibration updated" : "");
   }
   const Eigen::Vector3f err = in_use.hard_iron() - truth.hard_iron().cast<float>();
   std::printf("%d updates; hard iron error %.5f %.5f %.5f G\n", updates, double(err(0)), double(err(1)),

@@ -48,7 +48,7 @@ int main(int argc, char** argv) {
   magcal::TwoStepOptions<double> fit_options;
   fit_options.field_strength = b_ned.norm();
   const auto fit = magcal::refined_fit<magcal::model::Full>(h, fit_options);
-  std::printf("calibration: %s (%s)\n", magcal::to_string(fit.status), fit.reason());
+  std::printf("calibration: %s\n", fit.reason());
   if (!fit.ok()) return 3;
 
   // One reading on a vehicle at true heading 123.4 deg, pitch 8 deg, roll -15 deg, at rest.
