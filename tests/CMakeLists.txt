@@ -56,7 +56,13 @@ if(MAGCAL_TEST_NO_MALLOC)
     target_compile_options(test_no_malloc PRIVATE -O1)
   endif()
 endif()
-magcal_add_test(test_headers SOURCES test_headers_a.cpp test_headers_b.cpp)
+# Every header in two translation units: a missing `inline` is a multiple-definition error at
+# link time, the same for every target and every flag, so the sanitize and cross presets leave
+# it to the test preset (MAGCAL_TEST_HEADERS=OFF).
+option(MAGCAL_TEST_HEADERS "Build tests/test_headers_{a,b}.cpp" ON)
+if(MAGCAL_TEST_HEADERS)
+  magcal_add_test(test_headers SOURCES test_headers_a.cpp test_headers_b.cpp)
+endif()
 magcal_add_test(test_heading SOURCES test_heading.cpp)
 magcal_add_test(test_refine SOURCES test_refine.cpp)
 magcal_add_test(test_alignment SOURCES test_alignment.cpp)
