@@ -1,7 +1,8 @@
 // magcal fit [--dim 2|3] [--field R | --location LAT,LON,ALT_M --date YYYY-MM-DD
 //            [--field-model igrf14|wmm2025] [--unit uT|nT|G|mG|T]] [--columns mx,my,mz]
 //            [--window T0,T1] [--model sphere|axis|full|auto] [--no-refine]
-//            [--robust none|huber|cauchy] [--strict] [--output F] FILE.csv|-
+//            [--robust none|huber|cauchy] [--strict] [--output F]
+//            [--accel AX,AY,AZ [--gyro GX,GY,GZ] [--time T]] FILE.csv|-
 // Without --columns the field columns are found by their common names (csv.hpp), and a unit
 // suffix in their names (mx_uT) is the data's unit.
 // Fits a calibration model by the two-step estimator (batch QR), refines it by maximum
@@ -18,6 +19,7 @@
 
 #include <nlohmann/json.hpp>
 
+#include <algorithm>
 #include <cmath>
 #include <cstdio>
 #include <fstream>
@@ -44,6 +46,9 @@ struct FitArgs {
   bool no_refine = false;
   std::string robust = "none";
   double min_coverage = 0.05;
+  std::string accel;  // AX,AY,AZ: align the magnetometer to the accelerometer (alignment.hpp)
+  std::string gyro;   // GX,GY,GZ (rad/s): carry gravity through the motion, estimate the delay
+  std::string time;   // the time column (s) for --gyro; default t or t_s
 #ifdef MAGCAL_HAVE_GEOMAG
   FieldOptions where;
 #endif
@@ -330,12 +335,137 @@ nlohmann::json fit_samples(const std::vector<double>& values, const std::string&
   return fit_auto<Dim>(h, c, ok);
 }
 
+/// The inertial columns of the rows taken, 3 x N, or an error message.
+bool inertial_columns(const LoadedSamples& loaded, const std::vector<std::string>& names,
+                      const char* what, Eigen::Matrix3Xd& out, std::string& error) {
+  std::size_t col[3] = {0, 0, 0};
+  for (int i = 0; i < 3; ++i) {
+    const auto idx = column_index(loaded.table, names[static_cast<std::size_t>(i)]);
+    if (!idx) {
+      error = std::string(what) + ": no column named '" + names[static_cast<std::size_t>(i)] + "'";
+      return false;
+    }
+    col[i] = *idx;
+  }
+  out.resize(3, static_cast<Eigen::Index>(loaded.rows.size()));
+  for (std::size_t k = 0; k < loaded.rows.size(); ++k) {
+    const auto& row = loaded.table.rows[loaded.rows[k]];
+    for (int i = 0; i < 3; ++i) {
+      double v = 0;
+      if (!parse_number(row[col[i]], v)) {
+        error = std::string(what) + ": line " + std::to_string(loaded.table.line_numbers[loaded.rows[k]]) +
+                ": cell '" + row[col[i]].substr(0, 40) + "' is not a number";
+        return false;
+      }
+      out(i, static_cast<Eigen::Index>(k)) = v;  // non-finite: the alignment skips the sample
+    }
+  }
+  return true;
+}
+
+/// magcal fit --accel [--gyro --time]: the rotation of the calibrated magnetometer into the
+/// accelerometer's frame (alignment.hpp), added to `j` as "alignment"; when Ok the correction
+/// becomes W' = R W (model "aligned"), which magcal apply uses unchanged. Returns an empty string
+/// or a usage error.
+std::string add_alignment(const FitArgs& a, const LoadedSamples& loaded,
+                          const std::vector<double>& values, std::optional<double> expected_dip_deg,
+                          nlohmann::json& j) {
+  const auto acc_names = split_list(a.accel);
+  if (acc_names.size() != 3) return "--accel must name 3 columns (ax,ay,az)";
+  Eigen::Matrix3Xd acc, gyr(3, 0);
+  std::string error;
+  if (!inertial_columns(loaded, acc_names, "--accel", acc, error)) return error;
+  Eigen::VectorXd time;
+  if (!a.gyro.empty()) {
+    const auto gyro_names = split_list(a.gyro);
+    if (gyro_names.size() != 3) return "--gyro must name 3 columns (gx,gy,gz, rad/s)";
+    if (!inertial_columns(loaded, gyro_names, "--gyro", gyr, error)) return error;
+    // A gyroscope's range ends near 2000 deg/s = 35 rad/s: more is deg/s read as rad/s.
+    double peak = 0;
+    for (Eigen::Index k = 0; k < gyr.cols(); ++k)
+      if (gyr.col(k).allFinite()) peak = std::max(peak, gyr.col(k).norm());
+    if (peak > 35.0)
+      return "--gyro: the rates reach " + format_short(peak) +
+             ", more than a gyroscope's 35 rad/s (2000 deg/s): rad/s expected (deg/s? divide by 57.3)";
+    std::string tname = a.time;
+    if (tname.empty()) tname = column_index(loaded.table, "t") ? "t" : "t_s";
+    const auto tcol = column_index(loaded.table, tname);
+    if (!tcol) return "--gyro needs a time column (seconds): --time NAME, or a column t or t_s";
+    time.resize(static_cast<Eigen::Index>(loaded.rows.size()));
+    for (std::size_t k = 0; k < loaded.rows.size(); ++k) {
+      double t = 0;
+      const auto line = loaded.table.line_numbers[loaded.rows[k]];
+      if (!parse_number(loaded.table.rows[loaded.rows[k]][*tcol], t) || !std::isfinite(t))
+        return "--time: line " + std::to_string(line) + ": the time is not a finite number";
+      if (k > 0 && !(t > time(static_cast<Eigen::Index>(k) - 1)))
+        return "--time: line " + std::to_string(line) + ": the time column '" + tname +
+               "' does not increase (" + format_short(time(static_cast<Eigen::Index>(k) - 1)) +
+               " then " + format_short(t) + ")";
+      time(static_cast<Eigen::Index>(k)) = t;
+    }
+  }
+  const Eigen::Map<const Eigen::Matrix3Xd> mag(values.data(), 3,
+                                               static_cast<Eigen::Index>(values.size() / 3));
+  Eigen::Vector3d b;
+  Eigen::Matrix3d w;
+  for (int r = 0; r < 3; ++r) {
+    b(r) = j["hard_iron"][static_cast<std::size_t>(r)].get<double>();
+    for (int c = 0; c < 3; ++c)
+      w(r, c) = j["correction"][static_cast<std::size_t>(r)][static_cast<std::size_t>(c)].get<double>();
+  }
+  const magcal::Calibration3d cal(b, w, magcal::Model::Full);
+  magcal::AlignmentOptions<double> o;
+  o.estimate_delay = gyr.cols() > 0;
+  if (expected_dip_deg) o.expected_dip_rad = magcal::deg_to_rad(*expected_dip_deg);
+  const auto r = magcal::align_with_imu<double>(cal, mag, acc, gyr, time, o);
+  nlohmann::json x;
+  x["status"] = magcal::to_string(r.status);
+  x["code"] = magcal::to_string(r.code);
+  x["reason"] = r.reason();
+  x["gravity_source"] = gyr.cols() > 0 ? "gyro-carried" : "quasi-static";
+  x["samples"] = r.samples;
+  x["iterations"] = r.iterations;
+  const Eigen::Vector3d rv = r.rotation_vector, sg = r.rotation_sigma_rad();
+  x["rotation_matrix"] = matrix_json<3>(r.rotation);
+  x["rotation_vector_deg"] = {magcal::rad_to_deg(rv(0)), magcal::rad_to_deg(rv(1)),
+                              magcal::rad_to_deg(rv(2))};
+  x["angle_deg"] = magcal::rad_to_deg(r.angle_rad());
+  x["dip_deg"] = magcal::rad_to_deg(r.dip_rad);
+  x["delay_ms"] = 1e3 * r.delay_s;
+  if (r.covariance_known) {
+    x["sigma_deg"] = {magcal::rad_to_deg(sg(0)), magcal::rad_to_deg(sg(1)), magcal::rad_to_deg(sg(2))};
+    x["dip_sigma_deg"] = magcal::rad_to_deg(r.dip_sigma_rad());
+    x["delay_sigma_ms"] = o.estimate_delay ? nlohmann::json(1e3 * r.delay_sigma_s()) : nlohmann::json();
+  } else {
+    x["sigma_deg"] = nullptr;
+    x["dip_sigma_deg"] = nullptr;
+    x["delay_sigma_ms"] = nullptr;
+  }
+  x["expected_dip_deg"] = expected_dip_deg ? nlohmann::json(*expected_dip_deg) : nlohmann::json();
+  x["excitation"] = r.excitation;
+  x["newton_step_sigma"] = r.newton_step_sigma;
+  if (r.ok()) {
+    // apply() then gives the field in the accelerometer's (body) frame.
+    x["correction_unaligned"] = j["correction"];
+    j["correction"] = matrix_json<3>(r.calibration.correction());
+    j["model"] = magcal::to_string(magcal::Model::Aligned);
+  } else {
+    std::cerr << "magcal fit: warning: no alignment (" << r.reason()
+              << "); the calibration is the magnetometer's own\n";
+  }
+  j["alignment"] = x;
+  return {};
+}
+
 int run_fit(const FitArgs& a) {
   if (a.field && !(std::isfinite(*a.field) && *a.field > 0))
     return usage_error("--field must be a positive, finite field strength (got " +
                        std::to_string(*a.field) + ")");
   if (!(a.min_coverage >= 0 && a.min_coverage < 1))
     return usage_error("--min-coverage must lie in [0, 1)");
+  if (!a.gyro.empty() && a.accel.empty()) return usage_error("--gyro needs --accel");
+  if (!a.time.empty() && a.gyro.empty()) return usage_error("--time needs --gyro");
+  if (!a.accel.empty() && a.dim != 3) return usage_error("--accel needs a 3-axis fit (--dim 3)");
 
   // The field columns: named by --columns, else found by their common names (csv.hpp).
   std::vector<std::string> names;
@@ -416,6 +546,12 @@ int run_fit(const FitArgs& a) {
                   "] selects no rows";
     j["reason_code"] = "empty_window";
   }
+  if (!a.accel.empty() && ok) {
+    std::optional<double> expected_dip;
+    if (!model_field.is_null()) expected_dip = model_field["inclination"].get<double>();
+    const std::string why = add_alignment(a, loaded, values, expected_dip, j);
+    if (!why.empty()) return usage_error(why);
+  }
   j["field_source"] = field_source;
   if (!model_field.is_null()) j["reference_field"] = model_field;
   j["unit"] = unit;
@@ -461,6 +597,14 @@ CLI::App* add_fit_command(CLI::App& app, int* exit_code) {
                   "(logs with spikes; also protects the two-step start)")
       ->check(CLI::IsMember({"none", "huber", "cauchy"}));
   cmd->add_flag("--strict", args->strict, "refuse rows with NaN or Inf instead of skipping them");
+  cmd->add_option("--accel", args->accel,
+                  "AX,AY,AZ: accelerometer columns; also fit the rotation of the calibrated "
+                  "magnetometer into the accelerometer's frame (the correction becomes R W, model "
+                  "aligned; with --location the place's dip guards it)");
+  cmd->add_option("--gyro", args->gyro,
+                  "GX,GY,GZ: gyroscope columns (rad/s) with --accel: gravity carried through the "
+                  "motion, and the magnetometer's delay estimated");
+  cmd->add_option("--time", args->time, "time column in seconds for --gyro (default t or t_s)");
   cmd->add_option("--min-coverage", args->min_coverage,
                   "smallest accepted spread ratio of the samples (default 0.05)");
   auto* unit = cmd->add_option("--unit", args->unit,

@@ -9,7 +9,12 @@
 
 #include <nlohmann/json.hpp>
 
+#include <Eigen/Geometry>
+
+#include <algorithm>
+#include <cmath>
 #include <cstdio>
+#include <random>
 
 using namespace magcal;
 using magcal::test::quote;
@@ -190,4 +195,69 @@ TEST_CASE("magcal fit: the refinement's sigmas, --no-refine and --robust", "[cli
   for (int i = 0; i < 3; ++i)
     CHECK(std::abs(robust["hard_iron"][i].get<double>() - log.truth.hard_iron()(i)) <
           5.0 * j["hard_iron_sigma"][i].get<double>() + 2.0 * std::abs(j["hard_iron"][i].get<double>() - log.truth.hard_iron()(i)));
+}
+
+TEST_CASE("magcal fit --accel: the magnetometer's mounting rotation, and apply uses it", "[cli]") {
+  magcal::test::TempDir dir;
+  auto rng = magcal::test::seeded(16, "CLI alignment");
+  std::normal_distribution<double> g(0.0, 1.0);
+  const auto truth = sim::random_soft_iron_truth<3>(20.0, 0.05, 0.9, 1.1, rng);
+  // The calibrated magnetometer frame is 6 degrees off the accelerometer's (body) frame.
+  const Eigen::Matrix3d mount =
+      Eigen::AngleAxisd(deg_to_rad(6.0), Eigen::Vector3d(1.0, -2.0, 0.5).normalized()).toRotationMatrix();
+  const double dip = deg_to_rad(64.0), field = 50.0;
+  const Eigen::Vector3d f_ned(std::cos(dip), 0.0, std::sin(dip)), up_ned(0.0, 0.0, -1.0);
+  std::FILE* f = std::fopen(dir.file("imu.csv").c_str(), "w");
+  std::fprintf(f, "t,mx,my,mz,ax,ay,az\n");
+  for (int k = 0; k < 800; ++k) {  // at rest in 800 random attitudes
+    Eigen::Quaterniond q(g(rng), g(rng), g(rng), g(rng));
+    q.normalize();
+    const Eigen::Matrix3d c = q.toRotationMatrix();  // body to NED
+    const Eigen::Vector3d m = truth.distortion() * (mount.transpose() * c.transpose() * f_ned * field) +
+                              truth.hard_iron() + 0.1 * Eigen::Vector3d(g(rng), g(rng), g(rng));
+    const Eigen::Vector3d a = 9.81 * (c.transpose() * up_ned) + 0.02 * Eigen::Vector3d(g(rng), g(rng), g(rng));
+    std::fprintf(f, "%.2f,%.10g,%.10g,%.10g,%.10g,%.10g,%.10g\n", 0.5 * k, m(0), m(1), m(2), a(0), a(1), a(2));
+  }
+  std::fclose(f);
+  const auto r = magcal::test::run(kCli + " fit --field 50 --accel ax,ay,az --output " +
+                                   quote(dir.file("cal.json")) + " " + quote(dir.file("imu.csv")));
+  INFO(r.out.substr(0, 3000));
+  REQUIRE(r.exit_code == 0);
+  const auto j = nlohmann::json::parse(r.out);
+  const auto& x = j["alignment"];
+  REQUIRE(x["status"] == "ok");
+  CHECK(j["model"] == "aligned");
+  CHECK(x["gravity_source"] == "quasi-static");
+  CHECK(x["samples"] == 800);
+  Eigen::Matrix3d est;
+  for (int i = 0; i < 3; ++i)
+    for (int k = 0; k < 3; ++k) est(i, k) = x["rotation_matrix"][i][k].get<double>();
+  const Eigen::AngleAxisd e(est * mount.transpose());
+  const Eigen::Vector3d err = e.angle() * e.axis();
+  for (int i = 0; i < 3; ++i)
+    CHECK(std::abs(rad_to_deg(err(i))) <= 4.0 * x["sigma_deg"][i].get<double>() + 0.05);
+  CHECK(std::abs(x["dip_deg"].get<double>() - 64.0) <= 4.0 * x["dip_sigma_deg"].get<double>() + 0.05);
+  CHECK(std::abs(x["angle_deg"].get<double>() - 6.0) < 0.2);
+  CHECK(x["correction_unaligned"].is_array());
+
+  // apply with that JSON gives the field in the accelerometer's frame: the angle between the
+  // two is the dip in every attitude.
+  const auto ap = magcal::test::run(kCli + " apply --calibration " + quote(dir.file("cal.json")) + " " +
+                                    quote(dir.file("imu.csv")));
+  REQUIRE(ap.exit_code == 0);
+  std::size_t pos = ap.out.find('\n') + 1;
+  double worst = 0;
+  int rows = 0;
+  while (pos < ap.out.size()) {
+    const std::size_t end = ap.out.find('\n', pos);
+    double t, mx, my, mz, ax, ay, az;
+    REQUIRE(std::sscanf(ap.out.substr(pos, end - pos).c_str(), "%lf,%lf,%lf,%lf,%lf,%lf,%lf", &t, &mx, &my,
+                        &mz, &ax, &ay, &az) == 7);
+    const Eigen::Vector3d m(mx, my, mz), a(ax, ay, az);
+    worst = std::max(worst, std::abs(m.normalized().dot(a.normalized()) + std::sin(dip)));
+    ++rows;
+    pos = end + 1;
+  }
+  CHECK(rows == 800);
+  CHECK(worst < 0.02);  // noise: 0.1 / 50 on the field, 0.02 / 9.81 on gravity, per axis
 }

@@ -390,6 +390,48 @@ TEST_CASE("fit: the field columns are found by their common names, with a unit s
   CHECK(a.out.rfind("t,mx_uT,my_uT,mz_uT,temp\n", 0) == 0);
 }
 
+TEST_CASE("fit --accel/--gyro/--time: bad inertial input gets a clear message", "[cli][fit]") {
+  // good_csv() plus accelerometer and gyroscope columns: level at rest, then the gyro in deg/s.
+  std::string text = good_csv(3, 300);
+  std::istringstream in(text);
+  std::string line, imu, imu_degs, back;
+  int k = 0;
+  while (std::getline(in, line)) {
+    if (k == 0) {
+      imu = imu_degs = back = line + ",ax,ay,az,gx,gy,gz\n";
+    } else {
+      imu += line + ",0.1,0.2,-9.8,0.01,0.02,0.03\n";
+      imu_degs += line + ",0.1,0.2,-9.8,40,-75,20\n";  // |omega| 87: deg/s read as rad/s
+      // The time (first column, 0.1 k) runs backwards at row 150.
+      back += (k == 150 ? "14.0" + line.substr(line.find(',')) : line) + ",0.1,0.2,-9.8,0.01,0.02,0.03\n";
+    }
+    ++k;
+  }
+  const auto f = write_file("imu.csv", imu);
+  const auto degs = write_file("imu_degs.csv", imu_degs);
+  const auto backwards = write_file("imu_back.csv", back);
+  expect_malformed(magcal({"fit", "--gyro", "gx,gy,gz", f}), "magcal fit", "--gyro needs --accel");
+  expect_malformed(magcal({"fit", "--dim", "2", "--accel", "ax,ay,az", f}), "magcal fit", "3-axis");
+  expect_malformed(magcal({"fit", "--accel", "ax,ay", f}), "magcal fit", "--accel must name 3 columns");
+  expect_malformed(magcal({"fit", "--accel", "ax,ay,aw", f}), "magcal fit", "no column named 'aw'");
+  expect_malformed(magcal({"fit", "--accel", "ax,ay,az", "--gyro", "gx,gy,gz", degs}), "magcal fit",
+                   "deg/s? divide by 57.3");
+  expect_malformed(magcal({"fit", "--accel", "ax,ay,az", "--gyro", "gx,gy,gz", backwards}), "magcal fit",
+                   "does not increase");
+  expect_malformed(magcal({"fit", "--accel", "ax,ay,az", "--gyro", "gx,gy,gz", "--time", "when", f}),
+                   "magcal fit", "needs a time column");
+  // One level attitude cannot show a rotation: the fit is kept, the alignment says why.
+  const Run r = magcal({"fit", "--field", "50", "--accel", "ax,ay,az", f});
+  INFO(r.err);
+  REQUIRE(r.code == kOk);
+  const auto j = r.json();
+  CHECK(j["status"] == "ok");
+  CHECK(j["alignment"]["status"] != "ok");
+  CHECK(j["model"] != "aligned");
+  CHECK(has(r.err, "no alignment"));
+  CHECK(all_finite(j));
+}
+
 TEST_CASE("fit and apply read standard input for '-'; --version", "[cli]") {
   const auto f = write_file("stdin.csv", good_csv(3, 300));
   const Run file_run = magcal({"fit", "--field", "50", f});
