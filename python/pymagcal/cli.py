@@ -11,7 +11,10 @@ from __future__ import annotations
 import argparse
 import json
 import math
+import os
+import shutil
 import sys
+import tempfile
 from typing import Any, Dict, List, Optional, Sequence
 
 import numpy as np
@@ -293,7 +296,8 @@ def main(argv: Optional[Sequence[str]] = None) -> int:
                                 description="Magnetometer calibration (magcal) from Python")
     sub = p.add_subparsers(dest="command", required=True)
     f = sub.add_parser("fit", help="fit a calibration to a CSV or a PX4 ULog, ArduPilot .bin, ROS 2 bag / MCAP")
-    f.add_argument("file", help="CSV with a header line, .ulg, .bin, a rosbag2 directory, .db3 or .mcap")
+    f.add_argument("file", help="CSV with a header line, .ulg, .bin, a rosbag2 directory, .db3 or "
+                   ".mcap; '-': standard input")
     f.add_argument("--dim", type=int, choices=(2, 3), default=3)
     f.add_argument("--model", choices=("sphere", "axis", "full", "auto"), default="auto")
     f.add_argument("--field", type=float, help="reference field strength in the data's unit")
@@ -318,11 +322,23 @@ def main(argv: Optional[Sequence[str]] = None) -> int:
     args.unit_given = args.unit is not None
     if args.unit is None:
         args.unit = "nT"
+    stdin_copy = None
+    if args.file == "-":
+        # Standard input, as magcal fit reads it: copied to a file the readers can seek in (a
+        # log's format is told by its first bytes), and named <stdin> in the messages.
+        stdin_copy = tempfile.NamedTemporaryFile(prefix="pymagcal-stdin-", delete=False)
+        with stdin_copy:
+            shutil.copyfileobj(sys.stdin.buffer, stdin_copy)
+        args.file = stdin_copy.name
     try:
         return run_fit(args)
     except UsageError as e:
-        print(f"magcal fit: {e}", file=sys.stderr)
+        text = str(e) if stdin_copy is None else str(e).replace(stdin_copy.name, "<stdin>")
+        print(f"magcal fit: {text}", file=sys.stderr)
         return EXIT_USAGE
+    finally:
+        if stdin_copy is not None:
+            os.unlink(stdin_copy.name)
 
 
 if __name__ == "__main__":

@@ -111,3 +111,22 @@ def test_python_api_matches_cli_json_builder(rng):
     j = result_to_cli_json(cal, "nT")
     assert j["model"] == cal.model and j["hard_iron"] == list(map(float, cal.hard_iron))
     assert j["model_choice"]["criterion"].startswith("F test")
+
+
+def test_fit_reads_standard_input(rng, tmp_path):
+    # '-' reads standard input (a CSV here; a log's format is told by its first bytes), as
+    # magcal fit does, with the same result as the file.
+    a, b = TRUTHS["axis"]
+    csv = tmp_path / "log.csv"
+    write_csv(csv, simulate(rng, 500, a, b, FIELD, 0.05))
+    code, out, err = run("fit", "--model", "axis", "--field", str(FIELD), str(csv))
+    assert code == 0, err
+    with open(csv, "rb") as f:
+        p = subprocess.run([sys.executable, "-m", "pymagcal", "fit", "--model", "axis", "--field",
+                            str(FIELD), "-"], stdin=f, capture_output=True, text=True,
+                           env=dict(os.environ))
+    assert p.returncode == 0, p.stderr
+    assert json.loads(p.stdout)["hard_iron"] == json.loads(out)["hard_iron"]
+    empty = subprocess.run([sys.executable, "-m", "pymagcal", "fit", "-"], stdin=subprocess.DEVNULL,
+                           capture_output=True, text=True, env=dict(os.environ))
+    assert empty.returncode == 2 and "<stdin>" in empty.stderr and "empty" in empty.stderr
