@@ -191,7 +191,8 @@ struct AlignmentResult {
   Termination termination = Termination::NotRun;
   /// The Gauss-Newton step from the estimate, in its own standard deviations (sqrt(d' H d /
   /// sigma^2)): how far the estimate may be from the cost's minimum. Ok needs it <=
-  /// kAlignmentConvergedSigma (0.1); 0 when the covariance was not computed.
+  /// kAlignmentConvergedSigma (0.1); 0 when the information was not factored (Degenerate by
+  /// excitation, TooFewSamples, ...).
   Scalar newton_step_sigma = Scalar(0);
   Scalar initial_cost = Scalar(0), final_cost = Scalar(0);
   /// RMS of r_k at the solution (unitless: a cosine; about the angular noise in radians).
@@ -920,6 +921,13 @@ AlignmentResult<Scalar> align(const Calibration<Scalar, 3>& calibration,
   if (!out.covariance_known) out.covariance.setZero();
 
   out.count = it;
+  // The Gauss-Newton step from the estimate in its own standard deviations: a fit that stopped
+  // because no damped step lowered the cost, or because the last (heavily damped) step was tiny,
+  // is not at a minimum unless it is small too.
+  const Row newton = -(inv * (dinv.asDiagonal() * ev.g)).cwiseProduct(dinv);
+  out.newton_step_sigma =
+      variance > Scalar(0) ? std::sqrt(std::max(Scalar(0), newton.dot(ev.h * newton)) / variance)
+                           : Scalar(0);
   const Scalar worst_sigma = out.rotation_sigma_rad().maxCoeff();
   if (out.covariance_known && !(worst_sigma <= options.max_angle_sigma_rad)) {
     out.values[0] = worst_sigma;
@@ -941,13 +949,7 @@ AlignmentResult<Scalar> align(const Calibration<Scalar, 3>& calibration,
     out.set(Status::Degenerate, AlignmentCode::DipImplausible);
     return out;
   }
-  // Converged only where the Gauss-Newton step from the estimate is a small fraction of its own
-  // standard deviation: a fit that stopped because no damped step lowered the cost, or because
-  // the last (heavily damped) step was tiny, is not at a minimum unless this holds too.
-  const Row newton = -(inv * (dinv.asDiagonal() * ev.g)).cwiseProduct(dinv);
-  out.newton_step_sigma =
-      variance > Scalar(0) ? std::sqrt(std::max(Scalar(0), newton.dot(ev.h * newton)) / variance)
-                           : Scalar(0);
+  // Ok only at the minimum: the Gauss-Newton step left (above) within kAlignmentConvergedSigma.
   if (term == Termination::MaxIterations || !(out.newton_step_sigma <= kAlignmentConvergedSigma<Scalar>)) {
     out.values[0] = out.initial_cost;
     out.values[1] = ev.cost;
