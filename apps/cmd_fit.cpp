@@ -387,10 +387,9 @@ std::string add_alignment(const FitArgs& a, const LoadedSamples& loaded,
     if (peak > 35.0)
       return "--gyro: the rates reach " + format_short(peak) +
              ", more than a gyroscope's 35 rad/s (2000 deg/s): rad/s expected (deg/s? divide by 57.3)";
-    std::string tname = a.time;
-    if (tname.empty()) tname = column_index(loaded.table, "t") ? "t" : "t_s";
-    const auto tcol = column_index(loaded.table, tname);
+    const auto tcol = a.time.empty() ? time_column(loaded.table) : column_index(loaded.table, a.time);
     if (!tcol) return "--gyro needs a time column (seconds): --time NAME, or a column t or t_s";
+    const std::string& tname = loaded.table.header[*tcol];
     time.resize(static_cast<Eigen::Index>(loaded.rows.size()));
     for (std::size_t k = 0; k < loaded.rows.size(); ++k) {
       double t = 0;

@@ -129,6 +129,11 @@ std::optional<std::size_t> column_index(const CsvTable& table, const std::string
   return std::nullopt;
 }
 
+std::optional<std::size_t> time_column(const CsvTable& table) {
+  const auto t = column_index(table, "t");
+  return t ? t : column_index(table, "t_s");
+}
+
 bool parse_number(const std::string& cell, double& value) {
   if (cell.empty()) return false;
   const char* begin = cell.c_str();
@@ -263,21 +268,19 @@ bool load_samples(const std::string& path, const SampleSelection& selection, Loa
       return false;
     }
   }
-  const std::string& path_label = label;
   for (const auto& name : out.names) {
     const auto idx = column_index(table, name);
     if (!idx) {
-      error = path_label + ": no column named '" + name + "' in the header";
+      error = label + ": no column named '" + name + "' in the header";
       return false;
     }
     out.columns.push_back(*idx);
   }
   std::optional<std::size_t> tcol;
   if (selection.t0) {
-    tcol = column_index(table, "t");
-    if (!tcol) tcol = column_index(table, "t_s");
+    tcol = time_column(table);
     if (!tcol) {
-      error = path_label + ": --window needs a time column named 't' or 't_s'";
+      error = label + ": --window needs a time column named 't' or 't_s'";
       return false;
     }
   }
@@ -286,7 +289,7 @@ bool load_samples(const std::string& path, const SampleSelection& selection, Loa
   std::vector<double> v(dim);
   for (std::size_t r = 0; r < table.rows.size(); ++r) {
     const auto& row = table.rows[r];
-    const auto where = [&]() { return path_label + ":" + std::to_string(table.line_numbers[r]); };
+    const auto where = [&]() { return label + ":" + std::to_string(table.line_numbers[r]); };
     if (tcol) {
       double t = 0;
       if (!parse_number(row[*tcol], t) || !std::isfinite(t)) {

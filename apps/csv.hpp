@@ -34,6 +34,9 @@ bool read_csv(std::istream& in, CsvTable& table, CsvError& error);
 /// Index of a column by name, or nullopt.
 std::optional<std::size_t> column_index(const CsvTable& table, const std::string& name);
 
+/// The time column of a log: `t`, else `t_s`; nullopt without either.
+std::optional<std::size_t> time_column(const CsvTable& table);
+
 /// Parses a cell as a double: optional spaces, a number in C locale (or nan/inf), nothing
 /// else. Returns false for non-numeric text.
 bool parse_number(const std::string& cell, double& value);

@@ -48,6 +48,20 @@ inline magcal::RefineOptions<double> refine_options(const RefineArgs& a) {
   return o;
 }
 
+/// The options of model_fit() and auto_fit() for fit(): the two-step's, refined when asked (the
+/// refinement is bound in double only: fit() refuses it for float).
+template <typename S>
+magcal::AutoOptions<S> auto_options(const magcal::TwoStepOptions<S>& options, const RefineArgs& ra) {
+  magcal::AutoOptions<S> opt;
+  opt.fit = options;
+  opt.refine = false;
+  if constexpr (std::is_same_v<S, double>) {
+    opt.refine = ra.enabled;
+    if (ra.enabled) opt.refinement = refine_options(ra);
+  }
+  return opt;
+}
+
 template <typename S, int D, typename Model>
 void add_refinement(nb::dict& d, const magcal::FitResult<S, D, Model>& r) {
   const auto& x = r.refinement;
@@ -79,13 +93,7 @@ nb::dict fit_one(const SamplesIn<S, D>& a, const magcal::TwoStepOptions<S>& opti
   const Eigen::Ref<const Eigen::Matrix<S, D, Eigen::Dynamic>> h = as_columns<S, D>(a);
   // model_fit(): the path magcal fit --model takes (the two-step, refined when asked; a
   // refinement that reached its iteration limit is kept and Ok, its termination saying so).
-  magcal::AutoOptions<S> opt;
-  opt.fit = options;
-  opt.refine = false;
-  if constexpr (std::is_same_v<S, double>) {
-    opt.refine = ra.enabled;
-    if (ra.enabled) opt.refinement = refine_options(ra);
-  }
+  const auto opt = auto_options(options, ra);
   magcal::FitResult<S, D, Model> r;
   magcal::Diagnostics<S, D> diag;
   {
@@ -103,16 +111,10 @@ template <typename S, int D>
 nb::dict fit_auto(const SamplesIn<S, D>& a, const magcal::TwoStepOptions<S>& options, S alpha,
                   bool diagnostics, const RefineArgs& ra) {
   const auto h = as_columns<S, D>(a);
-  magcal::AutoOptions<S> opt;
-  opt.fit = options;
-  opt.alpha = alpha;
   // auto_fit refines every candidate and chooses on the refined likelihoods (auto_fit.hpp), as
-  // magcal fit does; the refinement is bound in double only (fit() refuses it for float).
-  opt.refine = false;
-  if constexpr (std::is_same_v<S, double>) {
-    opt.refine = ra.enabled;
-    if (ra.enabled) opt.refinement = refine_options(ra);
-  }
+  // magcal fit does.
+  auto opt = auto_options(options, ra);
+  opt.alpha = alpha;
   magcal::AutoFitResult<S, D> r;
   {
     nb::gil_scoped_release release;
