@@ -2,7 +2,9 @@
 // calibration model (models/tags.hpp; model::Axis, the paper's, by default).
 //
 // The accumulator keeps the weighted Gram matrix G = sum w z z^T of the model's basis z(x) of
-// each centred reading x = h - c (axis: z = [x_1^2 .. x_D^2, x_1 .. x_D, 1]). The regression row
+// each centred reading x = h - c (axis: z = [x_1^2 .. x_D^2, x_1 .. x_D, 1]), as the sums of its
+// distinct moments (axis 3-D: 25 for the 28 entries; full 35 for 55; see detail/moments.hpp),
+// assembled into G at solve(). The regression row
 // and target of the model's linear first step (eq. 14 of Gebre-Egziabher et al. for the axis
 // model) are a fixed linear map T of z, the same map the batch fit uses, so the normal
 // equations of step one are T G T^T, and solve() gives the same least-squares solution as the
@@ -17,9 +19,11 @@
 //   put x^4 near 1e20 beside a weight of 1 and float keeps no digit of the solution.
 // - Equilibration: at solve time the normal matrix is scaled to unit diagonal (Jacobi scaling)
 //   before it is decomposed, so the unit of the data does not matter.
-// - Accumulation in blocks: each sample goes into a small block Gram; every `block` samples the
-//   block is folded into the total. Rounding then grows with block + N / block rather than N,
-//   which keeps float useful for 10^6 samples (see the tests for the measured figures).
+// - Accumulation in blocks: each sample goes into partial sums of the moments; every 256 samples
+//   they are folded into the totals. Rounding then grows with 256 + N / 256 rather than N,
+//   which keeps float useful for 10^6 samples (see the tests for the measured figures). The
+//   block add() of many samples keeps lane sums of 16 samples each under the same partial sums
+//   (detail/moments.hpp), so its rounding is no worse.
 // What remains: in float, expect relative errors of the offset of order 1e-4 of the field
 // after 10^6 samples centred on the first sample; in double, agreement with the batch QR
 // solution to about 1e-10 relative.
@@ -27,6 +31,7 @@
 
 #include "magcal/assert.hpp"
 #include "magcal/detail/linear_model.hpp"
+#include "magcal/detail/moments.hpp"
 #include "magcal/fit_result.hpp"
 #include "magcal/models/axis.hpp"
 #include "magcal/models/full.hpp"
@@ -36,94 +41,14 @@
 #include <Eigen/Core>
 #include <Eigen/Cholesky>
 
+#include <algorithm>
 #include <array>
 #include <cmath>
 #include <cstdint>
 #include <limits>
+#include <type_traits>
 
 namespace magcal {
-
-/// Weighted Gram matrix sum w z z^T of K-vectors z, packed upper triangle, summed in blocks.
-/// Generic in K: every model's basis (axis 7 terms in 3-D, full 10, sphere 5) uses it.
-/// add() touches no heap.
-template <typename Scalar, int K>
-class GramAccumulator {
-  static_assert(K >= 1, "magcal: GramAccumulator needs K >= 1");
-
- public:
-  static constexpr int Size = K;
-  static constexpr int Packed = K * (K + 1) / 2;
-  using Vector = Eigen::Matrix<Scalar, K, 1>;
-  using Matrix = Eigen::Matrix<Scalar, K, K>;
-
-  /// `block`: samples summed in the block Gram before it is folded into the total (>= 1).
-  explicit GramAccumulator(int block = 256) : block_(block) {
-    MAGCAL_ENSURE(block >= 1, "GramAccumulator block size must be at least 1");
-    reset();
-  }
-
-  void reset() noexcept {
-    total_.fill(Scalar(0));
-    part_.fill(Scalar(0));
-    in_part_ = 0;
-  }
-
-  /// Adds w z z^T. No checks: the caller validates z and w.
-  void add(const Vector& z, Scalar w) noexcept {
-    int idx = 0;
-    for (int i = 0; i < K; ++i) {
-      const Scalar wz = w * z(i);
-      for (int j = i; j < K; ++j) part_[idx++] += wz * z(j);
-    }
-    if (++in_part_ == block_) fold();
-  }
-
-  /// Multiplies everything accumulated so far by `lambda` (exponential forgetting).
-  void scale(Scalar lambda) noexcept {
-    for (int k = 0; k < Packed; ++k) {
-      total_[k] *= lambda;
-      part_[k] *= lambda;
-    }
-  }
-
-  /// Adds another accumulator's sums.
-  void merge(const GramAccumulator& other) noexcept {
-    fold();
-    for (int k = 0; k < Packed; ++k) total_[k] += other.total_[k] + other.part_[k];
-  }
-
-  /// Replaces the sums by S G S^T (a change of basis z' = S z).
-  void transform(const Matrix& s) noexcept {
-    const Matrix g = s * matrix() * s.transpose();
-    reset();
-    int idx = 0;
-    for (int i = 0; i < K; ++i)
-      for (int j = i; j < K; ++j) total_[idx++] = g(i, j);
-  }
-
-  /// The full symmetric Gram matrix.
-  Matrix matrix() const noexcept {
-    Matrix g;
-    int idx = 0;
-    for (int i = 0; i < K; ++i)
-      for (int j = i; j < K; ++j, ++idx) g(i, j) = g(j, i) = total_[idx] + part_[idx];
-    return g;
-  }
-
- private:
-  void fold() noexcept {
-    for (int k = 0; k < Packed; ++k) {
-      total_[k] += part_[k];
-      part_[k] = Scalar(0);
-    }
-    in_part_ = 0;
-  }
-
-  std::array<Scalar, Packed> total_;
-  std::array<Scalar, Packed> part_;
-  int in_part_ = 0;
-  int block_;
-};
 
 /// Streaming two-step calibration of `Model`: add() readings as they arrive, solve() at any
 /// time.
@@ -146,7 +71,9 @@ class TwoStepAccumulator {
   using Vector = Eigen::Matrix<Scalar, Dim, 1>;
   using Result = FitResult<Scalar, Dim, Model>;
   using Options = TwoStepOptions<Scalar>;
-  using Gram = GramAccumulator<Scalar, K>;
+  using Sums = detail::MomentSums<Algebra>;
+  using Samples = Eigen::Matrix<Scalar, Dim, Eigen::Dynamic>;
+  using Weights = Eigen::Matrix<Scalar, Eigen::Dynamic, 1>;
 
   /// Centres on the first accepted sample.
   TwoStepAccumulator() = default;
@@ -174,10 +101,31 @@ class TwoStepAccumulator {
       reference_ = h;
       has_reference_ = true;
     }
-    if (lambda_ != Scalar(1)) gram_.scale(lambda_);
-    gram_.add(Algebra::basis(h - reference_), weight);
+    if (lambda_ != Scalar(1)) sums_.scale(lambda_);
+    sums_.add(h, reference_, weight);
     if (weight > Scalar(0)) ++count_;
     return true;
+  }
+
+  /// Adds many readings, one per column of `h` (a Dim x N matrix; sensor frame, data's unit),
+  /// with weight 1: the same sums as add() of each column in turn, to rounding, vectorised
+  /// across the samples (several times faster; the benchmark has the figures). Columns that
+  /// add() would reject (not finite) are rejected and counted the same way. Returns the number
+  /// accepted. Pass a matrix or a block of whole columns: an argument that Eigen::Ref cannot
+  /// view without a copy (another scalar type, a strided view) is copied to the heap first.
+  template <typename Derived, typename = std::enable_if_t<Derived::ColsAtCompileTime != 1>>
+  Eigen::Index add(const Eigen::MatrixBase<Derived>& h) noexcept {
+    return add_many(h, nullptr);
+  }
+
+  /// As above, with weight `weights(k)` >= 0 for column k (the same rules as add()'s weight).
+  template <typename Derived, typename WeightsDerived,
+            typename = std::enable_if_t<Derived::ColsAtCompileTime != 1>>
+  Eigen::Index add(const Eigen::MatrixBase<Derived>& h,
+                   const Eigen::MatrixBase<WeightsDerived>& weights) noexcept {
+    MAGCAL_ENSURE(weights.size() == h.cols(), "add(): one weight per column");
+    const Eigen::Ref<const Weights> w(weights.derived());
+    return add_many(h, &w);
   }
 
   /// Adds the sums of `other`. When the references differ, `other` is re-centred onto this
@@ -192,11 +140,11 @@ class TwoStepAccumulator {
       return;
     }
     if (other.reference_ == reference_) {
-      gram_.merge(other.gram_);
+      sums_.merge(other.sums_);
     } else {
-      Gram moved = other.gram_;
+      Sums moved = other.sums_;
       moved.transform(Algebra::shift(other.reference_ - reference_));
-      gram_.merge(moved);
+      sums_.merge(moved);
     }
     count_ += other.count_;
     rejected_ += other.rejected_;
@@ -206,7 +154,7 @@ class TwoStepAccumulator {
   /// or adopted from the first sample, is kept; reset(false) drops it too, and the next accepted
   /// sample becomes the reference.
   void reset(bool keep_reference = true) noexcept {
-    gram_.reset();
+    sums_.reset();
     count_ = 0;
     rejected_ = 0;
     if (!keep_reference) has_reference_ = false;
@@ -221,10 +169,12 @@ class TwoStepAccumulator {
   std::int64_t count() const noexcept { return count_; }
   std::int64_t rejected() const noexcept { return rejected_; }
   /// The Gram matrix of the model's basis about reference(); see the file comment.
-  Eigen::Matrix<Scalar, K, K> gram() const noexcept { return gram_.matrix(); }
+  Eigen::Matrix<Scalar, K, K> gram() const noexcept { return sums_.gram(); }
 
  private:
-  Gram gram_;
+  Eigen::Index add_many(const Eigen::Ref<const Samples>& h, const Eigen::Ref<const Weights>* weights) noexcept;
+
+  Sums sums_;
   Vector reference_ = Vector::Zero();
   bool has_reference_ = false;
   Scalar lambda_ = Scalar(1);
@@ -252,7 +202,7 @@ auto TwoStepAccumulator<Scalar_, Dim_, Model_>::solve(const Options& options) co
     r.set(Status::TooFewSamples, R::make(ReasonCode::TooFewSamples).counts(count_, P));
     return r;
   }
-  const Eigen::Matrix<Scalar, K, K> g = gram_.matrix();
+  const Eigen::Matrix<Scalar, K, K> g = sums_.gram();
   if (!g.allFinite()) {
     r.set(Status::NumericalFailure, R::make(ReasonCode::SumsOverflow));
     return r;
@@ -295,6 +245,54 @@ auto TwoStepAccumulator<Scalar_, Dim_, Model_>::solve(const Options& options) co
   r.residual_max_known = false;
   detail::accept_if_finite(r);
   return r;
+}
+
+template <typename Scalar_, int Dim_, typename Model_>
+Eigen::Index TwoStepAccumulator<Scalar_, Dim_, Model_>::add_many(
+    const Eigen::Ref<const Samples>& h, const Eigen::Ref<const Weights>* weights) noexcept {
+  const Eigen::Index n = h.cols();
+  Eigen::Index accepted = 0;
+  auto one = [&](Eigen::Index k) {
+    accepted += add(h.col(k), weights ? (*weights)(k) : Scalar(1)) ? 1 : 0;
+  };
+  Eigen::Index k = 0;
+  // Forgetting scales the sums before every sample: one at a time. Until a reference is
+  // adopted (the first accepted sample), likewise.
+  if (lambda_ != Scalar(1)) {
+    for (; k < n; ++k) one(k);
+    return accepted;
+  }
+  for (; k < n && !has_reference_; ++k) one(k);
+  constexpr int Chunk = Sums::Chunk, L = Sums::L;
+  while (n - k >= L) {
+    const int c = int(std::min<Eigen::Index>(Chunk, (n - k) / L * L));
+    const Scalar* w = weights ? weights->data() + k : nullptr;
+    std::int64_t positive = c;
+    bool usable = true;
+    if (w) {
+      const auto wc = Eigen::Map<const Eigen::Array<Scalar, Eigen::Dynamic, 1>>(w, c);
+      usable = wc.allFinite() && (wc >= Scalar(0)).all();
+      positive = (wc > Scalar(0)).count();
+    }
+    // A non-finite reading makes a non-finite sum: the chunk is then added one sample at a
+    // time, which rejects exactly the samples add() rejects (and keeps an overflow of finite
+    // readings as add() would).
+    typename Sums::Sums s{};
+    if (usable) {
+      s = Sums::chunk_sums(h, k, c, reference_, w);
+      for (const Scalar v : s) usable = usable && std::isfinite(v);
+    }
+    if (usable) {
+      sums_.add_sums(s, c);
+      count_ += positive;
+      accepted += c;
+    } else {
+      for (Eigen::Index j = k; j < k + c; ++j) one(j);
+    }
+    k += c;
+  }
+  for (; k < n; ++k) one(k);
+  return accepted;
 }
 
 using TwoStepAccumulator2f = TwoStepAccumulator<float, 2>;

@@ -16,6 +16,7 @@
 #pragma once
 
 #include "magcal/detail/linear_model.hpp"
+#include "magcal/detail/moments.hpp"
 #include "magcal/models/tags.hpp"
 
 namespace magcal::detail {
@@ -55,6 +56,18 @@ struct Algebra<model::Axis, Scalar_, Dim_> {
     z(2 * Dim) = Scalar(1);
     return z;
   }
+
+  /// The basis as polynomials in x (the accumulator's moment layout, detail/moments.hpp).
+  static constexpr std::array<BasisTerm, K> make_basis_terms() {
+    std::array<BasisTerm, K> t{};
+    for (int i = 0; i < Dim; ++i) {
+      t[std::size_t(i)] = monomial_term(i, i);
+      t[std::size_t(Dim + i)] = monomial_term(i);
+    }
+    t[std::size_t(2 * Dim)] = monomial_term();
+    return t;
+  }
+  static constexpr std::array<BasisTerm, K> basis_terms = make_basis_terms();
 
   /// z(x + d) = S z(x).
   static Eigen::Matrix<Scalar, K, K> shift(const Vector& d) {

@@ -25,6 +25,7 @@
 #pragma once
 
 #include "magcal/detail/linear_model.hpp"
+#include "magcal/detail/moments.hpp"
 #include "magcal/models/tags.hpp"
 
 namespace magcal::detail {
@@ -79,6 +80,19 @@ struct Algebra<model::Full, Scalar_, Dim_> {
     z(kConstant) = Scalar(1);
     return z;
   }
+
+  /// The basis as polynomials in x (the accumulator's moment layout, detail/moments.hpp).
+  static constexpr std::array<BasisTerm, K> make_basis_terms() {
+    std::array<BasisTerm, K> t{};
+    for (int i = 0; i < Dim; ++i) t[std::size_t(i)] = monomial_term(i, i);
+    int m = kOff;
+    for (int i = 0; i < Dim; ++i)
+      for (int j = i + 1; j < Dim; ++j) t[std::size_t(m++)] = monomial_term(i, j);
+    for (int i = 0; i < Dim; ++i) t[std::size_t(kLinear + i)] = monomial_term(i);
+    t[std::size_t(kConstant)] = monomial_term();
+    return t;
+  }
+  static constexpr std::array<BasisTerm, K> basis_terms = make_basis_terms();
 
   /// z(x + d) = S z(x): (x_i + d_i)(x_j + d_j) = x_i x_j + d_j x_i + d_i x_j + d_i d_j.
   static Eigen::Matrix<Scalar, K, K> shift(const Vector& d) {

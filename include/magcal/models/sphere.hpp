@@ -11,6 +11,7 @@
 #pragma once
 
 #include "magcal/detail/linear_model.hpp"
+#include "magcal/detail/moments.hpp"
 #include "magcal/models/tags.hpp"
 
 namespace magcal::detail {
@@ -45,6 +46,16 @@ struct Algebra<model::Sphere, Scalar_, Dim_> {
     z(Dim + 1) = Scalar(1);
     return z;
   }
+
+  /// The basis as polynomials in x (the accumulator's moment layout, detail/moments.hpp).
+  static constexpr std::array<BasisTerm, K> make_basis_terms() {
+    std::array<BasisTerm, K> t{};
+    t[0] = squared_norm_term(Dim);
+    for (int i = 0; i < Dim; ++i) t[std::size_t(1 + i)] = monomial_term(i);
+    t[std::size_t(Dim + 1)] = monomial_term();
+    return t;
+  }
+  static constexpr std::array<BasisTerm, K> basis_terms = make_basis_terms();
 
   /// z(x + d) = S z(x): |x + d|^2 = |x|^2 + 2 d'x + |d|^2.
   static Eigen::Matrix<Scalar, K, K> shift(const Vector& d) {

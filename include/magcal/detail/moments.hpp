@@ -1,0 +1,448 @@
+// magcal internals: the distinct moments behind a model's Gram matrix, and the sums of them that
+// the streaming accumulator keeps (normal_equations.hpp).
+//
+// The Gram matrix G = sum w z z' of a model's basis z(x) holds K (K + 1) / 2 products z_a z_b,
+// but many are the same moment of the readings: with the axis basis [x_i^2, x_i, 1], the entry
+// (x_i^2, 1) and the entry (x_i, x_i) are both sum w x_i^2. The distinct moments are counted
+// from the basis itself, written as polynomials in the centred reading x (each model's
+// `basis_terms`):
+//   axis  3-D 25 of 28 entries, 2-D 13 of 15 (the x_i^2 twice);
+//   full  3-D 35 of 55 (every monomial of degree <= 4 in x, y, z), 2-D 15 of 21;
+//   sphere 3-D 14 of 15, 2-D 9 of 10 (the entry (|x|^2, 1) is the sum of the x_i^2 moments).
+// Each moment is summed once, as the product of a representative pair of basis terms (the first
+// entry of G, in packed upper-triangle order, that is that moment); solve() assembles G from the
+// moments through a small sparse map (an entry is one moment, or for the sphere's (|x|^2, 1) the
+// sum of D of them).
+//
+// Rounding. One sample at a time, each moment goes into a partial sum that is folded into the
+// total every kBlock = 256 samples (rounding grows with 256 + N / 256 rather than N), the scheme
+// the accumulator of the Gram entries used. The block add() keeps L lane sums per
+// moment (L = the SIMD width: sample k goes to lane k mod L), adds the lanes into the
+// partial sum after every chunk of 32 L samples and folds as above: each lane sums at most 32
+// samples, the partial sum at most 256 / (32 L) + 1 chunk sums, so its rounding is no worse.
+#pragma once
+
+#include <Eigen/Core>
+
+#include <array>
+#include <cstddef>
+#include <cstdint>
+#include <utility>
+
+namespace magcal::detail {
+
+/// A monomial of degree <= 2 in the centred reading x: x_i x_j (i, j >= 0), x_i (j < 0) or 1
+/// (i, j < 0).
+struct Monomial {
+  int i = -1;
+  int j = -1;
+};
+
+/// A basis term as a sum of up to three monomials (coefficients 1): x_i x_j, x_i and 1 are one
+/// monomial; the sphere's |x|^2 is D of them.
+struct BasisTerm {
+  int count = 0;
+  std::array<Monomial, 3> m{};
+};
+
+constexpr BasisTerm monomial_term(int i = -1, int j = -1) {
+  BasisTerm t;
+  t.count = 1;
+  t.m[0] = Monomial{i, j};
+  return t;
+}
+
+constexpr BasisTerm squared_norm_term(int dim) {
+  BasisTerm t;
+  t.count = dim;
+  for (int i = 0; i < dim; ++i) t.m[std::size_t(i)] = Monomial{i, i};
+  return t;
+}
+
+constexpr bool is_constant_term(const BasisTerm& t) {
+  return t.count == 1 && t.m[0].i < 0 && t.m[0].j < 0;
+}
+
+/// A polynomial of degree <= 4 in x (at most 3 x 3 monomials): monomial codes (sum of 5^i over
+/// the variables of the monomial, with multiplicity: unique since degrees are < 5), ascending,
+/// with integer coefficients.
+struct Polynomial {
+  int n = 0;
+  std::array<int, 9> code{};
+  std::array<int, 9> coef{};
+};
+
+constexpr int monomial_code(const Monomial& m) {
+  int c = 0;
+  if (m.i >= 0) c += m.i == 0 ? 1 : (m.i == 1 ? 5 : 25);
+  if (m.j >= 0) c += m.j == 0 ? 1 : (m.j == 1 ? 5 : 25);
+  return c;
+}
+
+constexpr Polynomial product(const BasisTerm& a, const BasisTerm& b) {
+  Polynomial p;
+  for (int ia = 0; ia < a.count; ++ia)
+    for (int ib = 0; ib < b.count; ++ib) {
+      const int c = monomial_code(a.m[std::size_t(ia)]) + monomial_code(b.m[std::size_t(ib)]);
+      int at = 0;
+      while (at < p.n && p.code[std::size_t(at)] < c) ++at;
+      if (at < p.n && p.code[std::size_t(at)] == c) {
+        ++p.coef[std::size_t(at)];
+        continue;
+      }
+      for (int k = p.n; k > at; --k) {
+        p.code[std::size_t(k)] = p.code[std::size_t(k - 1)];
+        p.coef[std::size_t(k)] = p.coef[std::size_t(k - 1)];
+      }
+      p.code[std::size_t(at)] = c;
+      p.coef[std::size_t(at)] = 1;
+      ++p.n;
+    }
+  return p;
+}
+
+constexpr bool same(const Polynomial& p, const Polynomial& q) {
+  if (p.n != q.n) return false;
+  for (int k = 0; k < p.n; ++k)
+    if (p.code[std::size_t(k)] != q.code[std::size_t(k)] || p.coef[std::size_t(k)] != q.coef[std::size_t(k)])
+      return false;
+  return true;
+}
+
+/// One entry of the map from moments to the Gram: G(row, col) (+)= coef * moment; `assign` marks
+/// the first term of an entry. Entries in packed upper-triangle order.
+struct GramTerm {
+  int row = 0;
+  int col = 0;
+  int moment = 0;
+  int coef = 0;
+  bool assign = false;
+};
+
+/// The moment layout of a basis of K terms: M distinct moments, moment m summed as the product
+/// of basis terms a[m] and b[m] (a <= b), and T terms of the Gram map.
+template <int K>
+struct MomentPlan {
+  static constexpr int Packed = K * (K + 1) / 2;
+  int moments = 0;
+  std::array<int, Packed> a{};
+  std::array<int, Packed> b{};
+  int terms = 0;
+  std::array<GramTerm, 3 * Packed> map{};
+};
+
+template <int K>
+constexpr MomentPlan<K> make_moment_plan(const std::array<BasisTerm, K>& basis) {
+  constexpr int Packed = K * (K + 1) / 2;
+  MomentPlan<K> plan;
+  // Single monomials that some entry is, with a coefficient of 1 (the moments a combination may
+  // use), and the polynomial of each moment.
+  std::array<int, Packed> single{};
+  int singles = 0;
+  std::array<Polynomial, Packed> moment_poly{};
+  for (int i = 0; i < K; ++i)
+    for (int j = i; j < K; ++j) {
+      const Polynomial p = product(basis[std::size_t(i)], basis[std::size_t(j)]);
+      if (p.n != 1 || p.coef[0] != 1) continue;
+      bool seen = false;
+      for (int s = 0; s < singles; ++s) seen = seen || single[std::size_t(s)] == p.code[0];
+      if (!seen) single[std::size_t(singles++)] = p.code[0];
+    }
+  auto find_single = [&](int code) {
+    for (int m = 0; m < plan.moments; ++m)
+      if (moment_poly[std::size_t(m)].n == 1 && moment_poly[std::size_t(m)].coef[0] == 1 &&
+          moment_poly[std::size_t(m)].code[0] == code)
+        return m;
+    return -1;
+  };
+  auto combination = [&](const Polynomial& p) {  // every monomial of p a single moment?
+    if (p.n < 2) return false;
+    for (int k = 0; k < p.n; ++k) {
+      bool seen = false;
+      for (int s = 0; s < singles; ++s) seen = seen || single[std::size_t(s)] == p.code[std::size_t(k)];
+      if (!seen) return false;
+    }
+    return true;
+  };
+  // Moments, in packed order of their first entry.
+  for (int i = 0; i < K; ++i)
+    for (int j = i; j < K; ++j) {
+      const Polynomial p = product(basis[std::size_t(i)], basis[std::size_t(j)]);
+      if (combination(p)) continue;
+      bool seen = false;
+      for (int m = 0; m < plan.moments; ++m) seen = seen || same(moment_poly[std::size_t(m)], p);
+      if (seen) continue;
+      moment_poly[std::size_t(plan.moments)] = p;
+      plan.a[std::size_t(plan.moments)] = i;
+      plan.b[std::size_t(plan.moments)] = j;
+      ++plan.moments;
+    }
+  // The Gram map.
+  for (int i = 0; i < K; ++i)
+    for (int j = i; j < K; ++j) {
+      const Polynomial p = product(basis[std::size_t(i)], basis[std::size_t(j)]);
+      if (combination(p)) {
+        for (int k = 0; k < p.n; ++k)
+          plan.map[std::size_t(plan.terms++)] =
+              GramTerm{i, j, find_single(p.code[std::size_t(k)]), p.coef[std::size_t(k)], k == 0};
+        continue;
+      }
+      int m = 0;
+      while (m < plan.moments && !same(moment_poly[std::size_t(m)], p)) ++m;
+      plan.map[std::size_t(plan.terms++)] = GramTerm{i, j, m, 1, true};
+    }
+  return plan;
+}
+
+/// An entry of the Gram map as stored for run time (5 bytes; the axis model's 3-D map is 140 B
+/// of flash).
+struct CompactGramTerm {
+  std::uint8_t row, col, moment;
+  std::int8_t coef;
+  bool assign;
+};
+
+template <int T, int K>
+constexpr std::array<CompactGramTerm, T> compact_map(const MomentPlan<K>& plan) {
+  std::array<CompactGramTerm, T> out{};
+  for (int t = 0; t < T; ++t) {
+    const GramTerm& e = plan.map[std::size_t(t)];
+    out[std::size_t(t)] = CompactGramTerm{std::uint8_t(e.row), std::uint8_t(e.col),
+                                          std::uint8_t(e.moment), std::int8_t(e.coef), e.assign};
+  }
+  return out;
+}
+
+template <int M, int K>
+constexpr std::array<std::uint8_t, M> compact_pairs(const MomentPlan<K>& plan, bool second) {
+  std::array<std::uint8_t, M> out{};
+  for (int m = 0; m < M; ++m) out[std::size_t(m)] = std::uint8_t(second ? plan.b[std::size_t(m)] : plan.a[std::size_t(m)]);
+  return out;
+}
+
+/// The moment layout of an algebra (models/*.hpp provide `basis_terms`). `plan` is read in
+/// constant expressions only; run-time loops use the compact tables.
+template <typename Alg>
+struct MomentLayout {
+  static constexpr int K = Alg::K;
+  static constexpr MomentPlan<K> plan = make_moment_plan<K>(Alg::basis_terms);
+  static constexpr int M = plan.moments;
+  static constexpr int T = plan.terms;
+  static constexpr std::array<CompactGramTerm, T> map = compact_map<T, K>(plan);
+  static constexpr std::array<std::uint8_t, M> first = compact_pairs<M, K>(plan, false);
+  static constexpr std::array<std::uint8_t, M> second = compact_pairs<M, K>(plan, true);
+  static constexpr int kConst = [] {
+    for (int a = 0; a < K; ++a)
+      if (is_constant_term(Alg::basis_terms[std::size_t(a)])) return a;
+    return -1;
+  }();
+  static_assert(kConst == K - 1, "magcal: the constant must be the basis' last term");
+};
+
+/// Weighted sums of a model's distinct moments about a fixed reference, summed in blocks (see
+/// the file comment). add() and add_block() touch no heap.
+template <typename Alg>
+class MomentSums {
+ public:
+  using Scalar = typename Alg::Scalar;
+  static constexpr int Dim = Alg::Dim;
+  static constexpr int K = Alg::K;
+  using Layout = MomentLayout<Alg>;
+  static constexpr int M = Layout::M;
+  static constexpr int kBlock = 256;
+  /// Lanes of the block path: the SIMD width Eigen uses for Scalar (1 without SIMD); wider
+  /// lanes spill the accumulators (measured 2x and 4x: slower).
+  static constexpr int L = Eigen::internal::packet_traits<Scalar>::size;
+  /// Samples per chunk of the block path: each lane sums 32 of them.
+  static constexpr int Chunk = 32 * L;
+  using Vector = Eigen::Matrix<Scalar, Dim, 1>;
+  using Gram = Eigen::Matrix<Scalar, K, K>;
+  using Sums = std::array<Scalar, M>;
+
+  MomentSums() { reset(); }
+
+  void reset() noexcept {
+    total_.fill(Scalar(0));
+    part_.fill(Scalar(0));
+    in_part_ = 0;
+  }
+
+  /// Adds the moments of the reading h centred on c, h - c, with weight w. No checks.
+  template <typename H>
+  void add(const H& h, const Vector& c, Scalar w) noexcept {
+    std::array<Scalar, Dim> x;
+    for (int d = 0; d < Dim; ++d) x[std::size_t(d)] = h(d) - c(d);
+    add_one(x, w, std::make_integer_sequence<int, M>());
+    if (++in_part_ >= kBlock) fold();
+  }
+
+  /// Adds sums formed elsewhere (a chunk of the block path) of `samples` samples.
+  void add_sums(const Sums& s, int samples) noexcept {
+    for (int m = 0; m < M; ++m) part_[std::size_t(m)] += s[std::size_t(m)];
+    in_part_ += samples;
+    if (in_part_ >= kBlock) fold();
+  }
+
+  /// Multiplies everything so far by `lambda` (exponential forgetting).
+  void scale(Scalar lambda) noexcept {
+    for (int m = 0; m < M; ++m) {
+      total_[std::size_t(m)] *= lambda;
+      part_[std::size_t(m)] *= lambda;
+    }
+  }
+
+  /// Adds another set of sums about the same reference.
+  void merge(const MomentSums& other) noexcept {
+    fold();
+    for (int m = 0; m < M; ++m)
+      total_[std::size_t(m)] += other.total_[std::size_t(m)] + other.part_[std::size_t(m)];
+  }
+
+  /// Replaces the sums by those of the Gram S G S' (a change of basis z' = S z, e.g. a new
+  /// reference): each moment is read from its representative entry.
+  void transform(const Gram& s) noexcept {
+    const Gram g = s * gram() * s.transpose();
+    reset();
+    for (int m = 0; m < M; ++m)
+      total_[std::size_t(m)] = g(Layout::first[std::size_t(m)], Layout::second[std::size_t(m)]);
+  }
+
+  /// The Gram matrix sum w z z' assembled from the moments.
+  Gram gram() const noexcept {
+    Sums s;
+    for (int m = 0; m < M; ++m) s[std::size_t(m)] = total_[std::size_t(m)] + part_[std::size_t(m)];
+    Gram g;
+    for (int t = 0; t < Layout::T; ++t) {
+      const CompactGramTerm& e = Layout::map[std::size_t(t)];
+      const Scalar v = e.coef == 1 ? s[std::size_t(e.moment)] : Scalar(e.coef) * s[std::size_t(e.moment)];
+      g(e.row, e.col) = e.assign ? v : g(e.row, e.col) + v;
+    }
+    for (int i = 0; i < K; ++i)
+      for (int j = i + 1; j < K; ++j) g(j, i) = g(i, j);
+    return g;
+  }
+
+  /// The moment sums of columns first .. first + n - 1 of `h` (a Dim x N Eigen::Ref) centred
+  /// on c, with weights w[0 .. n - 1] (null: weight 1). n <= Chunk, a multiple of L. No checks.
+  template <typename H>
+  static Sums chunk_sums(const H& h, Eigen::Index first, int n, const Vector& c, const Scalar* w) noexcept {
+    using Lane = Eigen::Array<Scalar, L, 1>;
+    std::array<Lane, M> acc;
+    for (auto& a : acc) a.setZero();
+    // The chunk, centred and transposed (one contiguous row per axis), written before it is
+    // read: building the lanes from scalar stores just before the vector loads would stall on
+    // store forwarding.
+    Eigen::Array<Scalar, Chunk, Dim> xt;
+    for (int k = 0; k < n; ++k)
+      for (int d = 0; d < Dim; ++d) xt(k, d) = h(d, first + k) - c(d);
+    for (int g = 0; g < n; g += L) {
+      std::array<Lane, Dim> x;
+      for (int d = 0; d < Dim; ++d) x[std::size_t(d)] = xt.col(d).template segment<L>(g);
+      std::array<Lane, K> z;
+      basis_lanes(x, z, std::make_integer_sequence<int, K>());
+      if (w) {
+        const Lane wl = Eigen::Map<const Lane>(w + g);
+        std::array<Lane, K> wz;
+        for (int a = 0; a < K; ++a) wz[std::size_t(a)] = wl * z[std::size_t(a)];
+        wz[std::size_t(K - 1)] = wl;
+        accumulate_lanes(acc, wz, z, std::make_integer_sequence<int, M>());
+      } else {
+        accumulate_lanes(acc, z, z, std::make_integer_sequence<int, M>());
+      }
+    }
+    Sums s;
+    for (int m = 0; m < M; ++m) s[std::size_t(m)] = acc[std::size_t(m)].sum();
+    return s;
+  }
+
+ private:
+  // One sample, in scalars throughout: the basis from its description (an Eigen packet
+  // operation reading a vector just written element by element would stall on store
+  // forwarding), w z_a formed once per term, the moments unrolled.
+  template <int... a>
+  static void basis_scalars(const std::array<Scalar, Dim>& x, std::array<Scalar, K>& z,
+                            std::integer_sequence<int, a...>) noexcept {
+    ((z[std::size_t(a)] = term_scalar<a>(x)), ...);
+  }
+
+  template <int a>
+  static Scalar term_scalar(const std::array<Scalar, Dim>& x) noexcept {
+    constexpr BasisTerm t = Alg::basis_terms[std::size_t(a)];
+    Scalar v = monomial_scalar<t.m[0].i, t.m[0].j>(x);
+    if constexpr (t.count > 1) v += monomial_scalar<t.m[1].i, t.m[1].j>(x);
+    if constexpr (t.count > 2) v += monomial_scalar<t.m[2].i, t.m[2].j>(x);
+    return v;
+  }
+
+  template <int i, int j>
+  static Scalar monomial_scalar(const std::array<Scalar, Dim>& x) noexcept {
+    if constexpr (i < 0) return Scalar(1);
+    else if constexpr (j < 0) return x[std::size_t(i)];
+    else return x[std::size_t(i)] * x[std::size_t(j)];
+  }
+
+  template <int m>
+  static Scalar moment(const std::array<Scalar, K>& wz, const std::array<Scalar, K>& z) noexcept {
+    constexpr int a = Layout::plan.a[std::size_t(m)], b = Layout::plan.b[std::size_t(m)];
+    if constexpr (b == K - 1) return wz[std::size_t(a)];
+    else return wz[std::size_t(a)] * z[std::size_t(b)];
+  }
+
+  template <int... m>
+  void add_one(const std::array<Scalar, Dim>& x, Scalar w, std::integer_sequence<int, m...>) noexcept {
+    std::array<Scalar, K> z, wz;
+    basis_scalars(x, z, std::make_integer_sequence<int, K>());
+    for (int a = 0; a < K - 1; ++a) wz[std::size_t(a)] = w * z[std::size_t(a)];
+    wz[std::size_t(K - 1)] = w;
+    ((part_[std::size_t(m)] += moment<m>(wz, z)), ...);
+  }
+
+  template <typename Lanes, typename Terms, int... a>
+  static void basis_lanes(const Lanes& x, Terms& z, std::integer_sequence<int, a...>) noexcept {
+    ((z[std::size_t(a)] = term_lanes<a>(x)), ...);
+  }
+
+  template <int a, typename Lanes>
+  static auto term_lanes(const Lanes& x) noexcept {
+    using Lane = typename Lanes::value_type;
+    constexpr BasisTerm t = Alg::basis_terms[std::size_t(a)];
+    Lane v = monomial_lanes<t.m[0].i, t.m[0].j>(x);
+    if constexpr (t.count > 1) v += monomial_lanes<t.m[1].i, t.m[1].j>(x);
+    if constexpr (t.count > 2) v += monomial_lanes<t.m[2].i, t.m[2].j>(x);
+    return v;
+  }
+
+  template <int i, int j, typename Lanes>
+  static typename Lanes::value_type monomial_lanes(const Lanes& x) noexcept {
+    using Lane = typename Lanes::value_type;
+    if constexpr (i < 0) return Lane::Ones();
+    else if constexpr (j < 0) return x[std::size_t(i)];
+    else return x[std::size_t(i)] * x[std::size_t(j)];
+  }
+
+  template <typename Acc, typename Terms, int... m>
+  static void accumulate_lanes(Acc& acc, const Terms& wz, const Terms& z, std::integer_sequence<int, m...>) noexcept {
+    ((acc[std::size_t(m)] += lane_moment<m>(wz, z)), ...);
+  }
+
+  template <int m, typename Terms>
+  static auto lane_moment(const Terms& wz, const Terms& z) noexcept {
+    constexpr int a = Layout::plan.a[std::size_t(m)], b = Layout::plan.b[std::size_t(m)];
+    if constexpr (b == K - 1) return wz[std::size_t(a)];
+    else return (wz[std::size_t(a)] * z[std::size_t(b)]).eval();
+  }
+
+  void fold() noexcept {
+    for (int m = 0; m < M; ++m) {
+      total_[std::size_t(m)] += part_[std::size_t(m)];
+      part_[std::size_t(m)] = Scalar(0);
+    }
+    in_part_ = 0;
+  }
+
+  Sums total_;
+  Sums part_;
+  int in_part_ = 0;
+};
+
+}  // namespace magcal::detail
