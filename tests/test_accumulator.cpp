@@ -2,7 +2,10 @@
 #include "catch.hpp"
 #include "test_support.hpp"
 
+#include <algorithm>
 #include <cmath>
+#include <limits>
+#include <type_traits>
 
 using namespace magcal;
 
@@ -66,6 +69,8 @@ TEST_CASE("float: 10^6 samples of a 48,500 nT field keep the offset within 25 nT
     accd.add(hd.col(k));
     accf.add(hf.col(k));
   }
+  TwoStepAccumulator3f blockf;  // the block add(): the same rounding guarantee
+  blockf.add(hf);
   TwoStepOptions<double> od;
   od.field_strength = field;
   TwoStepOptions<float> of;
@@ -81,6 +86,15 @@ TEST_CASE("float: 10^6 samples of a 48,500 nT field keep the offset within 25 nT
   CHECK(diff < 25.0);
   CHECK(dsf < 1e-3);
   CHECK(rf.samples == n);
+  const auto rb = blockf.solve(of);
+  INFO(rb.reason());
+  REQUIRE(rb.ok());
+  const double diff_b = (rb.calibration.hard_iron().cast<double>() - rd.calibration.hard_iron()).cwiseAbs().maxCoeff();
+  const double dsf_b = (rb.calibration.scale_factors().cast<double>() - rd.calibration.scale_factors()).cwiseAbs().maxCoeff();
+  std::printf("float block add() vs double after 1e6 samples: offset %.3f nT, scale factor %.2e\n", diff_b, dsf_b);
+  CHECK(diff_b < 25.0);
+  CHECK(dsf_b < 1e-3);
+  CHECK(rb.samples == n);
 }
 
 TEMPLATE_TEST_CASE("merge: two halves on different references equal the whole", "[accumulator]",
@@ -166,4 +180,171 @@ TEST_CASE("reset forgets samples; rejected samples are counted", "[accumulator]"
   acc.reset(false);
   CHECK_FALSE(acc.has_reference());
   CHECK(acc.solve().status == Status::TooFewSamples);
+}
+
+// ---------------------------------------------------------------------------------------------
+// The moments (detail/moments.hpp) and the block add(), over every model, float and double.
+
+namespace {
+template <typename M, typename S, int D>
+struct ModelCase {
+  using Model = M;
+  using Scalar = S;
+  static constexpr int Dim = D;
+};
+using AxisF2 = ModelCase<model::Axis, float, 2>;
+using AxisD2 = ModelCase<model::Axis, double, 2>;
+using AxisF3 = ModelCase<model::Axis, float, 3>;
+using AxisD3 = ModelCase<model::Axis, double, 3>;
+using FullF2 = ModelCase<model::Full, float, 2>;
+using FullD2 = ModelCase<model::Full, double, 2>;
+using FullF3 = ModelCase<model::Full, float, 3>;
+using FullD3 = ModelCase<model::Full, double, 3>;
+using SphereF2 = ModelCase<model::Sphere, float, 2>;
+using SphereD2 = ModelCase<model::Sphere, double, 2>;
+using SphereF3 = ModelCase<model::Sphere, float, 3>;
+using SphereD3 = ModelCase<model::Sphere, double, 3>;
+
+/// A truth of the model's own kind (the sphere: A = s I; full: a symmetric soft iron).
+template <typename M, int Dim>
+Calibration<double, Dim> truth_of(double hard_iron_max, std::mt19937_64& rng) {
+  if constexpr (std::is_same<M, model::Sphere>::value) {
+    std::uniform_real_distribution<double> b(-hard_iron_max, hard_iron_max), s(0.8, 1.2);
+    Eigen::Matrix<double, Dim, 1> hi;
+    for (int i = 0; i < Dim; ++i) hi(i) = b(rng);
+    return Calibration<double, Dim>(hi, Eigen::Matrix<double, Dim, Dim>::Identity() / s(rng),
+                                    Model::Sphere);
+  } else if constexpr (std::is_same<M, model::Axis>::value) {
+    return sim::random_axis_truth<Dim>(hard_iron_max, 0.8, 1.2, rng);
+  } else {
+    return sim::random_soft_iron_truth<Dim>(hard_iron_max, 0.1, 0.8, 1.2, rng);
+  }
+}
+
+/// Largest |a_ij - b_ij| / sqrt(a_ii a_jj): Gram entries compared on the scale Cauchy-Schwarz
+/// gives them (odd moments about the centre nearly cancel, so their own size is no scale).
+template <typename G>
+double gram_difference(const G& a, const G& b) {
+  double worst = 0;
+  for (int i = 0; i < a.rows(); ++i)
+    for (int j = 0; j < a.cols(); ++j) {
+      const double scale = std::sqrt(double(a(i, i)) * double(a(j, j)));
+      worst = std::max(worst, std::abs(double(a(i, j)) - double(b(i, j))) / scale);
+    }
+  return worst;
+}
+}  // namespace
+
+TEST_CASE("distinct moments: axis 25 (3-D) and 13 (2-D), full 35 and 15, sphere 14 and 9",
+          "[accumulator][moments]") {
+  CHECK(detail::MomentLayout<detail::Algebra<model::Axis, double, 3>>::M == 25);
+  CHECK(detail::MomentLayout<detail::Algebra<model::Axis, double, 2>>::M == 13);
+  CHECK(detail::MomentLayout<detail::Algebra<model::Full, double, 3>>::M == 35);
+  CHECK(detail::MomentLayout<detail::Algebra<model::Full, double, 2>>::M == 15);
+  CHECK(detail::MomentLayout<detail::Algebra<model::Sphere, double, 3>>::M == 14);
+  CHECK(detail::MomentLayout<detail::Algebra<model::Sphere, double, 2>>::M == 9);
+}
+
+TEMPLATE_TEST_CASE("the Gram assembled from the moments is sum w z z' of the model's basis",
+                   "[accumulator][moments]", AxisD2, AxisD3, FullD2, FullD3, SphereD2, SphereD3) {
+  using Model = typename TestType::Model;
+  constexpr int Dim = TestType::Dim;
+  using Alg = detail::Algebra<Model, double, Dim>;
+  auto rng = magcal::test::seeded(7300 + 10 * Dim + int(Model::kind), "moments against the basis");
+  std::normal_distribution<double> g(0.0, 1.0);
+  std::uniform_real_distribution<double> u(0.0, 2.0);
+  const Eigen::Matrix<double, Dim, 1> c = Eigen::Matrix<double, Dim, 1>::Constant(0.3);
+  TwoStepAccumulator<double, Dim, Model> acc(c);
+  Eigen::Matrix<double, Alg::K, Alg::K> direct = Eigen::Matrix<double, Alg::K, Alg::K>::Zero();
+  for (int k = 0; k < 777; ++k) {
+    Eigen::Matrix<double, Dim, 1> h;
+    for (int i = 0; i < Dim; ++i) h(i) = g(rng);
+    const double w = u(rng);
+    acc.add(h, w);
+    const auto z = Alg::basis(h - c);  // the basis as the batch fit forms it
+    direct += w * z * z.transpose();
+  }
+  const double diff = gram_difference(direct, acc.gram());
+  INFO("largest scaled difference " << diff);
+  CHECK(diff < 1e-13);
+}
+
+TEMPLATE_TEST_CASE("block add() equals add() one at a time, to rounding, and recovers the truth",
+                   "[accumulator][block]", AxisF2, AxisD2, AxisF3, AxisD3, FullF2, FullD2, FullF3,
+                   FullD3, SphereF2, SphereD2, SphereF3, SphereD3) {
+  using Model = typename TestType::Model;
+  using Scalar = typename TestType::Scalar;
+  constexpr int Dim = TestType::Dim;
+  using Acc = TwoStepAccumulator<Scalar, Dim, Model>;
+  const double field = 48500.0, sigma = 0.005 * field;
+  auto rng = magcal::test::seeded(7400 + 10 * Dim + int(Model::kind) + 100 * sizeof(Scalar),
+                                  "block add against add");
+  const auto truth = truth_of<Model, Dim>(field, rng);
+  const Eigen::Index n = 2000 + 37;  // not a multiple of any chunk or lane count
+  Eigen::Matrix<Scalar, Dim, Eigen::Dynamic> h =
+      sim::readings<Scalar, Dim>(truth, field, sigma, directions<Dim>(n, Dim == 3 ? 180.0 : 360.0, rng), rng);
+  // Bad readings and weights in the middle of a chunk: rejected as add() rejects them.
+  h(0, 301) = std::numeric_limits<Scalar>::quiet_NaN();
+  h(Dim - 1, 1302) = std::numeric_limits<Scalar>::infinity();
+  std::uniform_real_distribution<double> u(0.0, 2.0);
+  Eigen::Matrix<Scalar, Eigen::Dynamic, 1> w(n);
+  for (Eigen::Index k = 0; k < n; ++k) w(k) = Scalar(k % 7 == 0 ? 0.0 : u(rng));
+  w(901) = Scalar(-1);
+
+  Acc one, block, one_w, block_w;
+  Eigen::Index accepted = 0, accepted_w = 0;
+  for (Eigen::Index k = 0; k < n; ++k) {
+    accepted += one.add(h.col(k)) ? 1 : 0;
+    accepted_w += one_w.add(h.col(k), w(k)) ? 1 : 0;
+  }
+  CHECK(block.add(h) == accepted);
+  CHECK(block_w.add(h, w) == accepted_w);
+  CHECK(block.count() == one.count());
+  CHECK(block.rejected() == one.rejected());
+  CHECK(block.rejected() == 2);
+  CHECK(block_w.count() == one_w.count());
+  CHECK(block_w.rejected() == one_w.rejected());
+  CHECK(block_w.rejected() == 3);
+  CHECK(block.reference() == one.reference());
+
+  // Rounding: float sums of ~2000 terms, in another order; double likewise.
+  const double tol = sizeof(Scalar) == 4 ? 2e-5 : 1e-13;
+  const double d = gram_difference(one.gram(), block.gram());
+  const double dw = gram_difference(one_w.gram(), block_w.gram());
+  INFO("scaled Gram difference, unweighted " << d << ", weighted " << dw);
+  CHECK(d < tol);
+  CHECK(dw < tol);
+
+  TwoStepOptions<Scalar> opt;
+  opt.field_strength = Scalar(field);
+  const auto r1 = one.solve(opt), rb = block.solve(opt), rw = block_w.solve(opt);
+  INFO(rb.reason());
+  REQUIRE(r1.ok());
+  REQUIRE(rb.ok());
+  REQUIRE(rw.ok());
+  const double floor = magcal::test::rounding_floor<Scalar>() * field;
+  CHECK((rb.calibration.hard_iron() - r1.calibration.hard_iron()).template cast<double>().norm() < floor);
+  // Against the truth: 10 standard deviations sigma sqrt(Dim / N) of an efficient estimator
+  // (the weighted fit has fewer effective samples: 20), plus the rounding floor.
+  const double bound = 10 * sigma * std::sqrt(double(Dim) / double(n)) + floor;
+  CHECK((rb.calibration.hard_iron().template cast<double>() - truth.hard_iron()).norm() < bound);
+  CHECK((rw.calibration.hard_iron().template cast<double>() - truth.hard_iron()).norm() < 2 * bound);
+
+  // Forgetting: the block takes the one-at-a-time path, so the sums are the same to the bit.
+  Acc one_f, block_f;
+  one_f.set_forgetting_factor(Scalar(0.999));
+  block_f.set_forgetting_factor(Scalar(0.999));
+  for (Eigen::Index k = 0; k < n; ++k) one_f.add(h.col(k));
+  block_f.add(h);
+  CHECK(one_f.gram() == block_f.gram());
+
+  // Two blocks on different references merge into the whole (re-centred through the moments).
+  Acc first, second(h.col(n - 1));
+  first.add(h.leftCols(900));
+  second.add(h.rightCols(n - 900));
+  first.merge(second);
+  CHECK(first.count() == block.count());
+  const auto rm = first.solve(opt);
+  REQUIRE(rm.ok());
+  CHECK((rm.calibration.hard_iron() - rb.calibration.hard_iron()).template cast<double>().norm() < floor);
 }

@@ -32,6 +32,16 @@ constexpr bool kExact = true;
 constexpr bool kExact = false;
 #endif
 
+// The streaming cases since the accumulator sums distinct moments (issue 11): the same sums in
+// another rounding, so they are compared to a tolerance; the batch cases still bit for bit.
+// Double: 1e-12 of each value's scale. Float: 1e-3 of the scale, a bound taken from the float
+// accumulator's own error, not from a measurement of this change (the test prints the largest
+// difference; tighten to a few times it): rounding the same sums differently moves a float
+// result by about its rounding error, which test_float_double bounds by 1e-2 of the field in
+// 3-D (4.7e-3 measured) and 5e-4 in 2-D, and these 700-sample cases are better conditioned.
+constexpr double kStreamDouble = 1e-12;
+constexpr double kStreamFloat = 1e-3;
+
 struct Record {
   std::string name;
   std::vector<double> values;  // status, samples, rejected, field_estimated, then the numbers
@@ -185,14 +195,15 @@ TEST_CASE("axis fits equal the outputs recorded before the model became a type",
     golden[line.substr(0, bar)] = v;
   }
   REQUIRE(golden.size() == now.size());
-  double worst_double = 0, worst_float = 0;
+  double worst_double = 0, worst_float = 0, worst_stream_double = 0, worst_stream_float = 0;
   for (const auto& r : now) {
     INFO(r.name);
     REQUIRE(golden.count(r.name) == 1);
     const auto& g = golden[r.name];
     REQUIRE(g.size() == r.values.size());
     const bool is_float = r.name.rfind("float", 0) == 0;
-    const double tol = 0.0;
+    const bool streaming = r.name.find(" stream") != std::string::npos;
+    const double tol = streaming ? (is_float ? kStreamFloat : kStreamDouble) : 0.0;
     for (std::size_t i = 0; i < g.size(); ++i) {
       INFO("value " << i << ": now " << r.values[i] << ", recorded " << g[i]);
       if (r.scales[i] == 0) {
@@ -200,10 +211,14 @@ TEST_CASE("axis fits equal the outputs recorded before the model became a type",
         continue;
       }
       const double rel = std::abs(r.values[i] - g[i]) / r.scales[i];
-      (is_float ? worst_float : worst_double) = std::max(is_float ? worst_float : worst_double, rel);
+      double& worst = streaming ? (is_float ? worst_stream_float : worst_stream_double)
+                                : (is_float ? worst_float : worst_double);
+      worst = std::max(worst, rel);
       CHECK(rel <= tol);
     }
   }
-  std::printf("axis regression: %zu cases; largest relative difference double %.3g, float %.3g "
-              "(required: bit for bit)\n", now.size(), worst_double, worst_float);
+  std::printf("axis regression: %zu cases; largest relative difference: batch double %.3g, float "
+              "%.3g (required: bit for bit); streaming double %.3g (<= %.0e), float %.3g (<= %.0e)\n",
+              now.size(), worst_double, worst_float, worst_stream_double, kStreamDouble,
+              worst_stream_float, kStreamFloat);
 }

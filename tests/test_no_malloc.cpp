@@ -29,7 +29,7 @@ TEST_CASE("the guard is really on", "[no_malloc]") {
   CHECK_THROWS_AS(Eigen::VectorXd(100), eigen_assert_failure);
 }
 
-TEMPLATE_TEST_CASE("accumulator add() and solve() do not allocate", "[no_malloc]", magcal::test::F2,
+TEMPLATE_TEST_CASE("accumulator add(), block add() and solve() do not allocate", "[no_malloc]", magcal::test::F2,
                    magcal::test::D2, magcal::test::F3, magcal::test::D3) {
   using Scalar = typename TestType::Scalar;
   constexpr int Dim = TestType::Dim;
@@ -39,10 +39,11 @@ TEMPLATE_TEST_CASE("accumulator add() and solve() do not allocate", "[no_malloc]
   if constexpr (Dim == 3) u = sim::cap_directions(1000, 180.0, rng);
   else u = sim::arc_directions(1000, 360.0, rng);
   const auto h = sim::readings<Scalar, Dim>(truth, 1.0, 0.01, u, rng);
-  TwoStepAccumulator<Scalar, Dim> acc, other;
+  const Eigen::Matrix<Scalar, Eigen::Dynamic, 1> w = Eigen::Matrix<Scalar, Eigen::Dynamic, 1>::Constant(h.cols(), Scalar(0.5));
+  TwoStepAccumulator<Scalar, Dim> acc, other, block, block_other;
   TwoStepOptions<Scalar> opt;
   opt.field_strength = Scalar(1);
-  FitResult<Scalar, Dim> r;
+  FitResult<Scalar, Dim> r, rb;
   {
     NoMalloc guard;
     for (Eigen::Index k = 0; k < 500; ++k) acc.add(h.col(k));
@@ -51,9 +52,18 @@ TEMPLATE_TEST_CASE("accumulator add() and solve() do not allocate", "[no_malloc]
     r = acc.solve(opt);
     acc.set_forgetting_factor(Scalar(0.999));
     acc.add(h.col(0));
+    // The block add(), on a matrix's columns and with weights.
+    block.add(h.leftCols(500));
+    block_other.add(h.rightCols(h.cols() - 500), w.tail(h.cols() - 500));
+    block.merge(block_other);
+    rb = block.solve(opt);
   }
   INFO(r.reason());
   CHECK(r.ok());
+  INFO(rb.reason());
+  CHECK(rb.ok());
+  CHECK(block.count() == h.cols());
+  CHECK((rb.calibration.hard_iron() - r.calibration.hard_iron()).norm() < Scalar(10) * Scalar(magcal::test::rounding_floor<Scalar>()));
 }
 
 TEMPLATE_TEST_CASE("a batch fit does not allocate, whatever the number of samples", "[no_malloc]",
