@@ -22,3 +22,18 @@ if(NOT CMAKE_BUILD_TYPE STREQUAL "Release" AND NOT CMAKE_BUILD_TYPE STREQUAL "Re
 endif()
 
 # The smoke run is registered in tests/estimation.cmake (tests are enabled after bench/ is added).
+
+# The speed study alone, built with -march=native (this machine's SIMD), to set beside
+# magcal_bench's table (no -march). Off by default; never installed.
+option(MAGCAL_BENCH_NATIVE "Also build magcal_bench_native: the speed study with -march=native" OFF)
+if(MAGCAL_BENCH_NATIVE)
+  add_executable(magcal_bench_native main.cpp speed.cpp)
+  target_link_libraries(magcal_bench_native PRIVATE magcal::magcal magcal_warnings benchmark::benchmark
+                                                    CLI11::CLI11 nlohmann_json::nlohmann_json)
+  target_compile_options(magcal_bench_native PRIVATE -march=native)
+  target_compile_definitions(magcal_bench_native PRIVATE MAGCAL_BENCH_SPEED_ONLY
+    MAGCAL_BENCH_MARCH="-march=native"
+    MAGCAL_BENCH_CXX_FLAGS="${CMAKE_CXX_FLAGS} ${CMAKE_CXX_FLAGS_${_magcal_bt}} -march=native"
+    MAGCAL_BENCH_BUILD_TYPE="${CMAKE_BUILD_TYPE}"
+    MAGCAL_BENCH_SOURCE_DIR="${CMAKE_CURRENT_SOURCE_DIR}")
+endif()

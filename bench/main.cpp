@@ -28,6 +28,9 @@
 #ifndef MAGCAL_BENCH_BUILD_TYPE
 #define MAGCAL_BENCH_BUILD_TYPE "unknown"
 #endif
+#ifndef MAGCAL_BENCH_MARCH
+#define MAGCAL_BENCH_MARCH "no -march"
+#endif
 #ifndef MAGCAL_BENCH_SOURCE_DIR
 #define MAGCAL_BENCH_SOURCE_DIR "."
 #endif
@@ -103,8 +106,10 @@ int main(int argc, char** argv) {
   j["machine"] = machine;
   j["mode"] = s.mode == Mode::Full ? "full" : (s.mode == Mode::Smoke ? "smoke" : "default");
   try {
+#ifndef MAGCAL_BENCH_SPEED_ONLY  // magcal_bench_native: the speed study only
     j["accuracy"] = run_accuracy(s, ok);
     j["models"] = run_models(s, ok);
+#endif
     if (s.speed) j["speed"] = run_speed(s, ok);
   } catch (const std::exception& e) {
     std::fprintf(stderr, "magcal_bench: %s\n", e.what());

@@ -1,14 +1,16 @@
 // magcal benchmark: the speed study, on Google Benchmark.
 //
-// Per sample: the streaming accumulator's add() (2-D, 3-D; float, double), the EKF update(), and a
-// hand-written loop of exactly the multiply-adds add() forms -- the practical floor. add() (see
-// normal_equations.hpp) centres the reading on a reference, x = h - c, forms the axis basis
-// z = [x_1^2 .. x_D^2, x_1 .. x_D, 1] (K = 2D + 1 terms) and adds w z_i z_j to the packed upper
-// triangle of a Gram matrix (K (K + 1) / 2 products: 28 in 3-D, 15 in 2-D, plus K products w z_i).
-// The floor does the same arithmetic on plain arrays, without add()'s finiteness checks, its
-// forgetting-factor test, its sample count and its block folding.
-// Per fit: the batch two-step (QR) on 10^3, 10^5, 10^6 samples, and the accumulator's solve().
-// Each figure is the median over repetitions of Google Benchmark's per-iteration real time.
+// Per sample, for every model (axis, full, sphere), float and double, 2-D and 3-D: the streaming
+// accumulator's add() one reading at a time, its block add() of the whole buffer (one call per
+// 4,096 readings, vectorised across samples), and a hand-written loop that sums the model's
+// distinct moments on plain arrays (axis 3-D 25, full 35, sphere 14; see detail/moments.hpp)
+// without add()'s finiteness checks, forgetting-factor test, sample count, block folding or
+// weight: the practical floor of one-at-a-time accumulation. The EKF update() (the axis model's
+// filter), and for context the textbook Joseph-form EKF step.
+// Per fit: the batch two-step (QR) on 10^3, 10^5, 10^6 samples (axis) and 10^5 (full), and the
+// accumulator's solve().
+// Each figure is the smallest over repetitions of Google Benchmark's per-iteration CPU time (see
+// Collector).
 #include "bench.hpp"
 
 #include "magcal/ekf.hpp"
@@ -50,9 +52,9 @@ std::shared_ptr<Eigen::Matrix<Scalar, Dim, Eigen::Dynamic>> make_data(Eigen::Ind
       sim::readings<Scalar, Dim>(truth, kField, 0.005 * kField, u, rng));
 }
 
-template <typename Scalar, int Dim>
+template <typename Model, typename Scalar, int Dim>
 void bm_add(benchmark::State& state, std::shared_ptr<Eigen::Matrix<Scalar, Dim, Eigen::Dynamic>> h) {
-  TwoStepAccumulator<Scalar, Dim> acc;
+  TwoStepAccumulator<Scalar, Dim, Model> acc;
   for (auto _ : state) {
     for (Eigen::Index k = 0; k < h->cols(); ++k) acc.add(h->col(k));
     benchmark::DoNotOptimize(&acc);
@@ -61,33 +63,101 @@ void bm_add(benchmark::State& state, std::shared_ptr<Eigen::Matrix<Scalar, Dim, 
   state.SetItemsProcessed(state.iterations() * h->cols());
 }
 
+template <typename Model, typename Scalar, int Dim>
+void bm_block(benchmark::State& state, std::shared_ptr<Eigen::Matrix<Scalar, Dim, Eigen::Dynamic>> h) {
+  TwoStepAccumulator<Scalar, Dim, Model> acc;
+  for (auto _ : state) {
+    benchmark::DoNotOptimize(acc.add(*h));
+    benchmark::ClobberMemory();
+  }
+  state.SetItemsProcessed(state.iterations() * h->cols());
+}
+
+/// The hand-written floor: each model's distinct moments of x = h - c summed on plain arrays,
+/// one sample at a time, weight 1 (so no weight products).
+template <typename Model, typename Scalar, int Dim>
+struct Hand;
+
 template <typename Scalar, int Dim>
-void bm_floor(benchmark::State& state, std::shared_ptr<Eigen::Matrix<Scalar, Dim, Eigen::Dynamic>> h) {
-  constexpr int K = 2 * Dim + 1;
-  constexpr int Packed = K * (K + 1) / 2;
-  Scalar g[Packed] = {};
+struct Hand<model::Axis, Scalar, Dim> {  // x_i^4, x_i^2 x_j^2, x_i^2 x_j, x_i^2, x_i x_j, x_i, 1
+  static void run(const Scalar* p, Eigen::Index n, const Scalar* c, Scalar* s) {
+    for (Eigen::Index k = 0; k < n; ++k) {
+      Scalar x[Dim], q[Dim];
+      for (int i = 0; i < Dim; ++i) {
+        x[i] = p[k * Dim + i] - c[i];
+        q[i] = x[i] * x[i];
+      }
+      int m = 0;
+      for (int i = 0; i < Dim; ++i) s[m++] += q[i] * q[i];
+      for (int i = 0; i < Dim; ++i)
+        for (int j = i + 1; j < Dim; ++j) s[m++] += q[i] * q[j];
+      for (int i = 0; i < Dim; ++i)
+        for (int j = 0; j < Dim; ++j) s[m++] += q[i] * x[j];
+      for (int i = 0; i < Dim; ++i) s[m++] += q[i];
+      for (int i = 0; i < Dim; ++i)
+        for (int j = i + 1; j < Dim; ++j) s[m++] += x[i] * x[j];
+      for (int i = 0; i < Dim; ++i) s[m++] += x[i];
+      s[m++] += Scalar(1);
+    }
+  }
+};
+
+template <typename Scalar, int Dim>
+struct Hand<model::Sphere, Scalar, Dim> {  // |x|^4, |x|^2 x_i, x_i x_j, x_i, 1
+  static void run(const Scalar* p, Eigen::Index n, const Scalar* c, Scalar* s) {
+    for (Eigen::Index k = 0; k < n; ++k) {
+      Scalar x[Dim];
+      Scalar r = 0;
+      for (int i = 0; i < Dim; ++i) {
+        x[i] = p[k * Dim + i] - c[i];
+        r += x[i] * x[i];
+      }
+      int m = 0;
+      s[m++] += r * r;
+      for (int i = 0; i < Dim; ++i) s[m++] += r * x[i];
+      for (int i = 0; i < Dim; ++i)
+        for (int j = i; j < Dim; ++j) s[m++] += x[i] * x[j];
+      for (int i = 0; i < Dim; ++i) s[m++] += x[i];
+      s[m++] += Scalar(1);
+    }
+  }
+};
+
+template <typename Scalar, int Dim>
+struct Hand<model::Full, Scalar, Dim> {  // every monomial of degree <= 4
+  static void run(const Scalar* p, Eigen::Index n, const Scalar* c, Scalar* s) {
+    for (Eigen::Index k = 0; k < n; ++k) {
+      const Scalar x = p[k * Dim] - c[0], y = p[k * Dim + 1] - c[1];
+      const Scalar xx = x * x, yy = y * y, xy = x * y;
+      if constexpr (Dim == 3) {
+        const Scalar z = p[k * Dim + 2] - c[2];
+        const Scalar zz = z * z, xz = x * z, yz = y * z;
+        s[0] += xx * xx; s[1] += yy * yy; s[2] += zz * zz; s[3] += xx * xy; s[4] += xx * xz;
+        s[5] += yy * xy; s[6] += yy * yz; s[7] += zz * xz; s[8] += zz * yz; s[9] += xx * yy;
+        s[10] += xx * zz; s[11] += yy * zz; s[12] += xx * yz; s[13] += yy * xz; s[14] += zz * xy;
+        s[15] += xx * x; s[16] += yy * y; s[17] += zz * z; s[18] += xx * y; s[19] += xx * z;
+        s[20] += yy * x; s[21] += yy * z; s[22] += zz * x; s[23] += zz * y; s[24] += xy * z;
+        s[25] += xx; s[26] += yy; s[27] += zz; s[28] += xy; s[29] += xz; s[30] += yz;
+        s[31] += x; s[32] += y; s[33] += z; s[34] += Scalar(1);
+      } else {
+        s[0] += xx * xx; s[1] += yy * yy; s[2] += xx * yy; s[3] += xx * xy; s[4] += yy * xy;
+        s[5] += xx * x; s[6] += yy * y; s[7] += xx * y; s[8] += yy * x;
+        s[9] += xx; s[10] += yy; s[11] += xy; s[12] += x; s[13] += y; s[14] += Scalar(1);
+      }
+    }
+  }
+};
+
+template <typename Model, typename Scalar, int Dim>
+void bm_hand(benchmark::State& state, std::shared_ptr<Eigen::Matrix<Scalar, Dim, Eigen::Dynamic>> h) {
+  Scalar s[35] = {};
   Scalar c[Dim];
   for (int i = 0; i < Dim; ++i) c[i] = (*h)(i, 0);
   const Scalar* data = h->data();
   const Eigen::Index n = h->cols();
-  Scalar w = Scalar(1);
-  benchmark::DoNotOptimize(&w);
   for (auto _ : state) {
-    for (Eigen::Index k = 0; k < n; ++k) {
-      Scalar z[K];
-      for (int i = 0; i < Dim; ++i) {
-        const Scalar x = data[k * Dim + i] - c[i];
-        z[i] = x * x;
-        z[Dim + i] = x;
-      }
-      z[2 * Dim] = Scalar(1);
-      int idx = 0;
-      for (int i = 0; i < K; ++i) {
-        const Scalar wz = w * z[i];
-        for (int j = i; j < K; ++j) g[idx++] += wz * z[j];
-      }
-    }
-    benchmark::DoNotOptimize(g);
+    Hand<Model, Scalar, Dim>::run(data, n, c, s);
+    benchmark::DoNotOptimize(s);
     benchmark::ClobberMemory();
   }
   state.SetItemsProcessed(state.iterations() * n);
@@ -156,10 +226,10 @@ void bm_ekf_textbook(benchmark::State& state, std::shared_ptr<Eigen::Matrix<Scal
   state.SetItemsProcessed(state.iterations() * h->cols());
 }
 
-template <typename Scalar, int Dim>
+template <typename Scalar, int Dim, typename Model = model::Axis>
 void bm_batch(benchmark::State& state, std::shared_ptr<Eigen::Matrix<Scalar, Dim, Eigen::Dynamic>> h) {
   // The solver holds its fixed-size workspace (fit() allocates nothing); kept off this frame.
-  auto solver = std::make_unique<TwoStep<Scalar, Dim>>();
+  auto solver = std::make_unique<TwoStep<Scalar, Dim, Model>>();
   TwoStepOptions<Scalar> opt;
   opt.field_strength = Scalar(kField);
   double failures = 0;
@@ -173,9 +243,9 @@ void bm_batch(benchmark::State& state, std::shared_ptr<Eigen::Matrix<Scalar, Dim
   state.counters["failures"] = failures;
 }
 
-template <typename Scalar, int Dim>
+template <typename Scalar, int Dim, typename Model = model::Axis>
 void bm_solve(benchmark::State& state, std::shared_ptr<Eigen::Matrix<Scalar, Dim, Eigen::Dynamic>> h) {
-  TwoStepAccumulator<Scalar, Dim> acc;
+  TwoStepAccumulator<Scalar, Dim, Model> acc;
   for (Eigen::Index k = 0; k < h->cols(); ++k) acc.add(h->col(k));
   TwoStepOptions<Scalar> opt;
   opt.field_strength = Scalar(kField);
@@ -190,7 +260,10 @@ void bm_solve(benchmark::State& state, std::shared_ptr<Eigen::Matrix<Scalar, Dim
   state.counters["failures"] = failures;
 }
 
-/// Collects the median (or, with one repetition, the only) real time per iteration, in ns.
+/// Collects the smallest CPU time per iteration over the repetitions, in ns. CPU time, not real
+/// time: on a shared machine real time also counts the time the process waits for a core (seen
+/// at 6x the CPU time with 3 compilers on 2 cores); on an idle one the two agree. The smallest,
+/// not the median: interference only ever adds time.
 class Collector : public benchmark::BenchmarkReporter {
  public:
   explicit Collector(int repetitions) : repetitions_(repetitions) {}
@@ -201,11 +274,10 @@ class Collector : public benchmark::BenchmarkReporter {
         errors.push_back(r.benchmark_name());
         continue;
       }
-      const bool take = repetitions_ > 1 ? (r.run_type == Run::RT_Aggregate && r.aggregate_name == "median")
-                                         : r.run_type == Run::RT_Iteration;
-      if (!take) continue;
-      const double ns = r.GetAdjustedRealTime() * unit_to_ns(r.time_unit);
-      ns_per_iteration[r.run_name.function_name] = ns;
+      if (r.run_type != Run::RT_Iteration) continue;
+      const double ns = r.GetAdjustedCPUTime() * unit_to_ns(r.time_unit);
+      auto it = ns_per_iteration.find(r.run_name.function_name);
+      if (it == ns_per_iteration.end() || ns < it->second) ns_per_iteration[r.run_name.function_name] = ns;
       auto f = r.counters.find("failures");
       if (f != r.counters.end() && f->second.value > 0) errors.push_back(r.benchmark_name() + " (fit failed)");
     }
@@ -223,7 +295,7 @@ class Collector : public benchmark::BenchmarkReporter {
     }
     return 1.0;
   }
-  int repetitions_;
+  [[maybe_unused]] int repetitions_;
 };
 
 struct Registered {
@@ -236,17 +308,30 @@ std::string tag() {
   return std::string(sizeof(Scalar) == 4 ? "float" : "double") + "/" + std::to_string(Dim) + "D";
 }
 
+const char* const kModels[] = {"axis", "full", "sphere"};
+
+template <typename Model, typename Scalar, int Dim>
+void register_model(std::vector<Registered>& reg, const char* name,
+                    const std::shared_ptr<Eigen::Matrix<Scalar, Dim, Eigen::Dynamic>>& data) {
+  const std::string t = std::string(name) + "/" + tag<Scalar, Dim>();
+  benchmark::RegisterBenchmark(("add/" + t).c_str(), bm_add<Model, Scalar, Dim>, data);
+  benchmark::RegisterBenchmark(("block/" + t).c_str(), bm_block<Model, Scalar, Dim>, data);
+  benchmark::RegisterBenchmark(("hand/" + t).c_str(), bm_hand<Model, Scalar, Dim>, data);
+  for (const char* what : {"add/", "block/", "hand/"}) reg.push_back({what + t, double(kBuffer)});
+}
+
 template <typename Scalar, int Dim>
 void register_per_sample(std::vector<Registered>& reg) {
   auto data = make_data<Scalar, Dim>(kBuffer, 77 + Dim);
   const std::string t = tag<Scalar, Dim>();
-  benchmark::RegisterBenchmark(("add/" + t).c_str(), bm_add<Scalar, Dim>, data);
-  benchmark::RegisterBenchmark(("floor/" + t).c_str(), bm_floor<Scalar, Dim>, data);
+  register_model<model::Axis, Scalar, Dim>(reg, "axis", data);
+  register_model<model::Full, Scalar, Dim>(reg, "full", data);
+  register_model<model::Sphere, Scalar, Dim>(reg, "sphere", data);
   benchmark::RegisterBenchmark(("ekf/" + t).c_str(), bm_ekf<Scalar, Dim>, data);
   benchmark::RegisterBenchmark(("ekf_textbook/" + t).c_str(), bm_ekf_textbook<Scalar, Dim>, data);
   benchmark::RegisterBenchmark(("solve/" + t).c_str(), bm_solve<Scalar, Dim>,
                                make_data<Scalar, Dim>(1000, 88 + Dim));
-  for (const char* what : {"add/", "floor/", "ekf/", "ekf_textbook/"}) reg.push_back({what + t, double(kBuffer)});
+  for (const char* what : {"ekf/", "ekf_textbook/"}) reg.push_back({what + t, double(kBuffer)});
   reg.push_back({"solve/" + t, 1.0});
 }
 
@@ -272,8 +357,12 @@ nlohmann::json run_speed(const Settings& s, bool& ok) {
   benchmark::RegisterBenchmark("batch/double/2D/100000", bm_batch<double, 2>, make_data<double, 2>(100000, 98))
       ->Unit(benchmark::kMillisecond);
   reg.push_back({"batch/double/2D/100000", 1e5});
+  benchmark::RegisterBenchmark("batch/full/double/3D/100000", bm_batch<double, 3, model::Full>,
+                               make_data<double, 3>(100000, 99))
+      ->Unit(benchmark::kMillisecond);
+  reg.push_back({"batch/full/double/3D/100000", 1e5});
 
-  const int reps = s.mode == Mode::Smoke ? 1 : (s.mode == Mode::Full ? 7 : 3);
+  const int reps = s.mode == Mode::Smoke ? 1 : (s.mode == Mode::Full ? 7 : 5);
   const char* min_time = s.mode == Mode::Smoke ? "0.002" : (s.mode == Mode::Full ? "0.5" : "0.08");
   std::vector<std::string> args{"magcal_bench", std::string("--benchmark_min_time=") + min_time,
                                 "--benchmark_repetitions=" + std::to_string(reps)};
@@ -281,7 +370,7 @@ nlohmann::json run_speed(const Settings& s, bool& ok) {
   for (auto& a : args) argv.push_back(a.data());
   int argc = static_cast<int>(argv.size());
   benchmark::Initialize(&argc, argv.data());
-  std::printf("\n== Speed (Google Benchmark %s, min time %s s, median of %d repetitions) ==\n",
+  std::printf("\n== Speed (Google Benchmark %s, min time %s s, CPU time, smallest of %d repetitions) ==\n",
               "1.7", min_time, reps);
   std::fflush(stdout);
   Collector col(reps);
@@ -308,14 +397,26 @@ nlohmann::json run_speed(const Settings& s, bool& ok) {
     for (const auto& t : tags) std::printf(" %10.2f", f(t));
     std::printf("\n");
   };
-  row("accumulator add()", [&](const std::string& t) { return per_item["add/" + t]; });
-  row("hand-written floor (same FMAs)", [&](const std::string& t) { return per_item["floor/" + t]; });
-  row("EKF update()", [&](const std::string& t) { return per_item["ekf/" + t]; });
-  row("EKF, textbook Joseph O(n^3) [ctx]", [&](const std::string& t) { return per_item["ekf_textbook/" + t]; });
-  row("ratio add / floor", [&](const std::string& t) { return per_item["add/" + t] / per_item["floor/" + t]; });
-  row("ratio EKF / add", [&](const std::string& t) { return per_item["ekf/" + t] / per_item["add/" + t]; });
-  row("ratio textbook EKF / add [ctx]", [&](const std::string& t) { return per_item["ekf_textbook/" + t] / per_item["add/" + t]; });
-  row("accumulator solve() [us per call]", [&](const std::string& t) { return per_item["solve/" + t] / 1e3; });
+  auto ns = [&](const std::string& key) { return per_item[key]; };
+  for (const char* m : kModels) {
+    const std::string model = m;
+    std::printf("-- %s model\n", m);
+    row("accumulator add()", [&](const std::string& t) { return ns("add/" + model + "/" + t); });
+    row("block add() of 4096", [&](const std::string& t) { return ns("block/" + model + "/" + t); });
+    row("hand-written distinct-moment loop", [&](const std::string& t) { return ns("hand/" + model + "/" + t); });
+    row("ratio add / hand loop", [&](const std::string& t) {
+      return ns("add/" + model + "/" + t) / ns("hand/" + model + "/" + t);
+    });
+    row("speed-up block add / add", [&](const std::string& t) {
+      return ns("add/" + model + "/" + t) / ns("block/" + model + "/" + t);
+    });
+  }
+  std::printf("-- EKF (the axis model's filter)\n");
+  row("EKF update()", [&](const std::string& t) { return ns("ekf/" + t); });
+  row("EKF, textbook Joseph O(n^3) [ctx]", [&](const std::string& t) { return ns("ekf_textbook/" + t); });
+  row("ratio EKF / block add (axis)", [&](const std::string& t) { return ns("ekf/" + t) / ns("block/axis/" + t); });
+  row("ratio EKF / add (axis)", [&](const std::string& t) { return ns("ekf/" + t) / ns("add/axis/" + t); });
+  row("accumulator solve() [us per call]", [&](const std::string& t) { return ns("solve/" + t) / 1e3; });
 
   std::printf("\n%-34s %12s %12s\n", "batch two-step (QR), R known", "ms per fit", "ns/sample");
   for (const auto& r : reg) {
@@ -332,12 +433,23 @@ nlohmann::json run_speed(const Settings& s, bool& ok) {
     targets.push_back({{"target", what}, {"value", value}, {"limit", limit},
                        {"comparison", less ? "<=" : ">="}, {"result", pass ? "PASS" : "MISS"}});
   };
+  for (const char* m : kModels)
+    for (const auto& t : tags) {
+      const std::string k = std::string(m) + "/" + t;
+      target("add() / hand loop, " + k, ns("add/" + k) / ns("hand/" + k), 1.3, true);
+    }
+  for (const char* m : kModels)
+    for (const auto& t : tags) {
+      const std::string k = std::string(m) + "/" + t;
+      target("add() / block add(), " + k, ns("add/" + k) / ns("block/" + k),
+             t.rfind("float", 0) == 0 ? 2.0 : 1.5, false);
+    }
   for (const auto& t : tags)
-    target("add() / floor, " + t, per_item["add/" + t] / per_item["floor/" + t], 1.5, true);
-  for (const auto& t : tags)
-    target("EKF update() / add(), " + t, per_item["ekf/" + t] / per_item["add/" + t], 20.0, false);
+    target("EKF update() / block add() (axis), " + t, ns("ekf/" + t) / ns("block/axis/" + t), 20.0, false);
   target("batch two-step, 10^5 samples, double 3-D [ms]", per_item["batch/double/3D/100000"] * 1e5 / 1e6,
          2.0, true);
+  target("batch two-step, full model, 10^5, double 3-D [ms]",
+         per_item["batch/full/double/3D/100000"] * 1e5 / 1e6, 4.0, true);
 
   std::ofstream csv(out_path(s, "speed.csv"));
   csv << "benchmark,items_per_iteration,ns_per_item\n";
