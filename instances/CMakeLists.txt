@@ -3,7 +3,7 @@
 # their users. Build-internal, never installed or exported.
 add_library(magcal_instances_float STATIC instantiate_f2.cpp instantiate_f3.cpp)
 add_library(magcal_instances_double STATIC instantiate_d2.cpp instantiate_d3.cpp)
-# The float extras (auto_fit, diagnose, every model's accumulator, alignment): only the Python
+# The float extras (auto_fit, model_fit, diagnose, alignment): only the Python
 # module in the build tree links them (tests/python.cmake), so they build only then.
 add_library(magcal_instances_float_extras STATIC EXCLUDE_FROM_ALL
             instantiate_f2_extras.cpp instantiate_f3_extras.cpp)

@@ -1,23 +1,28 @@
 // The list of magcal's explicit instantiations shared by the tests, the CLI and the benchmark
-// (see magcal_instances.hpp). Included with MAGCAL_S (float or double), MAGCAL_I_DOUBLE (1 for
-// double), MAGCAL_D (2 or 3) and MAGCAL_INSTANCE (`template` in instantiate_*.cpp, `extern
-// template` in magcal_instances.hpp) defined. A template that tests use in a heavy combination
-// joins with one line here (every scalar and dimension) or in the double-only block.
+// (see magcal_instances.hpp). Included with MAGCAL_S (float or double), MAGCAL_D (2 or 3),
+// MAGCAL_I_COMMON and MAGCAL_I_EXTRAS (which blocks: the extras always for double, for float
+// only in the Python module's magcal_instances_float_extras) and MAGCAL_INSTANCE (`template` in
+// instantiate_*.cpp, `extern template` in magcal_instances.hpp) defined. A template that tests
+// use in a heavy combination joins with one line here (every scalar and dimension) or in the
+// extras.
 //
 // Only what is not `inline` is kept out of the users' translation units: functions defined in
 // a class body (Ekf::update, CramerRao::bound, the accumulator's add()) are still instantiated
 // where they are called once optimisation is on (gcc may inline them), so the big wins are the
-// out-of-class members (TwoStep::fit, TwoStepAccumulator::solve) and the free function
-// templates (auto_fit, diagnose, crlb, ekf_fit).
+// out-of-class members (TwoStep::fit, TwoStepAccumulator::solve and its block add_many()) and
+// the free function templates (auto_fit, diagnose, crlb, ekf_fit).
 #define MAGCAL_I_MATRIX Eigen::Matrix<MAGCAL_S, MAGCAL_D, Eigen::Dynamic>
 #define MAGCAL_I_REF Eigen::Ref<const MAGCAL_I_MATRIX>
 
 #if MAGCAL_I_COMMON
-// The batch two-step of every model; the axis-model accumulator.
+// The batch two-step and the streaming accumulator of every model (test_accumulator checks
+// every model's block add() in both scalars).
 MAGCAL_INSTANCE class magcal::TwoStep<MAGCAL_S, MAGCAL_D, magcal::model::Axis>;
 MAGCAL_INSTANCE class magcal::TwoStep<MAGCAL_S, MAGCAL_D, magcal::model::Sphere>;
 MAGCAL_INSTANCE class magcal::TwoStep<MAGCAL_S, MAGCAL_D, magcal::model::Full>;
 MAGCAL_INSTANCE class magcal::TwoStepAccumulator<MAGCAL_S, MAGCAL_D, magcal::model::Axis>;
+MAGCAL_INSTANCE class magcal::TwoStepAccumulator<MAGCAL_S, MAGCAL_D, magcal::model::Sphere>;
+MAGCAL_INSTANCE class magcal::TwoStepAccumulator<MAGCAL_S, MAGCAL_D, magcal::model::Full>;
 
 // The Cramer-Rao bound for directions given as a matrix of the same scalar.
 #define MAGCAL_I_CRLB(M)                                                                     \
@@ -54,9 +59,6 @@ MAGCAL_INSTANCE magcal::FitResult<MAGCAL_S, MAGCAL_D> magcal::ekf_fit<MAGCAL_S, 
 // The extras: what the tests, the CLI and the benchmark use in double alone, and the Python
 // module in both scalars (other float users compile their own copies).
 #if MAGCAL_I_EXTRAS
-MAGCAL_INSTANCE class magcal::TwoStepAccumulator<MAGCAL_S, MAGCAL_D, magcal::model::Sphere>;
-MAGCAL_INSTANCE class magcal::TwoStepAccumulator<MAGCAL_S, MAGCAL_D, magcal::model::Full>;
-
 // Model choice and diagnostics (samples as a matrix, or as the Ref that auto_fit and the CLI pass).
 MAGCAL_INSTANCE magcal::AutoFitResult<MAGCAL_S, MAGCAL_D> magcal::auto_fit<MAGCAL_S, MAGCAL_D>(
     const MAGCAL_I_REF&, const magcal::AutoOptions<MAGCAL_S>&);

@@ -189,15 +189,14 @@ void bind_accumulator(nb::module_& m) {
             const auto h = as_columns<S, D>(a);
             if (w && w->shape(0) != a.shape(0))
               throw nb::value_error("weights must have one entry per sample");
-            std::int64_t accepted = 0;
+            // The block add(): the same sums as one add() per sample, to rounding, vectorised
+            // across the samples (README, "Speed").
             nb::gil_scoped_release release;
             if (w) {
-              const S* wp = w->data();
-              for (Eigen::Index k = 0; k < h.cols(); ++k) accepted += self.add(h.col(k), wp[k]);
-            } else {
-              for (Eigen::Index k = 0; k < h.cols(); ++k) accepted += self.add(h.col(k));
+              const Eigen::Map<const Eigen::Matrix<S, Eigen::Dynamic, 1>> wv(w->data(), h.cols());
+              return std::int64_t(self.add(h, wv));
             }
-            return accepted;
+            return std::int64_t(self.add(h));
           },
           nb::arg("samples"), nb::arg("weights") = nb::none())
       .def("merge", &A::merge)
