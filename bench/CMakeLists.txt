@@ -14,6 +14,12 @@ add_executable(magcal_bench main.cpp accuracy.cpp models.cpp refine.cpp speed.cp
 # flags, compiled once for the tests, the CLI and the benchmark); speed.cpp compiles its own.
 target_link_libraries(magcal_bench PRIVATE magcal::magcal magcal_instances_double magcal_warnings
                                            benchmark::benchmark CLI11::CLI11 nlohmann_json::nlohmann_json)
+# The swing baseline (bench/swing.cpp) needs the field model at two places.
+if(TARGET magcal::geomag)
+  target_sources(magcal_bench PRIVATE swing.cpp)
+  target_link_libraries(magcal_bench PRIVATE magcal::geomag)
+  target_compile_definitions(magcal_bench PRIVATE MAGCAL_BENCH_SWING)
+endif()
 string(TOUPPER "${CMAKE_BUILD_TYPE}" _magcal_bt)
 target_compile_definitions(magcal_bench PRIVATE
   MAGCAL_BENCH_CXX_FLAGS="${CMAKE_CXX_FLAGS} ${CMAKE_CXX_FLAGS_${_magcal_bt}}"

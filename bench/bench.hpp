@@ -32,6 +32,10 @@ nlohmann::json run_models(const Settings& s, bool& ok);
 /// Runs the refinement's study (efficiency against the bound, spikes, cost; bench/refine.cpp).
 nlohmann::json run_refine(const Settings& s, bool& ok);
 
+/// Runs the heading-domain swing baseline against the field-domain calibration at the swing's
+/// place and 2,000 km away (bench/swing.cpp; needs magcal::geomag).
+nlohmann::json run_swing(const Settings& s, bool& ok);
+
 /// Runs the speed study with Google Benchmark; prints the ratios and targets, writes speed.csv.
 nlohmann::json run_speed(const Settings& s, bool& ok);
 

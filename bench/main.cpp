@@ -5,6 +5,7 @@
 //   magcal_bench --full       the long grid (400 trials per cell, longer timing)
 //   magcal_bench --smoke      seconds; checks that it completes with finite numbers (CTest)
 //   --out DIR                 where CSV, JSON and plots go (default ./bench-results)
+//   --only speed,swing        only these studies (accuracy, models, refine, swing, speed)
 //
 // See docs/benchmark.md for what every column means.
 #include "bench.hpp"
@@ -13,6 +14,7 @@
 #include <Eigen/Core>
 #include <nlohmann/json.hpp>
 
+#include <algorithm>
 #include <chrono>
 #include <cstdio>
 #include <cstdlib>
@@ -21,6 +23,7 @@
 #include <sstream>
 #include <string>
 #include <thread>
+#include <vector>
 
 #ifndef MAGCAL_BENCH_CXX_FLAGS
 #define MAGCAL_BENCH_CXX_FLAGS "unknown"
@@ -86,10 +89,17 @@ int main(int argc, char** argv) {
   app.add_option("--trials", s.trials, "trials per grid cell (default: 4 smoke, 100, 400 full)");
   app.add_flag("--no-speed", no_speed, "skip the speed study");
   app.add_flag("--no-plots", no_plots, "do not call gnuplot");
+  std::vector<std::string> only;
+  app.add_option("--only", only, "run only these studies (accuracy, models, refine, swing, speed)")
+      ->check(CLI::IsMember({"accuracy", "models", "refine", "swing", "speed"}))
+      ->delimiter(',');
   CLI11_PARSE(app, argc, argv);
+  auto wanted = [&](const char* study) {
+    return only.empty() || std::find(only.begin(), only.end(), study) != only.end();
+  };
   s.mode = smoke ? Mode::Smoke : (full ? Mode::Full : Mode::Default);
   s.speed = !no_speed;
-  s.plots = !no_plots && s.mode != Mode::Smoke;
+  s.plots = !no_plots && s.mode != Mode::Smoke && wanted("accuracy");
 
   const auto t0 = std::chrono::steady_clock::now();
   nlohmann::json machine = machine_info();
@@ -107,11 +117,17 @@ int main(int argc, char** argv) {
   j["mode"] = s.mode == Mode::Full ? "full" : (s.mode == Mode::Smoke ? "smoke" : "default");
   try {
 #ifndef MAGCAL_BENCH_SPEED_ONLY  // magcal_bench_native: the speed study only
-    j["accuracy"] = run_accuracy(s, ok);
-    j["models"] = run_models(s, ok);
-    j["refine"] = run_refine(s, ok);
+    if (wanted("accuracy")) j["accuracy"] = run_accuracy(s, ok);
+    if (wanted("models")) j["models"] = run_models(s, ok);
+    if (wanted("refine")) j["refine"] = run_refine(s, ok);
+#ifdef MAGCAL_BENCH_SWING
+    if (wanted("swing")) j["swing"] = run_swing(s, ok);
+#else
+    if (wanted("swing"))
+      std::printf("\n== Swing baseline skipped: magcal built without GeographicLib (the field at two places) ==\n");
 #endif
-    if (s.speed) j["speed"] = run_speed(s, ok);
+#endif
+    if (s.speed && wanted("speed")) j["speed"] = run_speed(s, ok);
   } catch (const std::exception& e) {
     std::fprintf(stderr, "magcal_bench: %s\n", e.what());
     return 2;
@@ -121,7 +137,7 @@ int main(int argc, char** argv) {
     std::ofstream out(out_path(s, "results.json"));
     out << j.dump(2) << "\n";
   }
-  std::printf("\nCSV and JSON written to %s/ (accuracy.csv, claims.csv, divergence.csv, models.csv, refine.csv, speed.csv, "
+  std::printf("\nCSV and JSON written to %s/ (accuracy.csv, claims.csv, divergence.csv, models.csv, refine.csv, swing.csv, speed.csv, "
               "fig3_*.csv, ratio_vs_noise.dat, results.json)\n", s.out_dir.c_str());
 
   if (s.plots) {

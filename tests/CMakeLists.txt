@@ -64,6 +64,7 @@ if(MAGCAL_TEST_HEADERS)
   magcal_add_test(test_headers SOURCES test_headers_a.cpp test_headers_b.cpp)
 endif()
 magcal_add_test(test_heading SOURCES test_heading.cpp)
+magcal_add_test(test_swing SOURCES test_swing.cpp)
 magcal_add_test(test_refine SOURCES test_refine.cpp)
 magcal_add_test(test_alignment SOURCES test_alignment.cpp)
 

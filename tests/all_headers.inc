@@ -20,6 +20,7 @@
 #include <magcal/sample_buffer.hpp>
 #include <magcal/simulation.hpp>
 #include <magcal/status.hpp>
+#include <magcal/swing.hpp>
 #include <magcal/two_step.hpp>
 #if __has_include(<magcal/ekf.hpp>)
 #include <magcal/ekf.hpp>

@@ -19,4 +19,5 @@
 #include "magcal/refine_summary.hpp"
 #include "magcal/sample_buffer.hpp"
 #include "magcal/status.hpp"
+#include "magcal/swing.hpp"
 #include "magcal/two_step.hpp"
