@@ -16,6 +16,7 @@ cxx=${CXX_ARM:-arm-none-eabi-g++}
 flags="-mcpu=cortex-m4 -mthumb -mfpu=fpv4-sp-d16 -mfloat-abi=hard -Os -std=c++17
   -fno-exceptions -fno-rtti -ffunction-sections -fdata-sections -DNDEBUG -DEIGEN_NO_DEBUG"
 status=0
+axis_flash=0
 printf '%-8s %10s %10s %10s %10s\n' model text data bss "flash/RAM"
 for model in Axis Full Sphere; do
   elf="$out/magcal_$model.elf"
@@ -25,6 +26,7 @@ for model in Axis Full Sphere; do
     -Wl,--gc-sections -Wl,-Map="$out/magcal_$model.map"
   set -- $(arm-none-eabi-size "$elf" | awk 'NR == 2 { print $1, $2, $3 }')
   printf '%-8s %10s %10s %10s %6s B / %s B\n' "$model" "$1" "$2" "$3" $(($1 + $2)) $(($2 + $3))
+  if [ "$model" = Axis ]; then axis_flash=$(($1 + $2)); fi
   bad=$(arm-none-eabi-nm "$elf" | awk '{ print $NF }' |
         grep -E '^(_?_?(v?s?n?f?printf|_vfprintf_r|_svfprintf_r|_vfiprintf_r|_printf_i)|__aeabi_d[a-z0-9]+|__aeabi_f2d|__aeabi_d2f)$' || true)
   if [ -n "$bad" ]; then
@@ -32,4 +34,7 @@ for model in Axis Full Sphere; do
     status=1
   fi
 done
+# Issue 11's target: the axis model's image under 12 kB of flash (read as 12 KiB, 12,288 B).
+if [ "$axis_flash" -lt 12288 ]; then verdict=PASS; else verdict=MISS; fi
+echo "target: axis image < 12 KiB (12,288 B) of flash  $verdict ($axis_flash B)"
 exit $status

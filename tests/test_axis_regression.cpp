@@ -39,6 +39,12 @@ constexpr bool kExact = false;
 // it): rounding the same sums differently moves a float result by about its own rounding error.
 constexpr double kStreamDouble = 1e-12;
 constexpr double kStreamFloat = 3e-4;
+// The batch fits with the field estimated: step two's root prod(a_i) = 1 is taken with sqrt and
+// cbrt since issue 11 (detail/roots.hpp; std::pow linked powf into a bare-metal image), which
+// rounds differently. Measured when it changed: 8.1e-16 (double) and 8.7e-7 (float) of the
+// scale; the other batch cases are unchanged arithmetic and still bit for bit.
+constexpr double kEstimatedDouble = 1e-14;
+constexpr double kEstimatedFloat = 1e-5;
 
 struct Record {
   std::string name;
@@ -194,6 +200,7 @@ TEST_CASE("axis fits equal the outputs recorded before the model became a type",
   }
   REQUIRE(golden.size() == now.size());
   double worst_double = 0, worst_float = 0, worst_stream_double = 0, worst_stream_float = 0;
+  double worst_est_double = 0, worst_est_float = 0;
   for (const auto& r : now) {
     INFO(r.name);
     REQUIRE(golden.count(r.name) == 1);
@@ -201,7 +208,10 @@ TEST_CASE("axis fits equal the outputs recorded before the model became a type",
     REQUIRE(g.size() == r.values.size());
     const bool is_float = r.name.rfind("float", 0) == 0;
     const bool streaming = r.name.find(" stream") != std::string::npos;
-    const double tol = streaming ? (is_float ? kStreamFloat : kStreamDouble) : 0.0;
+    const bool estimated = !streaming && r.name.find(" estimated") != std::string::npos;
+    const double tol = streaming   ? (is_float ? kStreamFloat : kStreamDouble)
+                       : estimated ? (is_float ? kEstimatedFloat : kEstimatedDouble)
+                                   : 0.0;
     for (std::size_t i = 0; i < g.size(); ++i) {
       INFO("value " << i << ": now " << r.values[i] << ", recorded " << g[i]);
       if (r.scales[i] == 0) {
@@ -209,14 +219,16 @@ TEST_CASE("axis fits equal the outputs recorded before the model became a type",
         continue;
       }
       const double rel = std::abs(r.values[i] - g[i]) / r.scales[i];
-      double& worst = streaming ? (is_float ? worst_stream_float : worst_stream_double)
-                                : (is_float ? worst_float : worst_double);
+      double& worst = streaming   ? (is_float ? worst_stream_float : worst_stream_double)
+                      : estimated ? (is_float ? worst_est_float : worst_est_double)
+                                  : (is_float ? worst_float : worst_double);
       worst = std::max(worst, rel);
       CHECK(rel <= tol);
     }
   }
   std::printf("axis regression: %zu cases; largest relative difference: batch double %.3g, float "
-              "%.3g (required: bit for bit); streaming double %.3g (<= %.0e), float %.3g (<= %.0e)\n",
-              now.size(), worst_double, worst_float, worst_stream_double, kStreamDouble,
-              worst_stream_float, kStreamFloat);
+              "%.3g (required: bit for bit); batch with the field estimated double %.3g (<= %.0e), "
+              "float %.3g (<= %.0e); streaming double %.3g (<= %.0e), float %.3g (<= %.0e)\n",
+              now.size(), worst_double, worst_float, worst_est_double, kEstimatedDouble, worst_est_float,
+              kEstimatedFloat, worst_stream_double, kStreamDouble, worst_stream_float, kStreamFloat);
 }

@@ -217,15 +217,23 @@ bool check_coverage(const Eigen::Matrix<Scalar, Dim, Dim>& covariance, Scalar ma
 /// above 100 P eps. In double that refuses a condition number past ~1e12 (the regression's own
 /// past ~1e6); in float past ~1e2-1e3, where normal equations in float keep no correct digit.
 /// |ne^-1|_1 is computed from the factor exactly (P <= 9, so the P solves cost nothing), which
-/// Eigen's LLT::rcond() only estimates (and whose estimator GCC 12 warns about at P = 9).
+/// Eigen's LLT::rcond() only estimates (and whose estimator GCC 12 warns about at P = 9). The
+/// inverse is formed one column at a time with the same vector solve step one uses: a solve
+/// with the identity as a matrix right-hand side links Eigen's blocked triangular-matrix solver
+/// and its heap-capable blocking (about 3 kB of a Cortex-M image; scripts/baremetal.sh).
 template <int P, typename Scalar, typename Llt, typename Result>
 bool check_conditioning(const Eigen::Matrix<Scalar, P, P>& ne, const Llt& llt, Result& r) {
   const Scalar tol = Scalar(100 * P) * std::numeric_limits<Scalar>::epsilon();
   Scalar rc = Scalar(0);
   if (llt.info() == Eigen::Success) {
-    const Eigen::Matrix<Scalar, P, P> inv = llt.solve(Eigen::Matrix<Scalar, P, P>::Identity());
     const Scalar norm = ne.cwiseAbs().colwise().sum().maxCoeff();
-    const Scalar inv_norm = inv.cwiseAbs().colwise().sum().maxCoeff();
+    Scalar inv_norm = Scalar(0);
+    for (int j = 0; j < P; ++j) {
+      Eigen::Matrix<Scalar, P, 1> col = Eigen::Matrix<Scalar, P, 1>::Unit(j);
+      llt.solveInPlace(col);
+      const Scalar c = col.cwiseAbs().sum();
+      inv_norm = c > inv_norm || !std::isfinite(c) ? c : inv_norm;
+    }
     rc = norm > Scalar(0) && inv_norm > Scalar(0) ? Scalar(1) / (norm * inv_norm) : Scalar(0);
     if (!std::isfinite(rc)) rc = Scalar(0);
   }

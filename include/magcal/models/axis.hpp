@@ -17,6 +17,7 @@
 
 #include "magcal/detail/linear_model.hpp"
 #include "magcal/detail/moments.hpp"
+#include "magcal/detail/roots.hpp"
 #include "magcal/models/tags.hpp"
 
 namespace magcal::detail {
@@ -117,7 +118,7 @@ struct Algebra<model::Axis, Scalar_, Dim_> {
     if (field > Scalar(0)) {
       a1 = std::sqrt(big_k) / field;  // eq. 17-18 with R known
     } else {
-      a1 = std::pow(k.prod(), Scalar(1) / Scalar(2 * Dim));  // prod a_i = 1
+      a1 = detail::positive_root<2 * Dim>(k.prod());  // prod a_i = 1
       field = std::sqrt(big_k) / a1;
     }
     for (int i = 0; i < Dim; ++i) a(i) = a1 / std::sqrt(k(i));  // eq. 18

@@ -26,6 +26,7 @@
 
 #include "magcal/detail/linear_model.hpp"
 #include "magcal/detail/moments.hpp"
+#include "magcal/detail/roots.hpp"
 #include "magcal/models/tags.hpp"
 
 namespace magcal::detail {
@@ -162,7 +163,7 @@ struct Algebra<model::Full, Scalar_, Dim_> {
     if (field > Scalar(0)) {
       root *= field;
     } else {
-      const Scalar g = std::pow(root.prod(), Scalar(1) / Scalar(Dim));  // det W = 1
+      const Scalar g = detail::positive_root<Dim>(root.prod());  // det W = 1
       root /= g;
       field = Scalar(1) / g;
     }
