@@ -7,11 +7,11 @@ if(NOT CLI11_FOUND)
 endif()
 find_package(nlohmann_json 3 REQUIRED CONFIG)
 
-add_library(magcal_cli_core STATIC csv.cpp)
+add_library(magcal_cli_core STATIC csv.cpp calibration_file.cpp)
 target_include_directories(magcal_cli_core PUBLIC ${CMAKE_CURRENT_SOURCE_DIR})
-target_link_libraries(magcal_cli_core PUBLIC magcal::magcal PRIVATE magcal_warnings)
+target_link_libraries(magcal_cli_core PUBLIC magcal::magcal PRIVATE nlohmann_json::nlohmann_json magcal_warnings)
 
-add_executable(magcal_cli main.cpp cmd_fit.cpp cmd_apply.cpp)
+add_executable(magcal_cli main.cpp cmd_fit.cpp cmd_apply.cpp cmd_heading.cpp)
 set_target_properties(magcal_cli PROPERTIES OUTPUT_NAME magcal)
 target_compile_definitions(magcal_cli PRIVATE MAGCAL_VERSION="${PROJECT_VERSION}")
 # magcal_instances_double: TwoStep, diagnose and auto_fit in double, compiled in their own

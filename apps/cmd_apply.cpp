@@ -2,6 +2,7 @@
 // Writes FILE.csv to stdout with the field columns replaced by W (h - b). Rows whose field
 // values are NaN or Inf are dropped (counted on stderr); --strict refuses them.
 #include "commands.hpp"
+#include "calibration_file.hpp"
 #include "csv.hpp"
 
 #include <magcal/calibration.hpp>
@@ -31,85 +32,6 @@ struct ApplyArgs {
 int apply_error(const std::string& message) {
   std::cerr << "magcal apply: " << message << '\n';
   return kExitUsage;
-}
-
-/// Reads hard_iron (Dim numbers) and correction (Dim rows of Dim) from a fit's JSON.
-bool load_calibration(const std::string& path, Eigen::VectorXd& b, Eigen::MatrixXd& w,
-                      std::vector<std::string>& columns, std::string& error) {
-  std::ifstream in(path, std::ios::binary);
-  if (!in) {
-    error = "cannot open calibration '" + path + "'";
-    return false;
-  }
-  const nlohmann::json j = nlohmann::json::parse(in, nullptr, /*allow_exceptions=*/false);
-  if (j.is_discarded() || !j.is_object()) {
-    error = path + ": not a JSON object";
-    return false;
-  }
-  if (j.contains("status") && j["status"] != "ok") {
-    error = path + ": the calibration's status is " + j["status"].dump() + ", not \"ok\"";
-    return false;
-  }
-  for (const char* key : {"hard_iron", "correction"}) {
-    if (!j.contains(key)) {
-      error = path + ": missing key '" + std::string(key) + "'";
-      return false;
-    }
-  }
-  const auto& jb = j["hard_iron"];
-  const auto& jw = j["correction"];
-  if (!jb.is_array() || (jb.size() != 2 && jb.size() != 3)) {
-    error = path + ": 'hard_iron' must be a list of 2 or 3 numbers";
-    return false;
-  }
-  const Eigen::Index dim = static_cast<Eigen::Index>(jb.size());
-  b.resize(dim);
-  w.resize(dim, dim);
-  for (Eigen::Index i = 0; i < dim; ++i) {
-    if (!jb[i].is_number()) {
-      error = path + ": 'hard_iron' holds a non-number";
-      return false;
-    }
-    b(i) = jb[i].get<double>();
-  }
-  if (!jw.is_array() || static_cast<Eigen::Index>(jw.size()) != dim) {
-    error = path + ": 'correction' must be " + std::to_string(dim) + " rows";
-    return false;
-  }
-  for (Eigen::Index i = 0; i < dim; ++i) {
-    if (!jw[i].is_array() || static_cast<Eigen::Index>(jw[i].size()) != dim) {
-      error = path + ": 'correction' row " + std::to_string(i) + " must hold " +
-              std::to_string(dim) + " numbers";
-      return false;
-    }
-    for (Eigen::Index k = 0; k < dim; ++k) {
-      if (!jw[i][k].is_number()) {
-        error = path + ": 'correction' holds a non-number";
-        return false;
-      }
-      w(i, k) = jw[i][k].get<double>();
-    }
-  }
-  if (!b.allFinite() || !w.allFinite()) {
-    error = path + ": the calibration holds non-finite numbers";
-    return false;
-  }
-  // Singular relative to its size: the determinant of W over its largest entry (computing
-  // det(W) itself overflows for entries near 1e300, and then every such W looked singular).
-  const double largest = w.cwiseAbs().maxCoeff();
-  const double det = largest > 0 ? (w / largest).determinant() : 0.0;
-  if (!(std::abs(det) > 1e-12)) {
-    char buf[64];
-    std::snprintf(buf, sizeof buf, "%.3g", det);
-    error = path + ": the correction matrix is singular (determinant " + buf +
-            " relative to its largest entry)";
-    return false;
-  }
-  if (j.contains("columns") && j["columns"].is_array()) {
-    for (const auto& c : j["columns"])
-      if (c.is_string()) columns.push_back(c.get<std::string>());
-  }
-  return true;
 }
 
 std::string format_number(double v) {

@@ -8,6 +8,7 @@
 // Fits a calibration model by the two-step estimator (batch QR), refines it by maximum
 // likelihood (refine.hpp) unless --no-refine, and prints one JSON object.
 #include "commands.hpp"
+#include "calibration_file.hpp"
 #include "csv.hpp"
 
 #ifdef MAGCAL_HAVE_GEOMAG
@@ -333,34 +334,6 @@ nlohmann::json fit_samples(const std::vector<double>& values, const std::string&
   if (model == "axis") return fit_model<Dim, magcal::model::Axis>(h, c, ok);
   if (model == "full") return fit_model<Dim, magcal::model::Full>(h, c, ok);
   return fit_auto<Dim>(h, c, ok);
-}
-
-/// The inertial columns of the rows taken, 3 x N, or an error message.
-bool inertial_columns(const LoadedSamples& loaded, const std::vector<std::string>& names,
-                      const char* what, Eigen::Matrix3Xd& out, std::string& error) {
-  std::size_t col[3] = {0, 0, 0};
-  for (int i = 0; i < 3; ++i) {
-    const auto idx = column_index(loaded.table, names[static_cast<std::size_t>(i)]);
-    if (!idx) {
-      error = std::string(what) + ": no column named '" + names[static_cast<std::size_t>(i)] + "'";
-      return false;
-    }
-    col[i] = *idx;
-  }
-  out.resize(3, static_cast<Eigen::Index>(loaded.rows.size()));
-  for (std::size_t k = 0; k < loaded.rows.size(); ++k) {
-    const auto& row = loaded.table.rows[loaded.rows[k]];
-    for (int i = 0; i < 3; ++i) {
-      double v = 0;
-      if (!parse_number(row[col[i]], v)) {
-        error = std::string(what) + ": line " + std::to_string(loaded.table.line_numbers[loaded.rows[k]]) +
-                ": cell '" + row[col[i]].substr(0, 40) + "' is not a number";
-        return false;
-      }
-      out(i, static_cast<Eigen::Index>(k)) = v;  // non-finite: the alignment skips the sample
-    }
-  }
-  return true;
 }
 
 /// magcal fit --accel [--gyro --time]: the rotation of the calibrated magnetometer into the

@@ -19,5 +19,7 @@ inline constexpr int kExitCannotCalibrate = 3;
 CLI::App* add_fit_command(CLI::App& app, int* exit_code);
 /// Adds `apply` to `app`.
 CLI::App* add_apply_command(CLI::App& app, int* exit_code);
+/// Adds `heading` to `app`.
+CLI::App* add_heading_command(CLI::App& app, int* exit_code);
 
 }  // namespace magcal_cli

@@ -1,4 +1,4 @@
-// magcal: the command-line tool. `magcal fit`, `magcal apply`, `magcal field`.
+// magcal: the command-line tool. `magcal fit`, `magcal apply`, `magcal heading`, `magcal field`.
 #include "commands.hpp"
 
 #ifdef MAGCAL_HAVE_GEOMAG
@@ -29,6 +29,7 @@ int main(int argc, char** argv) {
   int rc = magcal_cli::kExitOk;
   magcal_cli::add_fit_command(app, &rc);
   magcal_cli::add_apply_command(app, &rc);
+  magcal_cli::add_heading_command(app, &rc);
 #ifdef MAGCAL_HAVE_GEOMAG
   magcal_cli::add_field_command(app, &rc);
 #endif

@@ -4,6 +4,9 @@ if(TARGET magcal_cli)
   magcal_add_test(test_cli SOURCES test_cli.cpp LIBS nlohmann_json::nlohmann_json)
   target_compile_definitions(test_cli PRIVATE MAGCAL_CLI_PATH="$<TARGET_FILE:magcal_cli>")
   add_dependencies(test_cli magcal_cli)
+  if(TARGET magcal::geomag)
+    target_compile_definitions(test_cli PRIVATE MAGCAL_CLI_HAS_GEOMAG)
+  endif()
 endif()
 
 # Real recordings from ../shared/data (present in CI, absent on a user's machine: the test then

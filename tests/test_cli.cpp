@@ -208,7 +208,7 @@ TEST_CASE("magcal fit --accel: the magnetometer's mounting rotation, and apply u
   const double dip = deg_to_rad(64.0), field = 50.0;
   const Eigen::Vector3d f_ned(std::cos(dip), 0.0, std::sin(dip)), up_ned(0.0, 0.0, -1.0);
   std::FILE* f = std::fopen(dir.file("imu.csv").c_str(), "w");
-  std::fprintf(f, "t,mx,my,mz,ax,ay,az\n");
+  std::fprintf(f, "t,mx,my,mz,ax,ay,az,yaw,pitch\n");
   for (int k = 0; k < 800; ++k) {  // at rest in 800 random attitudes
     Eigen::Quaterniond q(g(rng), g(rng), g(rng), g(rng));
     q.normalize();
@@ -216,7 +216,10 @@ TEST_CASE("magcal fit --accel: the magnetometer's mounting rotation, and apply u
     const Eigen::Vector3d m = truth.distortion() * (mount.transpose() * c.transpose() * f_ned * field) +
                               truth.hard_iron() + 0.1 * Eigen::Vector3d(g(rng), g(rng), g(rng));
     const Eigen::Vector3d a = 9.81 * (c.transpose() * up_ned) + 0.02 * Eigen::Vector3d(g(rng), g(rng), g(rng));
-    std::fprintf(f, "%.2f,%.10g,%.10g,%.10g,%.10g,%.10g,%.10g\n", 0.5 * k, m(0), m(1), m(2), a(0), a(1), a(2));
+    // The true heading and pitch of C = Rz(psi) Ry(theta) Rx(phi), for magcal heading below.
+    const double yaw = rad_to_deg(std::atan2(c(1, 0), c(0, 0))), pitch = rad_to_deg(-std::asin(c(2, 0)));
+    std::fprintf(f, "%.2f,%.10g,%.10g,%.10g,%.10g,%.10g,%.10g,%.6f,%.6f\n", 0.5 * k, m(0), m(1), m(2), a(0), a(1),
+                 a(2), yaw, pitch);
   }
   std::fclose(f);
   const auto r = magcal::test::run(kCli + " fit --field 50 --accel ax,ay,az --output " +
@@ -260,4 +263,98 @@ TEST_CASE("magcal fit --accel: the magnetometer's mounting rotation, and apply u
   }
   CHECK(rows == 800);
   CHECK(worst < 0.02);  // noise: 0.1 / 50 on the field, 0.02 / 9.81 on gravity, per axis
+
+  // magcal heading with that JSON: the tilt-compensated heading against the true one, where the
+  // pitch is under 60 degrees (closer to +-90 the accelerometer's noise swings the heading);
+  // then with the symmetric correction alone, the mount's 6 degrees left in.
+  auto heading_rms = [&](const std::string& calibration) {
+    const auto hd = magcal::test::run(kCli + " heading --calibration " + quote(calibration) +
+                                      " --accel ax,ay,az " + quote(dir.file("imu.csv")));
+    REQUIRE(hd.exit_code == 0);
+    REQUIRE(hd.out.substr(0, hd.out.find('\n')) == "t,mx,my,mz,ax,ay,az,yaw,pitch,heading_deg");
+    std::size_t p = hd.out.find('\n') + 1;
+    double ss = 0;
+    int n = 0, lines = 0;
+    while (p < hd.out.size()) {
+      const std::size_t end = hd.out.find('\n', p);
+      double v[10];
+      REQUIRE(std::sscanf(hd.out.substr(p, end - p).c_str(), "%lf,%lf,%lf,%lf,%lf,%lf,%lf,%lf,%lf,%lf", &v[0],
+                          &v[1], &v[2], &v[3], &v[4], &v[5], &v[6], &v[7], &v[8], &v[9]) == 10);
+      CHECK(v[9] >= 0.0);
+      CHECK(v[9] < 360.0);
+      if (std::abs(v[8]) < 60.0) {
+        const double de = angle_diff_deg(v[7], v[9]);
+        ss += de * de;
+        ++n;
+      }
+      ++lines;
+      p = end + 1;
+    }
+    CHECK(lines == 800);
+    REQUIRE(n > 400);
+    return std::sqrt(ss / n);
+  };
+  const double aligned = heading_rms(dir.file("cal.json"));
+  nlohmann::json unaligned = j;
+  unaligned["correction"] = x["correction_unaligned"];
+  {
+    std::FILE* u = std::fopen(dir.file("cal_unaligned.json").c_str(), "w");
+    std::fputs(unaligned.dump().c_str(), u);
+    std::fclose(u);
+  }
+  const double symmetric = heading_rms(dir.file("cal_unaligned.json"));
+  std::printf("magcal heading: RMS heading error %.3f deg with the alignment, %.3f deg without (6-degree mount)\n",
+              aligned, symmetric);
+  CHECK(aligned < 0.5);
+  CHECK(symmetric > 3.0 * aligned);
+}
+
+TEST_CASE("magcal heading: a level two-axis log, magnetic and true heading", "[cli][heading]") {
+  magcal::test::TempDir dir;
+  {
+    std::FILE* f = std::fopen(dir.file("cal.json").c_str(), "w");
+    std::fputs(R"({"status": "ok", "dim": 2, "hard_iron": [120.0, -80.0], "correction": [[1.25, 0.0], [0.0, 0.8]]})", f);
+    std::fclose(f);
+  }
+  // Readings h = A m + b with A = W^-1, m = H (cos psi, -sin psi): magnetic heading psi.
+  std::FILE* f = std::fopen(dir.file("level.csv").c_str(), "w");
+  std::fprintf(f, "psi,mx,my\n");
+  const double h = 18000.0;
+  for (int k = 0; k < 72; ++k) {
+    const double psi = 5.0 * k + 0.5, r = deg_to_rad(psi);
+    std::fprintf(f, "%.1f,%.10g,%.10g\n", psi, h * std::cos(r) / 1.25 + 120.0, -h * std::sin(r) / 0.8 - 80.0);
+  }
+  std::fclose(f);
+  const auto r = magcal::test::run(kCli + " heading --calibration " + quote(dir.file("cal.json")) + " " +
+                                   quote(dir.file("level.csv")));
+  REQUIRE(r.exit_code == 0);
+  std::size_t p = r.out.find('\n') + 1;
+  int n = 0;
+  while (p < r.out.size()) {
+    const std::size_t end = r.out.find('\n', p);
+    double psi, mx, my, hd;
+    REQUIRE(std::sscanf(r.out.substr(p, end - p).c_str(), "%lf,%lf,%lf,%lf", &psi, &mx, &my, &hd) == 4);
+    CHECK(std::abs(angle_diff_deg(psi, hd)) < 1e-3);  // printed to 1e-4
+    ++n;
+    p = end + 1;
+  }
+  CHECK(n == 72);
+#ifdef MAGCAL_CLI_HAS_GEOMAG
+  // With a place and date: the true heading is the magnetic one plus the model's declination.
+  const auto fd = magcal::test::run(kCli + " field --location 52.5125,13.3270,40 --date 2026-12-14");
+  REQUIRE(fd.exit_code == 0);
+  const double decl = nlohmann::json::parse(fd.out)["declination"].get<double>();
+  const auto t = magcal::test::run(kCli + " heading --calibration " + quote(dir.file("cal.json")) +
+                                   " --location 52.5125,13.3270,40 --date 2026-12-14 " + quote(dir.file("level.csv")));
+  REQUIRE(t.exit_code == 0);
+  REQUIRE(t.out.substr(0, t.out.find('\n')) == "psi,mx,my,heading_deg,true_heading_deg");
+  p = t.out.find('\n') + 1;
+  while (p < t.out.size()) {
+    const std::size_t end = t.out.find('\n', p);
+    double psi, mx, my, hd, th;
+    REQUIRE(std::sscanf(t.out.substr(p, end - p).c_str(), "%lf,%lf,%lf,%lf,%lf", &psi, &mx, &my, &hd, &th) == 5);
+    CHECK(std::abs(angle_diff_deg(psi + decl, th)) < 1e-3);
+    p = end + 1;
+  }
+#endif
 }

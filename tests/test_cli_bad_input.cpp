@@ -665,6 +665,65 @@ TEST_CASE("apply: a calibrated value that overflows is refused, never printed", 
 // ---------------------------------------------------------------------------------------------
 // magcal field
 
+// ---------------------------------------------------------------------------------------------
+// magcal heading
+
+TEST_CASE("heading: bad calibrations, columns and attitude options get a clear message", "[cli][heading]") {
+  const auto f3 = write_file("h3.csv", good_csv(3, 50));
+  const auto f2 = write_file("h2.csv", good_csv(2, 50));
+  const auto cal3 = write_file("cal3.json", R"({"status": "ok", "hard_iron": [12, -7, 4],
+      "correction": [[1, 0, 0], [0, 1, 0], [0, 0, 1]]})");
+  const auto cal2 = write_file("cal2.json", R"({"status": "ok", "hard_iron": [12, -7], "correction": [[1, 0], [0, 1]]})");
+  const auto bad = write_file("bad.json", R"({"status": "degenerate", "hard_iron": [0, 0, 0],
+      "correction": [[1, 0, 0], [0, 1, 0], [0, 0, 1]]})");
+  const auto singular = write_file("singular.json", R"({"status": "ok", "hard_iron": [0, 0, 0],
+      "correction": [[1, 0, 0], [0, 0, 0], [0, 0, 1]]})");
+  expect_malformed(magcal({"heading", "--calibration", cal3, f3}), "magcal heading", "--accel AX,AY,AZ");
+  expect_malformed(magcal({"heading", "--calibration", cal2, "--level", f2}), "magcal heading", "2-axis");
+  expect_malformed(magcal({"heading", "--calibration", cal3, "--level", "--accel", "mx,my,mz", f3}),
+                   "magcal heading", "exclude each other");
+  expect_malformed(magcal({"heading", "--calibration", cal3, "--accel", "ax,ay", f3}), "magcal heading",
+                   "--accel must name 3 columns");
+  expect_malformed(magcal({"heading", "--calibration", cal3, "--accel", "ax,ay,az", f3}), "magcal heading",
+                   "no column named 'ax'");
+  expect_malformed(magcal({"heading", "--calibration", bad, "--level", f3}), "magcal heading", "not \"ok\"");
+  expect_malformed(magcal({"heading", "--calibration", singular, "--level", f3}), "magcal heading", "singular");
+  expect_malformed(magcal({"heading", "--calibration", cal3, "--level", "--columns", "mx,my", f3}),
+                   "magcal heading", "--columns must name 3");
+  expect_malformed(magcal({"heading", "--calibration", cal3, "--level", (temp().path / "absent.csv").string()}),
+                   "magcal heading", "absent.csv");
+  // Level, and with the temperature column read as an accelerometer that is zero on one row: the
+  // rows are all written, the undefined headings empty and counted.
+  const Run level = magcal({"heading", "--calibration", cal3, "--level", f3});
+  INFO(level.err);
+  REQUIRE(level.code == kOk);
+  CHECK(has(level.out, "t,mx,my,mz,temp,heading_deg\n"));
+  std::string text = good_csv(3, 50);
+  text.replace(text.find("temp"), 4, "ax,ay,az");
+  std::string rows;
+  std::istringstream in(text);
+  std::string line;
+  int k = 0;
+  while (std::getline(in, line)) {
+    if (k == 0) rows = line + "\n";
+    else rows += line.substr(0, line.rfind(',')) + (k == 7 ? ",0,0,0\n" : ",0.1,-0.2,-9.8\n");
+    ++k;
+  }
+  const auto fa = write_file("ha.csv", rows);
+  const Run tilt = magcal({"heading", "--calibration", cal3, "--accel", "ax,ay,az", fa});
+  INFO(tilt.err);
+  REQUIRE(tilt.code == kOk);
+  CHECK(has(tilt.err, "1 row(s) without a heading"));
+  std::istringstream out(tilt.out);
+  int lines = 0, empty = 0;
+  while (std::getline(out, line)) {
+    ++lines;
+    if (!line.empty() && line.back() == ',') ++empty;
+  }
+  CHECK(lines == 51);
+  CHECK(empty == 1);
+}
+
 #ifdef MAGCAL_TEST_HAVE_FIELD
 TEST_CASE("field: a good request", "[cli][field]") {
   const Run r = magcal({"field", "--location", "80,0,0", "--date", "2025-01-01", "--field-model",
