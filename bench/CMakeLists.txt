@@ -9,7 +9,16 @@ if(NOT benchmark_FOUND OR NOT CLI11_FOUND OR NOT nlohmann_json_FOUND)
   return()
 endif()
 
-add_executable(magcal_bench main.cpp accuracy.cpp models.cpp refine.cpp speed.cpp)
+# The speed study (speed.cpp, the largest translation unit of the benchmark) can be left out:
+# the test preset does, for CI's time (its smoke run then checks the accuracy studies only);
+# the demo preset, the README's main command, builds and runs it.
+option(MAGCAL_BENCH_SPEED "Build the benchmark's speed study (bench/speed.cpp)" ON)
+add_executable(magcal_bench main.cpp accuracy.cpp models.cpp refine.cpp)
+if(MAGCAL_BENCH_SPEED)
+  target_sources(magcal_bench PRIVATE speed.cpp)
+else()
+  target_compile_definitions(magcal_bench PRIVATE MAGCAL_BENCH_NO_SPEED)
+endif()
 # magcal_instances_double: models.cpp's auto_fit and crlb come from instances/ (the same code and
 # flags, compiled once for the tests, the CLI and the benchmark); speed.cpp compiles its own.
 target_link_libraries(magcal_bench PRIVATE magcal::magcal magcal_instances_double magcal_warnings

@@ -127,7 +127,12 @@ int main(int argc, char** argv) {
       std::printf("\n== Swing baseline skipped: magcal built without GeographicLib (the field at two places) ==\n");
 #endif
 #endif
+#ifndef MAGCAL_BENCH_NO_SPEED
     if (s.speed && wanted("speed")) j["speed"] = run_speed(s, ok);
+#else
+    if (s.speed && wanted("speed"))
+      std::printf("\n== Speed study not built (MAGCAL_BENCH_SPEED=OFF; the test preset leaves it out) ==\n");
+#endif
   } catch (const std::exception& e) {
     std::fprintf(stderr, "magcal_bench: %s\n", e.what());
     return 2;
