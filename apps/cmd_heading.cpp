@@ -7,8 +7,9 @@
 // force (--accel; the sensor at rest or at constant velocity) or taken as level (--level). With
 // --location and --date, `true_heading_deg` is appended too: the magnetic heading plus the
 // field model's declination there. Rows with NaN or Inf in the field columns are dropped, as
-// apply drops them (--strict refuses them); a row whose heading is undefined (accelerometer
-// not finite or zero, a field along the vertical) keeps empty heading cells, counted on stderr.
+// apply drops them (--strict refuses them), and a calibrated value that overflows is an error,
+// as in apply; a row whose heading is undefined (a zero or non-finite accelerometer reading, no
+// horizontal field) keeps empty heading cells, counted on stderr.
 #include "calibration_file.hpp"
 #include "commands.hpp"
 #include "csv.hpp"
@@ -96,6 +97,10 @@ int run_heading(const HeadingArgs& a) {
   }
 
   const CsvTable& table = loaded.table;
+  for (const char* added : {"heading_deg", "true_heading_deg"})
+    if (column_index(table, added))
+      return heading_error(a.file + ": already has a column '" + std::string(added) +
+                           "' (the output would name it twice)");
   std::string out;
   for (std::size_t c = 0; c < table.header.size(); ++c) out += (c ? "," : "") + table.header[c];
   out += declination ? ",heading_deg,true_heading_deg\n" : ",heading_deg\n";
@@ -104,6 +109,9 @@ int run_heading(const HeadingArgs& a) {
     const std::size_t r = loaded.rows[k];
     const Eigen::VectorXd h = Eigen::Map<const Eigen::VectorXd>(loaded.values.data() + k * dim, dim);
     const Eigen::VectorXd cal = w * (h - b);
+    if (!cal.allFinite())
+      return heading_error(a.file + ":" + std::to_string(table.line_numbers[r]) +
+                           ": the calibrated value overflows");
     magcal::HeadingResult<double> hd;
     if (dim == 2) {
       hd = magcal::magnetic_heading_deg(Eigen::Vector2d(cal(0), cal(1)));
@@ -131,8 +139,8 @@ int run_heading(const HeadingArgs& a) {
               << " row(s) with NaN or Inf in the field columns\n";
   if (undefined > 0)
     std::cerr << "magcal heading: warning: " << undefined
-              << " row(s) without a heading (accelerometer not finite or zero, or the field along "
-                 "the vertical): their cells are empty\n";
+              << " row(s) without a heading (a zero or non-finite accelerometer reading, or no "
+                 "horizontal field): their cells are empty\n";
   return kExitOk;
 }
 

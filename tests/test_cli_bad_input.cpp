@@ -692,6 +692,15 @@ TEST_CASE("heading: bad calibrations, columns and attitude options get a clear m
                    "magcal heading", "--columns must name 3");
   expect_malformed(magcal({"heading", "--calibration", cal3, "--level", (temp().path / "absent.csv").string()}),
                    "magcal heading", "absent.csv");
+  // A calibrated value that overflows is an error with its line, as in apply; a log that
+  // already has the column heading writes is refused (its output would name it twice).
+  const auto huge = write_file("huge.csv", "mx,my,mz\n1,2,3\n1e308,-1e308,1e308\n");
+  const auto big = write_file("big.json", R"({"status": "ok", "hard_iron": [0, 0, 0],
+      "correction": [[10, 0, 0], [0, 10, 0], [0, 0, 10]]})");
+  expect_malformed(magcal({"heading", "--calibration", big, "--level", huge}), "huge.csv:3", "overflows");
+  const auto twice = write_file("twice.csv", "mx,my,mz,heading_deg\n1,2,3,0\n2,1,3,0\n");
+  expect_malformed(magcal({"heading", "--calibration", cal3, "--level", twice}), "magcal heading",
+                   "already has a column 'heading_deg'");
   // Level, and with the temperature column read as an accelerometer that is zero on one row: the
   // rows are all written, the undefined headings empty and counted.
   const Run level = magcal({"heading", "--calibration", cal3, "--level", f3});
