@@ -22,7 +22,7 @@
 // - Accumulation in blocks: each sample goes into partial sums of the moments; every 256 samples
 //   they are folded into the totals. Rounding then grows with 256 + N / 256 rather than N,
 //   which keeps float useful for 10^6 samples (see the tests for the measured figures). The
-//   block add() of many samples keeps lane sums of 16 samples each under the same partial sums
+//   block add() of many samples keeps lane sums of 32 samples each under the same partial sums
 //   (detail/moments.hpp), so its rounding is no worse.
 // What remains: in float, expect relative errors of the offset of order 1e-4 of the field
 // after 10^6 samples centred on the first sample; in double, agreement with the batch QR

@@ -240,7 +240,7 @@ struct MomentLayout {
 };
 
 /// Weighted sums of a model's distinct moments about a fixed reference, summed in blocks (see
-/// the file comment). add() and add_block() touch no heap.
+/// the file comment). add(), add_sums() and chunk_sums() (the block path) touch no heap.
 template <typename Alg>
 class MomentSums {
  public:
