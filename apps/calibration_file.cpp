@@ -115,4 +115,30 @@ bool inertial_columns(const LoadedSamples& loaded, const std::vector<std::string
   return true;
 }
 
+bool load_calibration_and_columns(const std::string& path, const std::string& columns, Eigen::VectorXd& b,
+                                  Eigen::MatrixXd& w, std::vector<std::string>& names, std::string& error) {
+  if (!load_calibration(path, b, w, names, error)) return false;
+  if (!columns.empty()) names = split_list(columns);
+  if (!names.empty() && static_cast<Eigen::Index>(names.size()) != b.size()) {
+    error = "--columns must name " + std::to_string(b.size()) + " columns";
+    return false;
+  }
+  return true;
+}
+
+bool load_field_log(const std::string& file, const std::vector<std::string>& names, Eigen::Index dim,
+                    bool strict, LoadedSamples& loaded, std::string& error) {
+  SampleSelection selection;
+  selection.columns = names;
+  selection.find_dim = static_cast<int>(dim);
+  selection.strict = strict;
+  return load_samples(file, selection, loaded, error);
+}
+
+std::string join_cells(const std::vector<std::string>& cells) {
+  std::string out;
+  for (std::size_t c = 0; c < cells.size(); ++c) out += (c ? "," : "") + cells[c];
+  return out;
+}
+
 }  // namespace magcal_cli

@@ -17,6 +17,20 @@ namespace magcal_cli {
 bool load_calibration(const std::string& path, Eigen::VectorXd& b, Eigen::MatrixXd& w,
                       std::vector<std::string>& columns, std::string& error);
 
+/// What apply and heading share before their own checks: the calibration at `path`
+/// (load_calibration) and the field columns to read, `columns` (comma-separated) when given, else
+/// the calibration's (empty: found by their common names), checked against its dimension.
+bool load_calibration_and_columns(const std::string& path, const std::string& columns, Eigen::VectorXd& b,
+                                  Eigen::MatrixXd& w, std::vector<std::string>& names, std::string& error);
+
+/// Reads the log `file` with the field columns `names` (empty: found by their common names, as
+/// magcal fit does) of a `dim`-axis calibration (load_samples).
+bool load_field_log(const std::string& file, const std::vector<std::string>& names, Eigen::Index dim,
+                    bool strict, LoadedSamples& loaded, std::string& error);
+
+/// `cells` joined by commas (a CSV row as read, without quoting), no line end.
+std::string join_cells(const std::vector<std::string>& cells);
+
 /// The three columns `names` of the rows taken in `loaded`, 3 x N, or an error message (`what`
 /// names the option: "--accel"). A cell that is not a number is an error; NaN and Inf are kept.
 bool inertial_columns(const LoadedSamples& loaded, const std::vector<std::string>& names,

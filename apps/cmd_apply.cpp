@@ -45,21 +45,11 @@ int run_apply(const ApplyArgs& a) {
   Eigen::MatrixXd w;
   std::vector<std::string> names;
   std::string error;
-  if (!load_calibration(a.calibration, b, w, names, error)) return apply_error(error);
-  if (!a.columns.empty()) names = split_list(a.columns);
-  if (!names.empty() && static_cast<Eigen::Index>(names.size()) != b.size())
-    return apply_error("--columns must name " + std::to_string(b.size()) + " columns");
-
-  SampleSelection selection;
-  selection.columns = names;  // empty: found by their common names, as magcal fit does
-  selection.find_dim = static_cast<int>(b.size());
-  selection.strict = a.strict;
+  if (!load_calibration_and_columns(a.calibration, a.columns, b, w, names, error)) return apply_error(error);
   LoadedSamples loaded;
-  if (!load_samples(a.file, selection, loaded, error)) return apply_error(error);
+  if (!load_field_log(a.file, names, b.size(), a.strict, loaded, error)) return apply_error(error);
   const CsvTable& table = loaded.table;
-  std::string out;
-  for (std::size_t c = 0; c < table.header.size(); ++c) out += (c ? "," : "") + table.header[c];
-  out += '\n';
+  std::string out = join_cells(table.header) + '\n';
   const std::int64_t skipped = loaded.skipped;
   const Eigen::Index dim = b.size();
   for (std::size_t k = 0; k < loaded.rows.size(); ++k) {
@@ -72,8 +62,7 @@ int run_apply(const ApplyArgs& a) {
                          ": the calibrated value overflows");
     for (std::size_t c = 0; c < loaded.columns.size(); ++c)
       row[loaded.columns[c]] = format_number(cal(static_cast<Eigen::Index>(c)));
-    for (std::size_t c = 0; c < row.size(); ++c) out += (c ? "," : "") + row[c];
-    out += '\n';
+    out += join_cells(row) + '\n';
   }
   std::cout << out;
   if (skipped > 0)

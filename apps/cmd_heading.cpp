@@ -60,11 +60,8 @@ int run_heading(const HeadingArgs& a) {
   Eigen::MatrixXd w;
   std::vector<std::string> names;
   std::string error;
-  if (!load_calibration(a.calibration, b, w, names, error)) return heading_error(error);
+  if (!load_calibration_and_columns(a.calibration, a.columns, b, w, names, error)) return heading_error(error);
   const Eigen::Index dim = b.size();
-  if (!a.columns.empty()) names = split_list(a.columns);
-  if (!names.empty() && static_cast<Eigen::Index>(names.size()) != dim)
-    return heading_error("--columns must name " + std::to_string(dim) + " columns");
   if (dim == 2 && (!a.accel.empty() || a.level))
     return heading_error("a 2-axis calibration gives the level heading: --accel and --level need a 3-axis one");
   if (dim == 3 && a.accel.empty() && !a.level)
@@ -83,12 +80,8 @@ int run_heading(const HeadingArgs& a) {
   }
 #endif
 
-  SampleSelection selection;
-  selection.columns = names;
-  selection.find_dim = static_cast<int>(dim);
-  selection.strict = a.strict;
   LoadedSamples loaded;
-  if (!load_samples(a.file, selection, loaded, error)) return heading_error(error);
+  if (!load_field_log(a.file, names, dim, a.strict, loaded, error)) return heading_error(error);
   Eigen::Matrix3Xd acc;
   if (!a.accel.empty()) {
     const auto acc_names = split_list(a.accel);
@@ -101,9 +94,7 @@ int run_heading(const HeadingArgs& a) {
     if (column_index(table, added))
       return heading_error(a.file + ": already has a column '" + std::string(added) +
                            "' (the output would name it twice)");
-  std::string out;
-  for (std::size_t c = 0; c < table.header.size(); ++c) out += (c ? "," : "") + table.header[c];
-  out += declination ? ",heading_deg,true_heading_deg\n" : ",heading_deg\n";
+  std::string out = join_cells(table.header) + (declination ? ",heading_deg,true_heading_deg\n" : ",heading_deg\n");
   std::int64_t undefined = 0;
   for (std::size_t k = 0; k < loaded.rows.size(); ++k) {
     const std::size_t r = loaded.rows[k];
@@ -122,8 +113,7 @@ int run_heading(const HeadingArgs& a) {
       hd = magcal::tilt_compensated_heading_deg(Eigen::Vector3d(cal(0), cal(1), cal(2)),
                                                 Eigen::Vector3d(acc.col(static_cast<Eigen::Index>(k))));
     }
-    const auto& row = table.rows[r];
-    for (std::size_t c = 0; c < row.size(); ++c) out += (c ? "," : "") + row[c];
+    out += join_cells(table.rows[r]);
     if (hd.ok()) {
       out += "," + format_heading(hd.heading_deg);
       if (declination) out += "," + format_heading(magcal::true_heading_deg(hd.heading_deg, *declination));
