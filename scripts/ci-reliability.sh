@@ -6,13 +6,16 @@
 #                -O1 -g1; nearly all of it is the build (the tests run in seconds)
 #   3. cross     the core tests cross-built for aarch64 and armhf, run under qemu-user
 #                (cmake --workflow --preset cross-aarch64 / cross-armhf)
+#   4. baremetal the float streaming path of every model compiled and linked for a Cortex-M4F
+#                (scripts/baremetal.sh: no printf, no double helpers, no heap; flash and RAM)
 #   What each step costs (CPU seconds per translation unit, before and after the explicit
 #   instantiations of instances/) and the whole of .ci/run against CI's 90 minutes: the table at
 #   the end of docs/reliability.md.
 # Every step prints its wall time; a summary with the fuzz executions per target ends the run.
 #
-#   ./scripts/ci-reliability.sh                 fuzz, sanitize and cross (what .ci/run calls)
-#   MAGCAL_CI_SANITIZE=0 MAGCAL_CI_CROSS=0 ./scripts/ci-reliability.sh   fuzz only (quick, local)
+#   ./scripts/ci-reliability.sh                 all four (what .ci/run calls)
+#   MAGCAL_CI_SANITIZE=0 MAGCAL_CI_CROSS=0 MAGCAL_CI_BAREMETAL=0 ./scripts/ci-reliability.sh
+#                                               fuzz only (quick, local)
 #   ./scripts/ci-reliability.sh cross           only the named steps
 #   MAGCAL_FUZZ_RUNS=-1 MAGCAL_FUZZ_SECONDS=600 ./scripts/ci-reliability.sh fuzz   (explore)
 set -eu
@@ -21,6 +24,7 @@ cd "$(dirname "$0")/.."
 default_steps="fuzz"
 if [ "${MAGCAL_CI_SANITIZE:-1}" != 0 ]; then default_steps="$default_steps sanitize"; fi
 if [ "${MAGCAL_CI_CROSS:-1}" != 0 ]; then default_steps="$default_steps cross"; fi
+if [ "${MAGCAL_CI_BAREMETAL:-1}" != 0 ]; then default_steps="$default_steps baremetal"; fi
 steps="${*:-$default_steps}"
 fuzz_seconds="${MAGCAL_FUZZ_SECONDS:-300}"
 # CI runs a fixed number of inputs from a fixed seed, so that a run is reproducible and a green
@@ -69,7 +73,8 @@ for s in $steps; do
     fuzz) step_fuzz ;;
     sanitize) step_sanitize ;;
     cross) step_cross ;;
-    *) echo "ci-reliability: unknown step '$s' (fuzz, sanitize, cross)" >&2; exit 2 ;;
+    baremetal) ./scripts/baremetal.sh build/baremetal ;;
+    *) echo "ci-reliability: unknown step '$s' (fuzz, sanitize, cross, baremetal)" >&2; exit 2 ;;
   esac
   note "$s: $(( $(now) - start )) s"
 done

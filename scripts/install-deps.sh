@@ -5,7 +5,9 @@
 #
 #   ./scripts/install-deps.sh            build, tests, demo, benchmark, plots
 #   ./scripts/install-deps.sh --ci       also the reliability tools: clang with libFuzzer and the
-#                                        sanitizer runtimes, cross compilers, qemu-user; and --python
+#                                        sanitizer runtimes, cross compilers, qemu-user, the
+#                                        bare-metal Cortex-M toolchain (C++ headers, no libstdc++
+#                                        library: scripts/baremetal.sh); and --python
 #   ./scripts/install-deps.sh --python   also the Python tests' tools: a venv in build/python-venv
 #                                        (or $MAGCAL_PYTHON_VENV) with python/requirements-test.txt
 #                                        (pinned, from PyPI), made with the python3 on PATH. A venv
@@ -18,7 +20,8 @@ nlohmann-json3-dev libbenchmark-dev gnuplot-nox"
 python=0
 for arg in "$@"; do
   case "$arg" in
-    --ci) packages="$packages clang libclang-rt-14-dev g++-aarch64-linux-gnu g++-arm-linux-gnueabihf qemu-user"
+    --ci) packages="$packages clang libclang-rt-14-dev g++-aarch64-linux-gnu g++-arm-linux-gnueabihf qemu-user
+          gcc-arm-none-eabi libnewlib-arm-none-eabi libstdc++-arm-none-eabi-dev"
           python=1 ;;
     --python) python=1 ;;
     -h|--help) sed -n '2,15p' "$0"; exit 0 ;;

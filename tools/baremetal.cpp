@@ -15,6 +15,7 @@
 namespace {
 using Model = magcal::model::MAGCAL_BAREMETAL_MODEL;
 using Accumulator = magcal::TwoStepAccumulator<float, 3, Model>;
+Accumulator acc;  // in .bss: the figure of RAM the accumulator needs
 }  // namespace
 
 volatile float g_reading[3];
@@ -22,7 +23,6 @@ volatile float g_result[4];
 volatile int g_status;
 
 int main() {
-  static Accumulator acc;  // in .bss: the figure of RAM the accumulator needs
   for (int k = 0; k < 1000; ++k) {
     const float x = g_reading[0], y = g_reading[1], z = g_reading[2];
     const Eigen::Vector3f h(x, y, z);
