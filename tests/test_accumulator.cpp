@@ -5,6 +5,7 @@
 #include <algorithm>
 #include <cmath>
 #include <limits>
+#include <string>
 #include <type_traits>
 
 using namespace magcal;
@@ -355,4 +356,50 @@ TEMPLATE_TEST_CASE("block add() equals add() one at a time, to rounding, and rec
   const auto rm = first.solve(opt);
   REQUIRE(rm.ok());
   CHECK((rm.calibration.hard_iron() - rb.calibration.hard_iron()).template cast<double>().norm() < floor);
+}
+
+namespace {
+struct EnsureFailed {
+  std::string message;
+};
+[[noreturn]] void throw_on_ensure(const char*, const char* message, const char*, int) {
+  throw EnsureFailed{message};
+}
+}  // namespace
+
+TEST_CASE("block add(): a run-time row count other than Dim, or one weight too few, fails MAGCAL_ENSURE",
+          "[accumulator][block]") {
+  // A matrix whose row count is known only at run time binds to the block add(); before the
+  // check a 2 x N matrix given to a 3-D accumulator read past its columns in a Release build.
+  struct Restore {
+    EnsureHandler previous;
+    ~Restore() { set_ensure_handler(previous); }
+  } restore{set_ensure_handler(throw_on_ensure)};
+  TwoStepAccumulator3d acc;
+  const Eigen::MatrixXd two_rows = Eigen::MatrixXd::Constant(2, 50, 1.0);
+  std::string message;
+  try {
+    acc.add(two_rows);
+  } catch (const EnsureFailed& e) {
+    message = e.message;
+  }
+  CHECK(message == "add(): the samples are the columns of a Dim x N matrix");
+  CHECK(acc.count() == 0);
+  CHECK(acc.rejected() == 0);
+
+  const Eigen::MatrixXd three_rows = Eigen::MatrixXd::Random(3, 50);
+  const Eigen::VectorXd weights = Eigen::VectorXd::Ones(49);
+  message.clear();
+  try {
+    acc.add(three_rows, weights);
+  } catch (const EnsureFailed& e) {
+    message = e.message;
+  }
+  CHECK(message == "add(): one weight per column");
+  CHECK(acc.count() == 0);
+
+  // The right shapes still go through, as a dynamic-size matrix.
+  CHECK(acc.add(three_rows, Eigen::VectorXd::Ones(50)) == 50);
+  CHECK(acc.add(three_rows) == 50);
+  CHECK(acc.count() == 100);
 }

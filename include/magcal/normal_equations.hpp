@@ -113,8 +113,13 @@ class TwoStepAccumulator {
   /// add() would reject (not finite) are rejected and counted the same way. Returns the number
   /// accepted. Pass a matrix or a block of whole columns: an argument that Eigen::Ref cannot
   /// view without a copy (another scalar type, a strided view) is copied to the heap first.
+  /// A row count other than Dim is a compile error when it is fixed, a failed MAGCAL_ENSURE
+  /// when it is known only at run time (hence not noexcept: the handler may throw).
   template <typename Derived, typename = std::enable_if_t<Derived::ColsAtCompileTime != 1>>
-  Eigen::Index add(const Eigen::MatrixBase<Derived>& h) noexcept {
+  Eigen::Index add(const Eigen::MatrixBase<Derived>& h) {
+    static_assert(Derived::RowsAtCompileTime == Dim || Derived::RowsAtCompileTime == Eigen::Dynamic,
+                  "add(): the samples are the columns of a Dim x N matrix");
+    MAGCAL_ENSURE(h.rows() == Dim, "add(): the samples are the columns of a Dim x N matrix");
     return add_many(h, nullptr);
   }
 
@@ -122,7 +127,10 @@ class TwoStepAccumulator {
   template <typename Derived, typename WeightsDerived,
             typename = std::enable_if_t<Derived::ColsAtCompileTime != 1>>
   Eigen::Index add(const Eigen::MatrixBase<Derived>& h,
-                   const Eigen::MatrixBase<WeightsDerived>& weights) noexcept {
+                   const Eigen::MatrixBase<WeightsDerived>& weights) {
+    static_assert(Derived::RowsAtCompileTime == Dim || Derived::RowsAtCompileTime == Eigen::Dynamic,
+                  "add(): the samples are the columns of a Dim x N matrix");
+    MAGCAL_ENSURE(h.rows() == Dim, "add(): the samples are the columns of a Dim x N matrix");
     MAGCAL_ENSURE(weights.size() == h.cols(), "add(): one weight per column");
     const Eigen::Ref<const Weights> w(weights.derived());
     return add_many(h, &w);
@@ -248,7 +256,10 @@ auto TwoStepAccumulator<Scalar_, Dim_, Model_>::solve(const Options& options) co
 
   // Normal equations of the first step, equilibrated to unit diagonal.
   const Eigen::Matrix<Scalar, Algebra::C, K> t = detail::dense_map<Algebra>();
-  const Eigen::Matrix<Scalar, Algebra::C, Algebra::C> gv = t * g * t.transpose();
+  // Coefficient-based products: Eigen's blocked product (chosen above 20 of rows + columns +
+  // depth) links a heap fallback into a bare-metal image and is no faster at these sizes.
+  const Eigen::Matrix<Scalar, Algebra::C, K> tg = t.lazyProduct(g);
+  const Eigen::Matrix<Scalar, Algebra::C, Algebra::C> gv = tg.lazyProduct(t.transpose());
   const Eigen::Matrix<Scalar, P, P> nm = gv.template topLeftCorner<P, P>();
   const Eigen::Matrix<Scalar, P, 1> rhs = gv.template topRightCorner<P, 1>();
   Eigen::Matrix<Scalar, P, 1> d;

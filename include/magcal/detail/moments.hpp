@@ -272,7 +272,7 @@ class MomentSums {
   void add(const H& h, const Vector& c, Scalar w) noexcept {
     std::array<Scalar, Dim> x;
     for (int d = 0; d < Dim; ++d) x[std::size_t(d)] = h(d) - c(d);
-    add_one(x, w, std::make_integer_sequence<int, M>());
+    add_one(x, w, std::make_integer_sequence<int, Groups>());
     if (++in_part_ >= kBlock) fold();
   }
 
@@ -300,7 +300,10 @@ class MomentSums {
 
   /// Replaces the sums by those of the Gram S G S' (a change of basis z' = S z, e.g. a new
   /// reference): each moment is read from its representative entry.
-  void transform(const Gram& s) noexcept { assign(s * gram() * s.transpose()); }
+  void transform(const Gram& s) noexcept {
+    const Gram sg = s.lazyProduct(gram());  // coefficient-based: no blocked product on bare metal
+    assign(sg.lazyProduct(s.transpose()));
+  }
 
   /// Replaces the sums by those of the Gram `g` (as gram() returned it; each moment is read
   /// from its representative entry of the upper triangle): restores saved sums.
@@ -391,13 +394,37 @@ class MomentSums {
     else return wz[std::size_t(a)] * z[std::size_t(b)];
   }
 
-  template <int... m>
-  void add_one(const std::array<Scalar, Dim>& x, Scalar w, std::integer_sequence<int, m...>) noexcept {
+  // The partial sums are updated L at a time, each group of L one packet load and store at
+  // the same aligned address every sample: element stores that the compiler pairs differently
+  // from its loads (its SLP vectoriser does) stall on store forwarding from one add() to the
+  // next, about twice the arithmetic's time in 2-D.
+  template <int... g>
+  void add_one(const std::array<Scalar, Dim>& x, Scalar w, std::integer_sequence<int, g...>) noexcept {
     std::array<Scalar, K> z, wz;
     basis_scalars(x, z, std::make_integer_sequence<int, K>());
     for (int a = 0; a < K - 1; ++a) wz[std::size_t(a)] = w * z[std::size_t(a)];
     wz[std::size_t(K - 1)] = w;
-    ((part_[std::size_t(m)] += moment<m>(wz, z)), ...);
+    (add_group<g>(wz, z, std::make_integer_sequence<int, L>()), ...);
+  }
+
+  template <int m>
+  static Scalar moment_or_zero(const std::array<Scalar, K>& wz, const std::array<Scalar, K>& z) noexcept {
+    if constexpr (m < M) return moment<m>(wz, z);
+    else return Scalar(0);
+  }
+
+  template <int g, int... l>
+  void add_group(const std::array<Scalar, K>& wz, const std::array<Scalar, K>& z,
+                 std::integer_sequence<int, l...>) noexcept {
+#if defined(__GNUC__)
+    // A GCC/Clang vector built from the scalars in registers (an Eigen packet filled element
+    // by element goes through memory and stalls on store forwarding itself).
+    typedef Scalar Packet __attribute__((vector_size(sizeof(Scalar) * L), may_alias));
+    const Packet v = {moment_or_zero<g * L + l>(wz, z)...};
+    *reinterpret_cast<Packet*>(part_.data() + g * L) += v;
+#else
+    ((part_[std::size_t(g * L + l)] += moment_or_zero<g * L + l>(wz, z)), ...);
+#endif
   }
 
   template <typename Lanes, typename Terms, int... a>
@@ -443,8 +470,11 @@ class MomentSums {
     in_part_ = 0;
   }
 
+  static constexpr int Groups = (M + L - 1) / L;
+  // Padded to whole groups (the padding stays zero), aligned for a packet of L; first, so that
+  // the alignment costs no padding before it.
+  alignas(sizeof(Scalar) * L) std::array<Scalar, Groups * L> part_;
   Sums total_;
-  Sums part_;
   int in_part_ = 0;
 };
 
