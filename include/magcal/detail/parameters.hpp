@@ -24,17 +24,26 @@ struct Parameters {
   /// x' E_p y for every distortion parameter p.
   static Forms forms(const Vector& x, const Vector& y) noexcept {
     Forms f;
+    forms_into(x, y, f);
+    return f;
+  }
+
+  /// The same for any indexable x, y and f: Eigen vectors, or arrays of SIMD lanes (one
+  /// sample per lane, refine.hpp).
+  template <typename V, typename F>
+  static void forms_into(const V& x, const V& y, F& f) noexcept {
     if constexpr (std::is_same_v<Model, model::Sphere>) {
-      f(0) = x.dot(y);
+      std::decay_t<decltype(f[0])> d = x[0] * y[0];
+      for (int i = 1; i < Dim; ++i) d += x[i] * y[i];
+      f[0] = d;
     } else {
-      f.template head<Dim>() = x.cwiseProduct(y);
+      for (int i = 0; i < Dim; ++i) f[i] = x[i] * y[i];
       if constexpr (std::is_same_v<Model, model::Full>) {
         int p = Dim;
         for (int i = 0; i < Dim; ++i)
-          for (int j = i + 1; j < Dim; ++j) f(p++) = x(i) * y(j) + x(j) * y(i);
+          for (int j = i + 1; j < Dim; ++j) f[p++] = x[i] * y[j] + x[j] * y[i];
       }
     }
-    return f;
   }
 
   /// A = sum_p theta_p E_p (the distortion tail of theta).
