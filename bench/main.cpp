@@ -104,11 +104,12 @@ int main(int argc, char** argv) {
   const auto t0 = std::chrono::steady_clock::now();
   nlohmann::json machine = machine_info();
   std::printf("magcal_bench (%s mode)\n", s.mode == Mode::Full ? "full" : (s.mode == Mode::Smoke ? "smoke" : "default"));
-  std::printf("machine: %s, %u hardware threads\ncompiler: %s\nflags: %s (%s; no -march)\n"
+  std::printf("machine: %s, %u hardware threads\ncompiler: %s\nflags: %s (%s; %s)\n"
               "Eigen %s, SIMD: %s\n",
               machine["cpu"].get<std::string>().c_str(), machine["hardware_threads"].get<unsigned>(),
               machine["compiler"].get<std::string>().c_str(), machine["flags"].get<std::string>().c_str(),
-              machine["build_type"].get<std::string>().c_str(), machine["eigen"].get<std::string>().c_str(),
+              machine["build_type"].get<std::string>().c_str(), MAGCAL_BENCH_MARCH,
+              machine["eigen"].get<std::string>().c_str(),
               machine["eigen_simd"].get<std::string>().c_str());
 
   bool ok = true;

@@ -2,8 +2,10 @@
 # The float streaming path of every model, built for a bare-metal Cortex-M4F (issue 11, part 4):
 # compile and link only (no emulator), -Os -fno-exceptions -fno-rtti, --gc-sections,
 # newlib-nano. Fails if a printf-family function, a double-precision helper (__aeabi_d*,
-# __aeabi_f2d), the heap (malloc, free, operator new/delete) or the C++ runtime (__cxa_*) is
-# linked; prints flash (text + data) and RAM (data + bss) per model.
+# __aeabi_f2d, __aeabi_[u]i2d, __aeabi_[u]l2d) or the heap (malloc, free, calloc, realloc,
+# _sbrk) is linked, or if the axis image is not under 12 KiB; the C++ runtime (operator
+# new/delete, __cxa_*, the personality routine) is not linked at all (no libstdc++/libsupc++:
+# a reference to it fails the link). Prints flash (text + data) and RAM (data + bss) per model.
 #
 # The core is header-only, so the image is linked by the C driver, without libstdc++'s library:
 # it needs Debian's gcc-arm-none-eabi, libnewlib-arm-none-eabi and libstdc++-arm-none-eabi-dev
@@ -36,13 +38,13 @@ for model in Axis Full Sphere; do
   printf '%-8s %10s %10s %10s %6s B / %s B\n' "$model" "$1" "$2" "$3" $(($1 + $2)) $(($2 + $3))
   if [ "$model" = Axis ]; then axis_flash=$(($1 + $2)); fi
   bad=$(arm-none-eabi-nm "$elf" | awk '{ print $NF }' |
-        grep -E '^(_?_?(v?s?n?f?printf|_vfprintf_r|_svfprintf_r|_vfiprintf_r|_printf_i)|__aeabi_d[a-z0-9]+|__aeabi_f2d|__aeabi_d2f|_?_?(malloc|free|calloc|realloc)(_r)?|_Zn[wa]j.*|_Zd[la]Pv.*|__cxa_[a-z_]+|__gxx_personality_v0)$' || true)
+        grep -E '^(_?_?(v?s?n?f?printf|_vfprintf_r|_svfprintf_r|_vfiprintf_r|_printf_i)|__aeabi_d[a-z0-9]+|__aeabi_f2d|__aeabi_u?[il]2d|_?_?(malloc|free|calloc|realloc)(_r)?|_sbrk(_r)?)$' || true)
   if [ -n "$bad" ]; then
     echo "  $model links:" $bad
     status=1
   fi
 done
 # Issue 11's target: the axis model's image under 12 kB of flash (read as 12 KiB, 12,288 B).
-if [ "$axis_flash" -lt 12288 ]; then verdict=PASS; else verdict=MISS; fi
+if [ "$axis_flash" -lt 12288 ]; then verdict=PASS; else verdict=MISS; status=1; fi
 echo "target: axis image < 12 KiB (12,288 B) of flash  $verdict ($axis_flash B)"
 exit $status

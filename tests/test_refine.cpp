@@ -384,6 +384,26 @@ TEST_CASE("refusals and limits of the refinement", "[refine]") {
     CHECK(std::isfinite(r.residual_rms));
     CHECK(r.calibration.hard_iron().allFinite());
     CHECK(r.covariance.allFinite());
+    // Skipped, not counted: the same fit as on the samples without those two columns (498
+    // against 500 samples, so the chunks of the vectorised evaluation fall differently; the
+    // sums agree to rounding), plain and robust.
+    Eigen::Matrix3Xd kept(3, h.cols() - 2);
+    for (Eigen::Index k = 0, c = 0; k < h.cols(); ++k)
+      if (k != 7 && k != 9) kept.col(c++) = h.col(k);
+    RefineOptions<double> huber;
+    huber.loss = Loss::Huber;
+    for (const RefineOptions<double>& o : {RefineOptions<double>{}, huber}) {
+      const auto with_bad = refine<model::Axis>(hn, start, o);
+      const auto without = refine<model::Axis>(kept, start, o);
+      REQUIRE(with_bad.ok());
+      REQUIRE(without.ok());
+      CHECK((with_bad.calibration.hard_iron() - without.calibration.hard_iron()).norm() < 1e-12 * field);
+      CHECK(std::abs(with_bad.refinement.final_cost - without.refinement.final_cost) <=
+            1e-12 * without.refinement.final_cost);
+      CHECK(with_bad.refinement.iterations == without.refinement.iterations);
+      CHECK(with_bad.refinement.outliers == without.refinement.outliers);
+      CHECK((with_bad.covariance - without.covariance).norm() <= 1e-10 * without.covariance.norm());
+    }
   }
   SECTION("the two-step's refusal passes through refined_fit") {
     const Eigen::Matrix3Xd planar = [&] {

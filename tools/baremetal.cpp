@@ -1,8 +1,9 @@
 // magcal's float streaming path on bare metal (issue 11, part 4): the accumulator's add() and
 // solve() of one model, compiled and linked for a Cortex-M4F with newlib-nano, to show what the
 // core pulls in. Built by scripts/baremetal.sh (one image per model: -DMAGCAL_BAREMETAL_MODEL=
-// Axis, Full or Sphere), which checks that no printf-family function and no double-precision
-// helper (__aeabi_d*, __aeabi_f2d) is linked, and prints the image's flash and RAM.
+// Axis, Full or Sphere), which checks that no printf-family function, no double-precision
+// helper (__aeabi_d*, __aeabi_f2d, ...) and no heap function is linked (and links without the
+// C++ runtime), and prints the image's flash and RAM.
 //
 // The readings come from a volatile buffer (a sensor driver's DMA target, say) and the result
 // goes to a volatile one, so the compiler keeps the whole path. No OS: nosys.specs stubs.

@@ -268,10 +268,11 @@ struct Refinement {
   ///
   /// Vectorised across samples: a chunk of B samples is centred and transposed (one contiguous
   /// row per axis), the residuals and Jacobians are formed L samples at a time in SIMD lanes
-  /// (the same operations as residual(), so the same values), the samples residual() would
+  /// (the same operations as residual(), so the same values to rounding: the sums run in
+  /// another order, and FMA contraction may differ), the samples residual() would
   /// reject are marked, and J J' and J' r of the chunk are dot products of contiguous rows.
   /// 2.7-3x faster per sample than residual() with a rank-one update each (measured with SSE2,
-  /// 3-D double, axis and full). Stack: about (2 P + Dim + 3) B scalars (5 kB for the full
+  /// 3-D double, axis and full). Stack: about (2 P + Dim + 3) B scalars (6 kB for the full
   /// model in double).
   static Eval evaluate(const Eigen::Ref<const Samples>& samples, const Theta& theta, Scalar field,
                        Loss loss, Scalar cs, bool jac) noexcept {

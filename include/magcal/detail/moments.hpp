@@ -251,10 +251,18 @@ class MomentSums {
   static constexpr int M = Layout::M;
   static constexpr int kBlock = 256;
   /// Lanes of the block path: the SIMD width Eigen uses for Scalar (1 without SIMD); wider
-  /// lanes spill the accumulators (measured 2x and 4x: slower).
+  /// lanes spill the accumulators (measured 2x and 4x: slower). add() uses LA below.
   static constexpr int L = Eigen::internal::packet_traits<Scalar>::size;
   /// Samples per chunk of the block path: each lane sums 32 of them.
   static constexpr int Chunk = 32 * L;
+  /// Width of add()'s packets over the partial sums: Eigen's SIMD width, capped at 16 bytes
+  /// (so that the object's size and alignment, at most 16, do not change with -mavx or
+  /// -march=native; malloc's 16 bytes suffice); 1 without SIMD or without GCC/Clang vectors.
+#if defined(__GNUC__)
+  static constexpr int LA = L < 16 / int(sizeof(Scalar)) ? L : 16 / int(sizeof(Scalar));
+#else
+  static constexpr int LA = 1;
+#endif
   using Vector = Eigen::Matrix<Scalar, Dim, 1>;
   using Gram = Eigen::Matrix<Scalar, K, K>;
   using Sums = std::array<Scalar, M>;
@@ -404,7 +412,7 @@ class MomentSums {
     basis_scalars(x, z, std::make_integer_sequence<int, K>());
     for (int a = 0; a < K - 1; ++a) wz[std::size_t(a)] = w * z[std::size_t(a)];
     wz[std::size_t(K - 1)] = w;
-    (add_group<g>(wz, z, std::make_integer_sequence<int, L>()), ...);
+    (add_group<g>(wz, z, std::make_integer_sequence<int, LA>()), ...);
   }
 
   template <int m>
@@ -419,11 +427,11 @@ class MomentSums {
 #if defined(__GNUC__)
     // A GCC/Clang vector built from the scalars in registers (an Eigen packet filled element
     // by element goes through memory and stalls on store forwarding itself).
-    typedef Scalar Packet __attribute__((vector_size(sizeof(Scalar) * L), may_alias));
-    const Packet v = {moment_or_zero<g * L + l>(wz, z)...};
-    *reinterpret_cast<Packet*>(part_.data() + g * L) += v;
+    typedef Scalar Packet __attribute__((vector_size(sizeof(Scalar) * LA), may_alias));
+    const Packet v = {moment_or_zero<g * LA + l>(wz, z)...};
+    *reinterpret_cast<Packet*>(part_.data() + g * LA) += v;
 #else
-    ((part_[std::size_t(g * L + l)] += moment_or_zero<g * L + l>(wz, z)), ...);
+    ((part_[std::size_t(g * LA + l)] += moment_or_zero<g * LA + l>(wz, z)), ...);
 #endif
   }
 
@@ -470,10 +478,10 @@ class MomentSums {
     in_part_ = 0;
   }
 
-  static constexpr int Groups = (M + L - 1) / L;
-  // Padded to whole groups (the padding stays zero), aligned for a packet of L; first, so that
+  static constexpr int Groups = (M + LA - 1) / LA;
+  // Padded to whole packets of LA (the padding stays zero) and aligned to one; first, so that
   // the alignment costs no padding before it.
-  alignas(sizeof(Scalar) * L) std::array<Scalar, Groups * L> part_;
+  alignas(sizeof(Scalar) * LA) std::array<Scalar, Groups * LA> part_;
   Sums total_;
   int in_part_ = 0;
 };
