@@ -402,7 +402,7 @@ class MomentSums {
     else return wz[std::size_t(a)] * z[std::size_t(b)];
   }
 
-  // The partial sums are updated L at a time, each group of L one packet load and store at
+  // The partial sums are updated LA at a time, each group of LA one packet load and store at
   // the same aligned address every sample: element stores that the compiler pairs differently
   // from its loads (its SLP vectoriser does) stall on store forwarding from one add() to the
   // next, about twice the arithmetic's time in 2-D.
