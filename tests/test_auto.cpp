@@ -68,7 +68,8 @@ TEST_CASE("auto picks the axis model on axis truths and the full model on soft i
                              return sim::random_axis_truth<3>(50000.0, 1.02, 1.02 + 1e-9, rng);
                            },
                            sphere_dirs);
-  CHECK(round.sphere >= trials - 3);
+  // The scale-factor test is at 5 % (alpha_scales): about 1.5 of 30 chance axis picks.
+  CHECK(round.sphere >= trials - 5);
 }
 
 TEST_CASE("auto does not over-fit a narrow cap: never much worse than the better fixed model",
@@ -89,6 +90,80 @@ TEST_CASE("auto does not over-fit a narrow cap: never much worse than the better
                        [](std::mt19937_64& rng) { return sim::random_soft_iron_truth<3>(50000.0, 0.01, 0.9, 1.1, rng); },
                        cap);
   CHECK(std::sqrt(s.err_auto) <= 1.5 * std::sqrt(std::min(s.err_axis, s.err_full)));
+}
+
+TEST_CASE("chi-square critical values match the published table", "[auto]") {
+  // Abramowitz & Stegun, Table 26.8 (upper quantiles), to its printed three decimals.
+  struct Row { int dof; double alpha, value; };
+  const Row rows[] = {{1, 0.05, 3.841},  {2, 0.05, 5.991},  {3, 0.05, 7.815},  {6, 0.05, 12.592},
+                      {1, 0.01, 6.635},  {2, 0.01, 9.210},  {3, 0.01, 11.345}, {6, 0.01, 16.812},
+                      {1, 0.001, 10.828}, {3, 0.001, 16.266}, {5, 0.001, 20.515}, {9, 0.01, 21.666}};
+  for (const auto& r : rows) {
+    INFO("dof " << r.dof << " alpha " << r.alpha);
+    CHECK(std::abs(detail::chi2_critical<double>(r.dof, r.alpha) - r.value) < 6e-4);
+    CHECK(std::abs(detail::chi2_upper_tail(r.value, r.dof) - r.alpha) < 1e-3 * r.alpha + 1e-5);
+  }
+  CHECK(std::abs(detail::chi2_critical<float>(3, 0.01f) - 11.345f) < 1e-3f);
+}
+
+TEST_CASE("the soft-iron test's level follows the hard-iron variance inflation", "[auto]") {
+  const double field = 50000.0;
+  auto rng = magcal::test::seeded(830, "auto inflation");
+  const auto truth = sim::random_axis_truth<3>(field, 0.85, 1.15, rng);
+  AutoOptions<double> opt;
+  opt.fit.field_strength = field;
+  // Full sphere: the full model's hard iron is about as certain as the axis model's.
+  const auto hs = sim::readings<double, 3>(truth, field, 0.005 * field, sim::cap_directions(600, 180.0, rng), rng);
+  const auto rs = auto_fit<double, 3>(hs, opt);
+  REQUIRE(rs.ok());
+  CHECK(rs.full_vs_axis.inflation >= 1.0);
+  CHECK(rs.full_vs_axis.inflation < 1.5);
+  CHECK(std::abs(rs.full_vs_axis.level - 0.01 / std::sqrt(rs.full_vs_axis.inflation)) < 1e-15);
+  CHECK(rs.full_vs_axis.shift_computed);
+  CHECK(rs.axis_vs_sphere.level == 0.05);
+  CHECK(rs.axis_vs_sphere.inflation == 1.0);
+  CHECK_FALSE(rs.axis_vs_sphere.shift_computed);
+  // 45-degree cap: many times less certain, so a stricter level and a larger critical value.
+  const auto hc = sim::readings<double, 3>(truth, field, 0.005 * field,
+                                           sim::cap_directions(600, 45.0, rng, sim::random_unit_vector(rng)), rng);
+  const auto rc = auto_fit<double, 3>(hc, opt);
+  REQUIRE(rc.ok());
+  REQUIRE(rc.full_vs_axis.computed);
+  CHECK(rc.full_vs_axis.inflation > 5.0);
+  CHECK(rc.full_vs_axis.level < 0.01 / 2);
+  CHECK(rc.full_vs_axis.critical > rc.full_vs_axis.base_critical);
+  const auto& t = rc.full_vs_axis;
+  CHECK(t.significant() == (t.statistic > t.critical || (t.statistic > t.base_critical && t.shift > t.shift_critical)));
+  // Unweighted: the plain F test at alpha.
+  opt.weigh_inflation = false;
+  const auto rp = auto_fit<double, 3>(hc, opt);
+  CHECK(rp.full_vs_axis.level == 0.01);
+  CHECK(rp.full_vs_axis.critical == rp.full_vs_axis.base_critical);
+  CHECK_FALSE(rp.full_vs_axis.shift_computed);
+  CHECK(rp.full_vs_axis.statistic == rc.full_vs_axis.statistic);
+  CHECK(rp.full_vs_axis.significant() == (rp.full_vs_axis.statistic > rp.full_vs_axis.critical));
+}
+
+TEST_CASE("auto refuses a significance level outside (0, 0.5]", "[auto]") {
+  auto rng = magcal::test::seeded(840, "auto options");
+  const auto h = sim::readings<double, 3>(Calibration3d(), 1.0, 1e-3, sim::cap_directions(200, 180.0, rng), rng);
+  for (double bad : {0.0, -0.01, 0.6, std::nan("")}) {
+    AutoOptions<double> a;
+    a.alpha = bad;
+    const auto r = auto_fit<double, 3>(h, a);
+    CHECK(r.status() == Status::InvalidOption);
+    CHECK(r.axis.why().code == ReasonCode::AutoInvalidOption);
+    CHECK(std::string(r.reason()).find("alpha") != std::string::npos);
+    AutoOptions<double> b;
+    b.alpha_scales = bad;
+    const auto q = auto_fit<double, 3>(h, b);
+    CHECK(q.status() == Status::InvalidOption);
+    CHECK(std::string(q.reason()).find("alpha_scales") != std::string::npos);
+  }
+  AutoOptions<double> edge;
+  edge.alpha = 0.5;
+  edge.alpha_scales = 1e-6;
+  CHECK(auto_fit<double, 3>(h, edge).ok());
 }
 
 TEST_CASE("auto refuses what no model can fit, with the axis model's reason", "[auto]") {

@@ -6,17 +6,35 @@
 // cost of a fit, N samples and p parameters,
 //     F = ((C_simple - C_rich) / q) / (C_rich / (N - p_rich)),   q = p_rich - p_simple,
 // is about F(q, N - p_rich) distributed when the simpler model is right, and the richer model
-// is chosen when F exceeds the (1 - alpha) quantile (alpha = 1 % by default; for the sample sizes
-// of a calibration, N - p in the hundreds or more, the quantile is chi2_q(1 - alpha) / q, which
-// is what magcal uses; it is slightly liberal below N ~ 100). Full against axis has q =
-// Dim (Dim - 1) / 2 (the off-diagonal of A), axis against sphere q = Dim - 1. The order is full
-// first, then axis, then sphere: the richest model that fits significantly better, and whose fit
-// is Ok.
+// is chosen when F exceeds the (1 - level) quantile (for the sample sizes of a calibration,
+// N - p in the hundreds or more, the quantile is chi2_q(1 - level) / q, which is what magcal
+// uses; it is slightly liberal below N ~ 100). Full against axis has q = Dim (Dim - 1) / 2 (the
+// off-diagonal of A), axis against sphere q = Dim - 1. The order is full first, then axis, then
+// sphere: the richest model that fits significantly better, and whose fit is Ok.
+//
+// The levels weigh what each wrong choice costs (measured on the benchmark's random-pole grid,
+// bench/models.cpp; README "Models"):
+// - Full against axis (and against sphere): a full model chosen for an axis-aligned truth costs
+//   the variance of its extra parameters, which on a narrow cap is many times the axis model's
+//   (hard-iron variance 20-50x on a 45-degree cap): about 1 % of chance choices at the 1 % level
+//   there doubled the RMS error. So, when both refinements report a covariance, the level is
+//   alpha / sqrt(inflation), inflation = tr C_b(full) / tr C_b(simple) >= 1 (the ratio of the
+//   hard irons' variances; 1 on a full sphere, where the test is the plain one). The stricter
+//   level would miss real soft iron whose fit moves the hard iron: the full model is also taken
+//   when the F test passes at alpha itself and the two hard irons differ by more than the full
+//   model's uncertainty, (b_simple - b_full)' C_b(full)^-1 (b_simple - b_full) > chi2_Dim(1 -
+//   alpha) (a Hausman-type test; C_b(full) alone, not the difference of the covariances, so it
+//   errs towards the simpler model).
+// - Axis against sphere, at alpha_scales (5 % by default): equal scale factors are rare in a real
+//   sensor and a sphere chosen for an axis truth carries the scale-factor differences into the
+//   hard iron, while the axis model's extra Dim - 1 scale factors cost little; at 1 % the sphere
+//   was chosen for 41 % of the axis truths on 120-degree arcs at 2 % noise.
 //
 // The cost C: when both fits of a pair are refined, the refinement's final cost (the sum of
 // squared residuals in the sensor's unit, normal to the ellipsoid: the likelihood, so the test
 // is the likelihood-ratio test; with a robust loss, the sum of the loss, an approximation);
-// otherwise the sum of the squared geometric residuals |W (h_k - b)| - R of the two-step fits.
+// otherwise the sum of the squared geometric residuals |W (h_k - b)| - R of the two-step fits
+// (and no covariance: the plain levels).
 //
 // Why not the two-step's parameters against their uncertainty: the two-step full model's
 // algebraic fit is biased on partial coverage, by far more than its variance (measured on
@@ -44,24 +62,41 @@ template <typename Scalar>
 struct AutoOptions {
   TwoStepOptions<Scalar> fit;             ///< the options every candidate is fitted with
   DiagnosticOptions<Scalar> diagnostics;  ///< for the chosen model's diagnostics
-  /// Significance level of each test: the critical values are tabulated for 0.05, 0.01 (the
-  /// default) and 0.001; another value is rounded to the nearest of these on a log scale.
+  /// Significance level of the soft-iron tests (full against axis, full against sphere), in
+  /// (0, 0.5]; divided by the square root of the hard-iron variance inflation when the
+  /// candidates are refined (header comment). Out of range: Status::InvalidOption.
   Scalar alpha = Scalar(0.01);
+  /// Significance level of the scale-factor test (axis against sphere), in (0, 0.5].
+  Scalar alpha_scales = Scalar(0.05);
+  /// Weigh the soft-iron tests' level by the hard-iron variance inflation and add the
+  /// hard-iron shift test (header comment); false gives the plain F test at `alpha`.
+  bool weigh_inflation = true;
   /// Refine every candidate by maximum likelihood (refine.hpp) before the tests. A candidate
   /// whose refinement is not Ok keeps its two-step fit (its `refinement` says what happened).
   bool refine = true;
   RefineOptions<Scalar> refinement;  ///< the refinement's options (loss, tolerances)
 };
 
-/// One F test of a richer model against a simpler one: the statistic, its critical value,
-/// the extra parameters q, and whether it was computed (both fits Ok).
+/// One test of a richer model against a simpler one: the F statistic, its critical value at
+/// `level`, the extra parameters q, and whether it was computed (both fits Ok). For the
+/// soft-iron tests with refined candidates, also the hard-iron variance inflation that set
+/// `level`, and the hard-iron shift test (header comment).
 template <typename Scalar>
 struct ModelTest {
   bool computed = false;
   Scalar statistic = Scalar(0);
-  Scalar critical = Scalar(0);
+  Scalar critical = Scalar(0);       ///< chi2_q(1 - level) / q
   int extra_parameters = 0;
-  bool significant() const noexcept { return computed && statistic > critical; }
+  Scalar level = Scalar(0);          ///< the significance level of `critical`
+  Scalar inflation = Scalar(1);      ///< tr C_b(rich) / tr C_b(simple), at least 1; 1 if unknown
+  Scalar base_critical = Scalar(0);  ///< the critical value at the unweighted alpha
+  bool shift_computed = false;
+  Scalar shift = Scalar(0);          ///< (b_simple - b_rich)' C_b(rich)^-1 (b_simple - b_rich)
+  Scalar shift_critical = Scalar(0); ///< chi2_Dim(1 - alpha)
+  bool shift_significant() const noexcept { return shift_computed && shift > shift_critical; }
+  bool significant() const noexcept {
+    return computed && (statistic > critical || (statistic > base_critical && shift_significant()));
+  }
 };
 
 template <typename Scalar, int Dim>
@@ -92,25 +127,57 @@ struct AutoFitResult {
 };
 
 namespace detail {
-/// Upper quantiles of chi-square with 1..6 degrees of freedom, at 5 %, 1 % and 0.1 %
-/// (Abramowitz & Stegun, Table 26.8).
-template <typename Scalar>
-Scalar chi2_critical(int dof, Scalar alpha) {
-  static constexpr double q05[] = {3.841, 5.991, 7.815, 9.488, 11.070, 12.592};
-  static constexpr double q01[] = {6.635, 9.210, 11.345, 13.277, 15.086, 16.812};
-  static constexpr double q001[] = {10.828, 13.816, 16.266, 18.467, 20.515, 22.458};
-  const int i = std::min(std::max(dof, 1), 6) - 1;
-  const double a = double(alpha);
-  if (a >= 0.0224) return Scalar(q05[i]);   // nearer 0.05 than 0.01 on a log scale
-  if (a >= 0.00316) return Scalar(q01[i]);  // nearer 0.01 than 0.001
-  return Scalar(q001[i]);
+/// Upper tail of chi-square with k = 1..9 degrees of freedom at x (Abramowitz & Stegun 26.4.4,
+/// 26.4.5: the finite sums for integer k), in double.
+inline double chi2_upper_tail(double x, int k) {
+  if (!(x > 0)) return 1.0;
+  const double h = 0.5 * x;
+  double term, sum;
+  if (k % 2 == 0) {
+    term = 1.0;
+    sum = 1.0;
+    for (int i = 1; i < k / 2; ++i) sum += (term *= h / i);
+    return std::exp(-h) * sum;
+  }
+  term = std::sqrt(h) / 0.886226925452758014;  // h^(1/2) / Gamma(3/2)
+  sum = 0.0;
+  for (int i = 1; i <= (k - 1) / 2; ++i) {
+    sum += term;
+    term *= h / (i + 0.5);
+  }
+  return std::erfc(std::sqrt(h)) + std::exp(-h) * sum;
 }
 
-/// The F test of the Ok fits `rich` (p_rich parameters) against `simple`.
-template <typename Scalar, typename Rich, typename Simple>
-ModelTest<Scalar> f_test(const Rich& rich, const Simple& simple, int q, int p_rich, Scalar alpha) {
+/// The (1 - alpha) quantile of chi-square with dof (1..9) degrees of freedom, by bisection of
+/// its tail (to 1e-9 relative; A & S Table 26.8 gives 6.635 for dof 1 at 1 %, 11.345 for 3).
+template <typename Scalar>
+Scalar chi2_critical(int dof, Scalar alpha) {
+  const int k = std::min(std::max(dof, 1), 9);
+  const double a = std::min(std::max(double(alpha), 1e-300), 0.5);
+  double lo = 0.0, hi = 16.0;
+  while (chi2_upper_tail(hi, k) > a && hi < 1e4) hi *= 2.0;
+  for (int it = 0; it < 200 && hi - lo > 1e-9 * hi; ++it) {
+    const double mid = 0.5 * (lo + hi);
+    (chi2_upper_tail(mid, k) > a ? lo : hi) = mid;
+  }
+  return Scalar(0.5 * (lo + hi));
+}
+
+template <typename Scalar, int Dim, typename Model>
+Scalar hard_iron_variance(const FitResult<Scalar, Dim, Model>& r) {
+  return r.covariance.diagonal().template head<Dim>().sum();
+}
+
+/// The F test of the Ok fits `rich` (p_rich parameters) against `simple` at level alpha; with
+/// `weigh` and both covariances known, the level weighed by the hard-iron variance inflation
+/// and the shift test added (header comment).
+template <typename Scalar, int Dim, typename Rich, typename Simple>
+ModelTest<Scalar> f_test(const FitResult<Scalar, Dim, Rich>& rich,
+                         const FitResult<Scalar, Dim, Simple>& simple, int q, int p_rich,
+                         Scalar alpha, bool weigh) {
   ModelTest<Scalar> t;
   t.extra_parameters = q;
+  t.level = alpha;
   if (!rich.ok() || !simple.ok() || rich.samples <= p_rich) return t;
   const Scalar n = Scalar(rich.samples);
   const bool refined = rich.refinement.refined && simple.refinement.refined;
@@ -122,8 +189,27 @@ ModelTest<Scalar> f_test(const Rich& rich, const Simple& simple, int q, int p_ri
   t.statistic = noise > Scalar(0) ? ((rss_simple - rss_rich) / Scalar(q)) / noise
                                   : (rss_simple > rss_rich ? std::numeric_limits<Scalar>::max()
                                                            : Scalar(0));
-  t.critical = chi2_critical<Scalar>(q, alpha) / Scalar(q);
+  t.base_critical = chi2_critical<Scalar>(q, alpha) / Scalar(q);
+  t.critical = t.base_critical;
   t.computed = std::isfinite(t.statistic);
+  if (!weigh || !refined || !rich.covariance_known || !simple.covariance_known) return t;
+  const Scalar v_rich = hard_iron_variance(rich), v_simple = hard_iron_variance(simple);
+  if (!(v_rich > Scalar(0)) || !(v_simple > Scalar(0)) || !std::isfinite(v_rich) ||
+      !std::isfinite(v_simple))
+    return t;
+  t.inflation = std::max(Scalar(1), v_rich / v_simple);
+  t.level = alpha / std::sqrt(t.inflation);
+  t.critical = chi2_critical<Scalar>(q, t.level) / Scalar(q);
+  const Eigen::Matrix<Scalar, Dim, Dim> cb = rich.covariance.template topLeftCorner<Dim, Dim>();
+  const Eigen::LDLT<Eigen::Matrix<Scalar, Dim, Dim>> ldlt(cb);
+  if (ldlt.info() != Eigen::Success || !ldlt.isPositive()) return t;
+  const Eigen::Matrix<Scalar, Dim, 1> d =
+      simple.calibration.hard_iron() - rich.calibration.hard_iron();
+  const Scalar shift = d.dot(ldlt.solve(d));
+  if (!std::isfinite(shift)) return t;
+  t.shift = shift;
+  t.shift_critical = chi2_critical<Scalar>(Dim, alpha);
+  t.shift_computed = true;
   return t;
 }
 
@@ -159,25 +245,37 @@ FitResult<Scalar, Dim, Model> model_fit(
 
 /// Fits the sphere, axis and full models to `samples` (one reading per column, sensor frame,
 /// data's unit) and chooses one by the F tests of the header comment. Uses fixed-size Eigen
-/// types only; no heap (tests/test_no_malloc.cpp runs it under Eigen's allocation guard).
+/// types only; no heap (tests/test_no_malloc.cpp runs it under Eigen's allocation guard). An
+/// `alpha` or `alpha_scales` outside (0, 0.5] gives Status::InvalidOption (AutoInvalidOption).
 template <typename Scalar, int Dim>
 AutoFitResult<Scalar, Dim> auto_fit(
     const Eigen::Ref<const Eigen::Matrix<Scalar, Dim, Eigen::Dynamic>>& samples,
     const AutoOptions<Scalar>& options = {}) {
   AutoFitResult<Scalar, Dim> out;
+  const auto level_ok = [](Scalar a) { return a > Scalar(0) && a <= Scalar(0.5); };
+  if (!level_ok(options.alpha) || !level_ok(options.alpha_scales)) {
+    const bool first = !level_ok(options.alpha);
+    out.axis.set(Status::InvalidOption, Reason<Scalar>::make(ReasonCode::AutoInvalidOption)
+                                            .counts(first ? 0 : 1)
+                                            .values(first ? options.alpha : options.alpha_scales));
+    out.chosen = Model::AxisAligned;
+    return out;
+  }
   out.sphere = model_fit<model::Sphere, Scalar, Dim>(samples, options);
   out.axis = model_fit<model::Axis, Scalar, Dim>(samples, options);
   out.full = model_fit<model::Full, Scalar, Dim>(samples, options);
   constexpr int p_sphere = model::Sphere::parameters<Dim>;
   constexpr int p_axis = model::Axis::parameters<Dim>;
   constexpr int p_full = model::Full::parameters<Dim>;
-  out.full_vs_axis = detail::f_test(out.full, out.axis, p_full - p_axis, p_full, options.alpha);
-  out.axis_vs_sphere =
-      detail::f_test(out.axis, out.sphere, p_axis - p_sphere, p_axis, options.alpha);
+  const bool weigh = options.weigh_inflation;
+  out.full_vs_axis =
+      detail::f_test(out.full, out.axis, p_full - p_axis, p_full, options.alpha, weigh);
+  out.axis_vs_sphere = detail::f_test(out.axis, out.sphere, p_axis - p_sphere, p_axis,
+                                      options.alpha_scales, false);
 
   if (!out.axis.ok())
     out.full_vs_sphere =
-        detail::f_test(out.full, out.sphere, p_full - p_sphere, p_full, options.alpha);
+        detail::f_test(out.full, out.sphere, p_full - p_sphere, p_full, options.alpha, weigh);
 
   // The richest model that fits significantly better than the simpler ones that fit; a model is
   // also taken when every simpler one failed. When nothing fits, the axis model's refusal is the

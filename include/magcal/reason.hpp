@@ -57,6 +57,7 @@ enum class ReasonCode : std::uint8_t {
   RefineNotConverged,      ///< count = iterations, value = {initial, final cost}
   RefineSingular,          ///< value[0] = smallest/largest pivot of the scaled information
   RefineNoResiduals,       ///< count = samples with a defined residual, total = parameters
+  AutoInvalidOption,       ///< count = which option (0 alpha, 1 alpha_scales), value[0] = its value
 };
 
 /// Short machine-readable name of a code ("too_few_samples", "planar_axis", ...).
@@ -99,6 +100,7 @@ constexpr const char* to_string(ReasonCode c) noexcept {
     case ReasonCode::RefineNotConverged: return "refine_not_converged";
     case ReasonCode::RefineSingular: return "refine_singular";
     case ReasonCode::RefineNoResiduals: return "refine_no_residuals";
+    case ReasonCode::AutoInvalidOption: return "auto_invalid_option";
   }
   return "unknown";
 }
@@ -312,8 +314,8 @@ void render_reason(const Reason<Scalar>& reason, int dim, Model model, char* out
       static constexpr const char* names[] = {"max_iterations", "cost_tolerance",
                                               "step_tolerance", "gradient_tolerance",
                                               "initial_damping", "loss_scale", "loss",
-                                              "robust_start_iterations"};
-      const char* name = (c >= 0 && c < 8) ? names[c] : "an option";
+                                              "robust_start_iterations", "restart_sigma"};
+      const char* name = (c >= 0 && c < 9) ? names[c] : "an option";
       print_to(out, size, "refinement option %s out of range (got %.3g)", name, double(v[0]));
       return;
     }
@@ -332,6 +334,10 @@ void render_reason(const Reason<Scalar>& reason, int dim, Model model, char* out
     case ReasonCode::RefineNoResiduals:
       print_to(out, size, "%lld samples have a defined residual; the model has %lld parameters",
                c, t);
+      return;
+    case ReasonCode::AutoInvalidOption:
+      print_to(out, size, "model choice option %s out of (0, 0.5] (got %.3g)",
+               c == 1 ? "alpha_scales" : "alpha", double(v[0]));
       return;
   }
   print_to(out, size, "unknown reason");

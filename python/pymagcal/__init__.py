@@ -282,7 +282,9 @@ def fit(samples: Any, field: Optional[float] = None, location: Optional[Sequence
     from ``field_model`` ("igrf14" or "wmm2025"), the data being in ``unit`` (nT, uT, mG, G, T);
     or neither, and the field is estimated with det(W) = 1.
     ``model``: "sphere", "axis", "full" or "auto" (the default: the richest model whose fit is
-    significantly better by an F test at level ``alpha``).
+    significantly better by an F test: the soft-iron test at level ``alpha``, in (0, 0.5],
+    divided by the square root of the hard-iron variance inflation; the scale-factor test at
+    5 %; see auto_fit.hpp).
     ``min_coverage``: smallest accepted spread ratio of the samples, in [0, 1).
     ``diagnostics``: also diagnose the fit (coverage cells, Cramer-Rao bound, acceptance
     checks: a second pass over the samples); False leaves ``Calibration.diagnostics`` None.

@@ -126,6 +126,10 @@ inline nb::dict test_dict(const magcal::ModelTest<double>& t) {
   d["f_statistic"] = t.computed ? nb::object(nb::float_(t.statistic)) : nb::none();
   d["critical"] = t.critical;
   d["extra_parameters"] = t.extra_parameters;
+  d["level"] = t.level;
+  d["variance_ratio"] = t.inflation;
+  d["shift"] = t.shift_computed ? nb::object(nb::float_(t.shift)) : nb::none();
+  d["shift_critical"] = t.shift_computed ? nb::object(nb::float_(t.shift_critical)) : nb::none();
   d["significant"] = t.significant();
   return d;
 }
@@ -137,6 +141,12 @@ magcal::ModelTest<double> to_double(const magcal::ModelTest<S>& t) {
   o.statistic = double(t.statistic);
   o.critical = double(t.critical);
   o.extra_parameters = t.extra_parameters;
+  o.level = double(t.level);
+  o.inflation = double(t.inflation);
+  o.base_critical = double(t.base_critical);
+  o.shift_computed = t.shift_computed;
+  o.shift = double(t.shift);
+  o.shift_critical = double(t.shift_critical);
   return o;
 }
 
