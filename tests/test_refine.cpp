@@ -417,6 +417,69 @@ TEST_CASE("refusals and limits of the refinement", "[refine]") {
   }
 }
 
+TEST_CASE("the second start: a poorly determined fit is refined again from the sphere's offset",
+          "[refine]") {
+  // 45-degree caps about a sensor axis at 2 % noise: the two-step sometimes starts the
+  // refinement in a far minimum (scale factors of 1.5-27 for a truth of 0.85-1.15).
+  auto rng = test::seeded(775, "refine second start");
+  const double field = 1.0;
+  RefineOptions<double> off;
+  off.restart_sigma = std::numeric_limits<double>::infinity();
+  RefineOptions<double> always;
+  always.restart_sigma = 0.0;
+  double e_default = 0, e_off = 0;
+  int trials = 0, tried = 0, kept = 0;
+  for (int t = 0; t < 150; ++t) {
+    const auto truth = sim::random_axis_truth<3>(field, 0.85, 1.15, rng);
+    Eigen::Vector3d pole = Eigen::Vector3d::Zero();
+    pole(t % 3) = t % 2 ? 1.0 : -1.0;
+    const Eigen::Matrix3Xd h = sim::readings<double, 3>(
+        truth, field, 0.02 * field, sim::cap_directions(300, 45.0, rng, pole), rng);
+    const auto start = fit_of<double, 3, model::Axis>(h, field);
+    if (!start.ok()) continue;
+    const auto r = refine<model::Axis>(h, start);
+    const auto r_off = refine<model::Axis>(h, start, off);
+    const auto r_all = refine<model::Axis>(h, start, always);
+    CHECK(r_off.refinement.starts == 1);
+    CHECK_FALSE(r_off.refinement.second_start_kept);
+    CHECK(r_all.refinement.starts == 2);
+    if (!r.ok() || !r_off.ok()) continue;
+    ++trials;
+    tried += r.refinement.starts == 2;
+    kept += r.refinement.second_start_kept;
+    // Never a higher cost than the first start's result, and the same when it is kept.
+    CHECK(r.refinement.final_cost <= r_off.refinement.final_cost * (1 + 1e-12));
+    if (!r.refinement.second_start_kept) CHECK(r.refinement.final_cost == r_off.refinement.final_cost);
+    if (r_all.ok()) CHECK(r_all.refinement.final_cost <= r_off.refinement.final_cost * (1 + 1e-12));
+    CHECK(r.refinement.initial_cost == r_off.refinement.initial_cost);
+    e_default += (r.calibration.hard_iron() - truth.hard_iron()).squaredNorm();
+    e_off += (r_off.calibration.hard_iron() - truth.hard_iron()).squaredNorm();
+  }
+  std::printf("  second start: %d of %d fits tried it, %d kept it; hard-iron RMS %.4g without, %.4g with\n",
+              tried, trials, kept, std::sqrt(e_off / trials), std::sqrt(e_default / trials));
+  CHECK(trials >= 140);
+  CHECK(kept >= 3);
+  CHECK(std::sqrt(e_default) < 0.5 * std::sqrt(e_off));
+
+  // A well-determined fit (full sphere, 0.5 % noise) never restarts.
+  const auto truth = sim::random_axis_truth<3>(field, 0.85, 1.15, rng);
+  const Eigen::Matrix3Xd hs =
+      sim::readings<double, 3>(truth, field, 0.005 * field, sim::cap_directions(300, 180.0, rng), rng);
+  const auto rs = refine<model::Axis>(hs, fit_of<double, 3, model::Axis>(hs, field));
+  REQUIRE(rs.ok());
+  CHECK(rs.refinement.starts == 1);
+  // The sphere model has no second start; a bad restart_sigma is refused by name.
+  const auto sph = refine<model::Sphere>(hs, fit_of<double, 3, model::Sphere>(hs, field), always);
+  CHECK(sph.refinement.starts == 1);
+  for (double bad : {-0.1, std::nan("")}) {
+    RefineOptions<double> o;
+    o.restart_sigma = bad;
+    const auto r = refine<model::Axis>(hs, fit_of<double, 3, model::Axis>(hs, field), o);
+    CHECK(r.status == Status::InvalidOption);
+    CHECK(std::string(r.reason()).find("restart_sigma") != std::string::npos);
+  }
+}
+
 TEST_CASE("the histogram median is the median", "[refine]") {
   auto rng = test::seeded(780, "median");
   std::lognormal_distribution<double> d(0.0, 2.0);

@@ -44,6 +44,18 @@
 // step with Cauchy weights from the start's residuals (a few passes of the streaming
 // accumulator), and refined_fit() uses it whenever a loss is asked for.
 //
+// Second start. Where the motion barely determines the calibration, the likelihood has minima
+// far apart with nearly equal cost, and the two-step can start the refinement in a far one:
+// on 45-degree caps about a sensor axis at 2 % noise (axis model, N = 300, 400 trials; bench
+// refine table) 25 refined fits ended 4-120x the CRLB away with scale factors of 1.5-27 for a
+// truth of 0.85-1.15, and 3 did not converge; refined from the truth, those samples gave minima
+// near it with a cost as low or lower. So when the first result is not Ok, or its hard iron's
+// 1-sigma exceeds restart_sigma (0.1) times the field strength (the calibration is poorly
+// determined anyway), the refinement runs again from the sphere model's two-step offset with
+// A = I (plain, or with the first run's robust scale so the costs compare) and the result of
+// lower cost is kept: on that cell the refined RMS error went from 8.96x to 1.81x the CRLB,
+// the same as refined from the truth. A well-determined fit never pays for it.
+//
 // Covariance at the solution: plain loss, sigma^2 (J'J)^-1 with sigma^2 = cost / (N - P);
 // robust loss, the M-estimator's [sum psi^2 / (N - P)] / [mean psi']^2 (J'J)^-1 (Huber, Robust
 // Statistics, 1981, sec. 7.6), psi the loss's influence function. Tested against the Monte Carlo
@@ -92,6 +104,11 @@ struct RefineOptions {
   Scalar loss_scale = Scalar(0);
   /// Reweighted two-step fits of refined_fit()'s robust start when a loss is used (>= 0).
   int robust_start_iterations = 4;
+  /// Second start (axis and full models): when the refinement from the given start ends not
+  /// Ok, or with a hard-iron 1-sigma (the norm of hard_iron_sigma()) above restart_sigma times
+  /// the field strength, it is refined again from the sphere model's offset with no distortion,
+  /// and the lower cost kept (header comment). >= 0; infinity never restarts, 0 always does.
+  Scalar restart_sigma = Scalar(0.1);
 };
 
 namespace detail {
@@ -435,21 +452,19 @@ int check_refine_options(const RefineOptions<Scalar>& o, Scalar& value) noexcept
           Scalar(static_cast<int>(o.loss))))
     return 6;
   if (bad(o.robust_start_iterations >= 0, Scalar(o.robust_start_iterations))) return 7;
+  if (bad(o.restart_sigma >= Scalar(0), o.restart_sigma)) return 8;  // NaN fails, infinity not
   return -1;
 }
 
 }  // namespace detail
 
-/// Refines `start` (an Ok fit of the same model on these or other samples) on `samples` (one
-/// reading per column, sensor frame, data's unit) by maximum likelihood; see the header comment.
-/// Returns the refined FitResult with `covariance_known`, its `refinement` summary, and the
-/// residual statistics of the refined calibration (calibrated unit, as the two-step reports
-/// them). A start that is not Ok is returned unchanged (refinement.refined false). Non-finite
-/// samples are skipped. Does not allocate.
+namespace detail {
+
+/// One Levenberg-Marquardt run of refine() from `start` (options already checked).
 template <typename Model, typename Scalar, int Dim>
-FitResult<Scalar, Dim, Model> refine(
-    const typename detail::SamplesView<Scalar, Dim>::type& samples,
-    const FitResult<Scalar, Dim, Model>& start, const RefineOptions<Scalar>& options = {}) {
+FitResult<Scalar, Dim, Model> refine_once(const typename SamplesView<Scalar, Dim>::type& samples,
+                                          const FitResult<Scalar, Dim, Model>& start,
+                                          const RefineOptions<Scalar>& options) {
   using R = detail::Refinement<Model, Scalar, Dim>;
   using Par = typename R::Par;
   using Theta = typename R::Theta;
@@ -462,14 +477,7 @@ FitResult<Scalar, Dim, Model> refine(
   FitResult<Scalar, Dim, Model> out = start;
   out.refinement = RefineSummary<Scalar>{};
   out.refinement.loss = options.loss;
-  if (!start.ok()) return out;
-  Scalar bad_value = Scalar(0);
-  const int bad = detail::check_refine_options(options, bad_value);
-  if (bad >= 0) {
-    out.set(Status::InvalidOption,
-            Reason<Scalar>::make(ReasonCode::RefineInvalidOption).counts(bad).values(bad_value));
-    return out;
-  }
+  out.refinement.starts = 1;
   const Scalar field = start.field_strength;
   Theta theta = Par::theta(start.calibration.hard_iron(), start.calibration.distortion());
 
@@ -658,6 +666,70 @@ FitResult<Scalar, Dim, Model> refine(
     out.set(Status::Ok, Reason<Scalar>::make(ReasonCode::OkRefined).counts(it, ev.outliers));
   }
   return out;
+}
+
+}  // namespace detail
+
+/// Refines `start` (an Ok fit of the same model on these or other samples) on `samples` (one
+/// reading per column, sensor frame, data's unit) by maximum likelihood; see the header comment
+/// (and its second start, for the axis and full models). Returns the refined FitResult with
+/// `covariance_known`, its `refinement` summary, and the residual statistics of the refined
+/// calibration (calibrated unit, as the two-step reports them). A start that is not Ok is
+/// returned unchanged (refinement.refined false). Non-finite samples are skipped. Does not
+/// allocate.
+template <typename Model, typename Scalar, int Dim>
+FitResult<Scalar, Dim, Model> refine(
+    const typename detail::SamplesView<Scalar, Dim>::type& samples,
+    const FitResult<Scalar, Dim, Model>& start, const RefineOptions<Scalar>& options = {}) {
+  if (!start.ok()) {
+    FitResult<Scalar, Dim, Model> out = start;
+    out.refinement = RefineSummary<Scalar>{};
+    out.refinement.loss = options.loss;
+    return out;
+  }
+  Scalar bad_value = Scalar(0);
+  const int bad = detail::check_refine_options(options, bad_value);
+  if (bad >= 0) {
+    FitResult<Scalar, Dim, Model> out = start;
+    out.refinement = RefineSummary<Scalar>{};
+    out.refinement.loss = options.loss;
+    out.set(Status::InvalidOption,
+            Reason<Scalar>::make(ReasonCode::RefineInvalidOption).counts(bad).values(bad_value));
+    return out;
+  }
+  auto first = detail::refine_once<Model>(samples, start, options);
+  if constexpr (std::is_same_v<Model, model::Sphere>) {
+    return first;
+  } else {
+    const Scalar field = start.field_strength;
+    const bool weak = first.ok() && first.covariance_known &&
+                      !(first.hard_iron_sigma().norm() <= options.restart_sigma * field);
+    if (!(field > Scalar(0)) || std::isinf(options.restart_sigma) || (first.ok() && !weak))
+      return first;
+    TwoStepOptions<Scalar> so;
+    if (!start.field_estimated) so.field_strength = field;
+    const auto sphere = TwoStep<Scalar, Dim, model::Sphere>().fit(samples, so);
+    if (!sphere.ok()) return first;
+    FitResult<Scalar, Dim, Model> second_start = start;
+    second_start.calibration = Calibration<Scalar, Dim>(
+        sphere.calibration.hard_iron(), Eigen::Matrix<Scalar, Dim, Dim>::Identity(), Model::kind);
+    RefineOptions<Scalar> o2 = options;
+    if (options.loss != Loss::None && first.refinement.refined) o2.loss_scale = first.refinement.scale;
+    auto second = detail::refine_once<Model>(samples, second_start, o2);
+    const bool usable2 = second.refinement.refined &&
+                         (second.ok() || second.status == Status::NotConverged);
+    const bool usable1 = first.refinement.refined &&
+                         (first.ok() || first.status == Status::NotConverged);
+    const bool take = usable2 && (!usable1 || (second.ok() && !first.ok()) ||
+                                  (second.ok() == first.ok() &&
+                                   second.refinement.final_cost < first.refinement.final_cost));
+    FitResult<Scalar, Dim, Model>& kept = take ? second : first;
+    kept.refinement.starts = 2;
+    kept.refinement.second_start_kept = take;
+    // The cost the refinement started from is the given start's.
+    if (take && first.refinement.refined) kept.refinement.initial_cost = first.refinement.initial_cost;
+    return kept;
+  }
 }
 
 /// The two-step fit, protected against spikes: starting from `start` (an Ok two-step fit of

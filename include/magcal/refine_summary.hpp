@@ -52,6 +52,10 @@ struct RefineSummary {
   Loss loss = Loss::None;
   int iterations = 0;            ///< iterations that lowered the cost
   int start_reweightings = 0;    ///< reweighted two-step fits of a robust start (0: plain start)
+  /// Starts refined: 1, or 2 when the second start was tried (refine.hpp, RefineOptions::
+  /// restart_sigma); `second_start_kept` when its lower cost made it the result.
+  int starts = 0;
+  bool second_start_kept = false;
   Scalar initial_cost = Scalar(0);
   Scalar final_cost = Scalar(0);
   /// Residual scale (data's unit): the robust one (1.4826 x the median absolute residual at the

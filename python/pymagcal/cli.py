@@ -51,6 +51,8 @@ def _refinement_json(r: Dict[str, Any], j: Dict[str, Any]) -> None:
     j["loss"] = s.get("loss", "none")
     j["outliers"] = int(s.get("outliers", 0))
     j["start_reweightings"] = int(s.get("start_reweightings", 0))
+    j["starts"] = int(s.get("starts", 0))
+    j["second_start_kept"] = bool(s.get("second_start_kept", False))
     ok = r["status"] == "ok"
     if refined and ok:
         j["cost_initial"] = s["initial_cost"]

@@ -71,6 +71,8 @@ void add_refinement(nb::dict& d, const magcal::FitResult<S, D, Model>& r) {
   j["loss"] = magcal::to_string(x.loss);
   j["iterations"] = x.iterations;
   j["start_reweightings"] = x.start_reweightings;
+  j["starts"] = x.starts;
+  j["second_start_kept"] = x.second_start_kept;
   j["initial_cost"] = double(x.initial_cost);
   j["final_cost"] = double(x.final_cost);
   j["scale"] = double(x.scale);
