@@ -115,6 +115,26 @@ bool inertial_columns(const LoadedSamples& loaded, const std::vector<std::string
   return true;
 }
 
+bool inertial_matrix(const LoadedSamples& loaded, const std::string& spec, bool gyro,
+                     Eigen::Matrix3Xd& out, std::string& error) {
+  const char* what = gyro ? "--gyro" : "--accel";
+  std::vector<std::string> names;
+  double scale = 1.0;
+  if (spec == "auto") {
+    if (!find_inertial_columns(loaded.table, gyro, names, scale, error)) return false;
+  } else {
+    names = split_list(spec);
+    if (names.size() != 3) {
+      error = gyro ? "--gyro must name 3 columns (gx,gy,gz, rad/s), or be auto"
+                   : "--accel must name 3 columns (ax,ay,az), or be auto";
+      return false;
+    }
+  }
+  if (!inertial_columns(loaded, names, what, out, error)) return false;
+  if (scale != 1.0) out *= scale;
+  return true;
+}
+
 bool load_calibration_and_columns(const std::string& path, const std::string& columns, Eigen::VectorXd& b,
                                   Eigen::MatrixXd& w, std::vector<std::string>& names, std::string& error) {
   if (!load_calibration(path, b, w, names, error)) return false;

@@ -36,4 +36,10 @@ std::string join_cells(const std::vector<std::string>& cells);
 bool inertial_columns(const LoadedSamples& loaded, const std::vector<std::string>& names,
                       const char* what, Eigen::Matrix3Xd& out, std::string& error);
 
+/// The accelerometer's (gyro false) or the gyroscope's columns as the option `spec` names them:
+/// "auto" finds them by their common names (find_inertial_columns: the unit suffix's factor to
+/// m/s^2 or rad/s applied), anything else is three comma-separated names. 3 x N, or an error.
+bool inertial_matrix(const LoadedSamples& loaded, const std::string& spec, bool gyro,
+                     Eigen::Matrix3Xd& out, std::string& error);
+
 }  // namespace magcal_cli

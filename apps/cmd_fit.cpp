@@ -2,7 +2,7 @@
 //            [--field-model igrf14|wmm2025] [--unit uT|nT|G|mG|T]] [--columns mx,my,mz]
 //            [--window T0,T1] [--model sphere|axis|full|auto] [--no-refine]
 //            [--robust none|huber|cauchy] [--strict] [--output F]
-//            [--accel AX,AY,AZ [--gyro GX,GY,GZ] [--time T]] FILE.csv|-
+//            [--accel AX,AY,AZ|auto [--gyro GX,GY,GZ|auto] [--time T]] FILE.csv|-
 // Without --columns the field columns are found by their common names (csv.hpp), and a unit
 // suffix in their names (mx_uT) is the data's unit.
 // Fits a calibration model by the two-step estimator (batch QR), refines it by maximum
@@ -96,6 +96,8 @@ void refinement_json(const magcal::FitResult<double, Dim, Model>& r, nlohmann::j
   j["loss"] = magcal::to_string(s.loss);
   j["outliers"] = s.outliers;
   j["start_reweightings"] = s.start_reweightings;
+  j["starts"] = s.starts;
+  j["second_start_kept"] = s.second_start_kept;
   const bool known = r.ok() && r.covariance_known && r.covariance.allFinite();
   if (s.refined && r.ok()) {
     j["cost_initial"] = s.initial_cost;
@@ -268,6 +270,10 @@ nlohmann::json test_json(const magcal::ModelTest<double>& t) {
   j["f_statistic"] = t.computed ? nlohmann::json(t.statistic) : nlohmann::json(nullptr);
   j["critical"] = t.critical;
   j["extra_parameters"] = t.extra_parameters;
+  j["level"] = t.level;
+  j["variance_ratio"] = t.inflation;
+  j["shift"] = t.shift_computed ? nlohmann::json(t.shift) : nlohmann::json(nullptr);
+  j["shift_critical"] = t.shift_computed ? nlohmann::json(t.shift_critical) : nlohmann::json(nullptr);
   j["significant"] = t.significant();
   return j;
 }
@@ -343,16 +349,12 @@ nlohmann::json fit_samples(const std::vector<double>& values, const std::string&
 std::string add_alignment(const FitArgs& a, const LoadedSamples& loaded,
                           const std::vector<double>& values, std::optional<double> expected_dip_deg,
                           nlohmann::json& j) {
-  const auto acc_names = split_list(a.accel);
-  if (acc_names.size() != 3) return "--accel must name 3 columns (ax,ay,az)";
   Eigen::Matrix3Xd acc, gyr(3, 0);
   std::string error;
-  if (!inertial_columns(loaded, acc_names, "--accel", acc, error)) return error;
+  if (!inertial_matrix(loaded, a.accel, false, acc, error)) return error;
   Eigen::VectorXd time;
   if (!a.gyro.empty()) {
-    const auto gyro_names = split_list(a.gyro);
-    if (gyro_names.size() != 3) return "--gyro must name 3 columns (gx,gy,gz, rad/s)";
-    if (!inertial_columns(loaded, gyro_names, "--gyro", gyr, error)) return error;
+    if (!inertial_matrix(loaded, a.gyro, true, gyr, error)) return error;
     // A gyroscope's range ends near 2000 deg/s = 35 rad/s: more is deg/s read as rad/s.
     double peak = 0;
     for (Eigen::Index k = 0; k < gyr.cols(); ++k)
@@ -570,12 +572,14 @@ CLI::App* add_fit_command(CLI::App& app, int* exit_code) {
       ->check(CLI::IsMember({"none", "huber", "cauchy"}));
   cmd->add_flag("--strict", args->strict, "refuse rows with NaN or Inf instead of skipping them");
   cmd->add_option("--accel", args->accel,
-                  "AX,AY,AZ: accelerometer columns; also fit the rotation of the calibrated "
+                  "AX,AY,AZ: accelerometer columns (or auto: found by their common names, ax, "
+                  "acc_x, AccX, ax_mps2, ...); also fit the rotation of the calibrated "
                   "magnetometer into the accelerometer's frame (the correction becomes R W, model "
                   "aligned; with --location the place's dip guards it)");
   cmd->add_option("--gyro", args->gyro,
-                  "GX,GY,GZ: gyroscope columns (rad/s) with --accel: gravity carried through the "
-                  "motion, and the magnetometer's delay estimated");
+                  "GX,GY,GZ: gyroscope columns (rad/s; or auto: gx, gyro_x, GyroX, gx_radps, "
+                  "gx_dps, ..., a deg/s suffix converted) with --accel: gravity carried through "
+                  "the motion, and the magnetometer's delay estimated");
   cmd->add_option("--time", args->time, "time column in seconds for --gyro (default t or t_s)");
   cmd->add_option("--min-coverage", args->min_coverage,
                   "smallest accepted spread ratio of the samples (default 0.05)");

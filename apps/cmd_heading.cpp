@@ -84,9 +84,7 @@ int run_heading(const HeadingArgs& a) {
   if (!load_field_log(a.file, names, dim, a.strict, loaded, error)) return heading_error(error);
   Eigen::Matrix3Xd acc;
   if (!a.accel.empty()) {
-    const auto acc_names = split_list(a.accel);
-    if (acc_names.size() != 3) return heading_error("--accel must name 3 columns (ax,ay,az)");
-    if (!inertial_columns(loaded, acc_names, "--accel", acc, error)) return heading_error(error);
+    if (!inertial_matrix(loaded, a.accel, false, acc, error)) return heading_error(error);
   }
 
   const CsvTable& table = loaded.table;
@@ -145,8 +143,9 @@ CLI::App* add_heading_command(CLI::App& app, int* exit_code) {
   cmd->add_option("--columns", args->columns,
                   "field columns (default: the calibration's, or found by their common names as in fit)");
   cmd->add_option("--accel", args->accel,
-                  "AX,AY,AZ: accelerometer columns, for the tilt compensation of a 3-axis heading "
-                  "(sensor at rest or at constant velocity; any unit)");
+                  "AX,AY,AZ: accelerometer columns (or auto: found by their common names, as in "
+                  "fit), for the tilt compensation of a 3-axis heading (sensor at rest or at "
+                  "constant velocity; any unit)");
   cmd->add_flag("--level", args->level, "a 3-axis sensor that was level: heading from x and y alone");
   cmd->add_flag("--strict", args->strict, "refuse rows with NaN or Inf in the field columns instead of dropping them");
 #ifdef MAGCAL_HAVE_GEOMAG

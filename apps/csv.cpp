@@ -9,6 +9,8 @@
 #include <set>
 #include <streambuf>
 #include <string>
+#include <utility>
+#include <vector>
 
 namespace magcal_cli {
 namespace {
@@ -154,13 +156,21 @@ std::string lower(std::string s) {
   return s;
 }
 
-/// Splits a lower-cased column name into its stem and a unit suffix (unit "" when it has none,
-/// or an unknown one: then the stem is the whole name).
-void split_unit(const std::string& name, std::string& stem, std::string& unit) {
-  static const std::pair<const char*, const char*> units[] = {
+using UnitTable = std::vector<std::pair<const char*, const char*>>;
+
+/// Magnetic units a column name may end in (lower case -> the unit's name).
+const UnitTable& magnetic_units() {
+  static const UnitTable units = {
       {"ut", "uT"}, {"nt", "nT"}, {"mg", "mG"}, {"g", "G"}, {"t", "T"}, {"gauss", "G"},
       {"mgauss", "mG"}, {"milligauss", "mG"}, {"tesla", "T"}, {"microtesla", "uT"},
       {"nanotesla", "nT"}};
+  return units;
+}
+
+/// Splits a lower-cased column name into its stem and a unit suffix of `units` (unit "" when it
+/// has none, or an unknown one: then the stem is the whole name).
+void split_unit(const std::string& name, std::string& stem, std::string& unit,
+                const UnitTable& units = magnetic_units()) {
   stem = name;
   unit.clear();
   std::string body = name;
@@ -191,17 +201,15 @@ void split_unit(const std::string& name, std::string& stem, std::string& unit) {
     }
 }
 
-}  // namespace
-
-bool find_field_columns(const CsvTable& table, int dim, std::vector<std::string>& names,
-                        std::string& unit, std::string& error) {
-  static const char* const families[] = {
-      "m%",  "mag%", "mag_%", "mag.%", "m_%", "magnetometer_%", "magnetometer.%",
-      "magnetic_field_%", "magnetic_field.%", "field_%", "field.%", "%"};
+/// The first of `families` ("m%": % is the axis letter) whose dim columns are all in the header
+/// once, with one unit suffix of `unit_table` on every axis.
+bool find_axis_columns(const CsvTable& table, int dim, const std::vector<const char*>& families,
+                       const UnitTable& unit_table, std::vector<std::string>& names,
+                       std::string& unit) {
   const char axes[3] = {'x', 'y', 'z'};
   std::vector<std::string> stems(table.header.size()), units(table.header.size());
   for (std::size_t i = 0; i < table.header.size(); ++i) {
-    split_unit(lower(table.header[i]), stems[i], units[i]);
+    split_unit(lower(table.header[i]), stems[i], units[i], unit_table);
     for (char& c : stems[i]) c = c == ' ' ? '_' : c;  // "Mag X" reads as mag_x
   }
   for (const char* family : families) {
@@ -230,12 +238,56 @@ bool find_field_columns(const CsvTable& table, int dim, std::vector<std::string>
       return true;
     }
   }
+  return false;
+}
+
+std::string header_list(const CsvTable& table) {
   std::string list;
   for (std::size_t i = 0; i < table.header.size() && i < 40; ++i)
     list += (i ? ", " : "") + table.header[i];
   if (table.header.size() > 40) list += ", ...";
+  return std::to_string(table.header.size()) + " columns: " + list;
+}
+
+}  // namespace
+
+bool find_field_columns(const CsvTable& table, int dim, std::vector<std::string>& names,
+                        std::string& unit, std::string& error) {
+  static const std::vector<const char*> families = {
+      "m%",  "mag%", "mag_%", "mag.%", "m_%", "magnetometer_%", "magnetometer.%",
+      "magnetic_field_%", "magnetic_field.%", "field_%", "field.%", "%"};
+  if (find_axis_columns(table, dim, families, magnetic_units(), names, unit)) return true;
   error = "no magnetometer columns found by name (mx, mag_x, MagX, mx_uT, ...) among the header's " +
-          std::to_string(table.header.size()) + " columns: " + list + "; name them with --columns";
+          header_list(table) + "; name them with --columns";
+  return false;
+}
+
+bool find_inertial_columns(const CsvTable& table, bool gyro, std::vector<std::string>& names,
+                           double& scale, std::string& error) {
+  static const std::vector<const char*> accel_families = {
+      "a%", "acc%", "acc_%", "acc.%", "accel%", "accel_%", "accel.%", "a_%", "accelerometer_%",
+      "accelerometer.%", "linear_acceleration_%", "linear_acceleration.%", "acceleration_%"};
+  static const std::vector<const char*> gyro_families = {
+      "g%", "gyr%", "gyr_%", "gyro%", "gyro_%", "gyro.%", "g_%", "gyroscope_%", "gyroscope.%",
+      "w%", "omega_%", "angular_velocity_%", "angular_velocity.%", "rate_%"};
+  // Unit suffixes and their factor to m/s^2 or rad/s.
+  static const UnitTable accel_units = {{"mps2", "m/s^2"}, {"ms2", "m/s^2"}, {"m_s2", "m/s^2"},
+                                        {"m/s^2", "m/s^2"}, {"m/s2", "m/s^2"}, {"g", "g"},
+                                        {"mg", "mg"}};
+  static const UnitTable gyro_units = {{"radps", "rad/s"}, {"rad_s", "rad/s"}, {"rad/s", "rad/s"},
+                                       {"rps", "rad/s"},   {"dps", "deg/s"},   {"deg_s", "deg/s"},
+                                       {"deg/s", "deg/s"}, {"degps", "deg/s"}};
+  std::string unit;
+  if (find_axis_columns(table, 3, gyro ? gyro_families : accel_families,
+                        gyro ? gyro_units : accel_units, names, unit)) {
+    scale = unit == "g" ? 9.80665 : unit == "mg" ? 9.80665e-3 : unit == "deg/s" ? 3.14159265358979323846 / 180.0 : 1.0;
+    return true;
+  }
+  error = std::string(gyro ? "--gyro auto: no gyroscope columns found by name (gx, gyro_x, GyroX, "
+                             "gx_radps, gx_dps, ...)"
+                           : "--accel auto: no accelerometer columns found by name (ax, acc_x, "
+                             "AccX, ax_mps2, ax_g, ...)") +
+          " among the header's " + header_list(table) + "; name them";
   return false;
 }
 

@@ -13,6 +13,7 @@
 
 #include <algorithm>
 #include <cmath>
+#include <fstream>
 #include <cstdio>
 #include <random>
 
@@ -307,6 +308,68 @@ TEST_CASE("magcal fit --accel: the magnetometer's mounting rotation, and apply u
               aligned, symmetric);
   CHECK(aligned < 0.5);
   CHECK(symmetric > 3.0 * aligned);
+
+  // The columns found by their common names: the same log with MagX.. and AccX_g.. (in g, so the
+  // suffix's factor must bring it back to m/s^2) gives the same alignment with --accel auto.
+  {
+    std::ifstream in(dir.file("imu.csv"));
+    std::ofstream out(dir.file("imu_named.csv"));
+    std::string line;
+    std::getline(in, line);
+    out << "t,MagX,MagY,MagZ,AccX_g,AccY_g,AccZ_g,yaw,pitch,gx_dps,gy_dps,gz_dps,wx,wy,wz\n";
+    while (std::getline(in, line)) {
+      double v[9];
+      REQUIRE(std::sscanf(line.c_str(), "%lf,%lf,%lf,%lf,%lf,%lf,%lf,%lf,%lf", &v[0], &v[1], &v[2], &v[3], &v[4],
+                          &v[5], &v[6], &v[7], &v[8]) == 9);
+      char buf[512];
+      std::snprintf(buf, sizeof buf, "%.2f,%.10g,%.10g,%.10g,%.12g,%.12g,%.12g,%.6f,%.6f,100,0,0,100,0,0\n", v[0],
+                    v[1], v[2], v[3], v[4] / 9.80665, v[5] / 9.80665, v[6] / 9.80665, v[7], v[8]);
+      out << buf;
+    }
+  }
+  const auto named = magcal::test::run(kCli + " fit --field 50 --accel auto " + quote(dir.file("imu_named.csv")),
+                                       dir.file("err.txt"));
+  INFO(magcal::test::slurp(dir.file("err.txt")));
+  REQUIRE(named.exit_code == 0);
+  const auto jn = nlohmann::json::parse(named.out);
+  REQUIRE(jn["alignment"]["status"] == "ok");
+  CHECK(jn["columns"] == nlohmann::json::array({"MagX", "MagY", "MagZ"}));
+  CHECK(std::abs(jn["alignment"]["angle_deg"].get<double>() - x["angle_deg"].get<double>()) < 1e-6);
+  CHECK(std::abs(jn["alignment"]["dip_deg"].get<double>() - x["dip_deg"].get<double>()) < 1e-6);
+  // The gyro found by name: 100 deg/s (gx_dps) is 1.75 rad/s, accepted; the same 100 read as
+  // rad/s (wx, no suffix) is refused as more than a gyroscope's range.
+  const auto dps = magcal::test::run(kCli + " fit --field 50 --accel auto --gyro auto " +
+                                         quote(dir.file("imu_named.csv")), dir.file("err.txt"));
+  CHECK(dps.exit_code != 2);
+  CHECK(magcal::test::slurp(dir.file("err.txt")).find("35 rad/s") == std::string::npos);
+  const auto radps = magcal::test::run(kCli + " fit --field 50 --accel auto --gyro wx,wy,wz " +
+                                           quote(dir.file("imu_named.csv")), dir.file("err.txt"));
+  CHECK(radps.exit_code == 2);
+  CHECK(magcal::test::slurp(dir.file("err.txt")).find("35 rad/s") != std::string::npos);
+  // magcal heading finds them too.
+  const auto hn = magcal::test::run(kCli + " heading --calibration " + quote(dir.file("cal.json")) +
+                                    " --columns MagX,MagY,MagZ --accel auto " + quote(dir.file("imu_named.csv")));
+  CHECK(hn.exit_code == 0);
+  // No accelerometer columns: the message lists the header.
+  {
+    std::ifstream in(dir.file("imu.csv"));
+    std::ofstream out(dir.file("mag_only.csv"));
+    std::string line;
+    std::getline(in, line);
+    out << "t,mx,my,mz\n";
+    while (std::getline(in, line)) {
+      std::size_t cut = 0;
+      for (int c = 0; c < 4; ++c) cut = line.find(',', cut) + 1;
+      out << line.substr(0, cut - 1) << "\n";
+    }
+  }
+  const auto none = magcal::test::run(kCli + " fit --field 50 --accel auto " + quote(dir.file("mag_only.csv")),
+                                      dir.file("err.txt"));
+  CHECK(none.exit_code == 2);
+  const std::string none_err = magcal::test::slurp(dir.file("err.txt"));
+  INFO(none_err);
+  CHECK(none_err.find("no accelerometer columns found by name") != std::string::npos);
+  CHECK(none_err.find("4 columns: t, mx, my, mz") != std::string::npos);
 }
 
 TEST_CASE("magcal heading: a level two-axis log, magnetic and true heading", "[cli][heading]") {
