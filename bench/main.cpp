@@ -154,7 +154,7 @@ int main(int argc, char** argv) {
       const std::string cmd = "gnuplot -e \"dir='" + s.out_dir + "'\" '" +
                               std::string(MAGCAL_BENCH_SOURCE_DIR) + "/plots.gp'";
       if (std::system(cmd.c_str()) == 0)
-        std::printf("plots written to %s/ (fig3.png, ratio_vs_noise.png, divergence.png)\n",
+        std::printf("plots written to %s/ (fig3.png, ratio_vs_noise.png, divergence.png, models.png)\n",
                     s.out_dir.c_str());
       else
         std::printf("gnuplot failed: plots skipped (command: %s)\n", cmd.c_str());

@@ -9,7 +9,9 @@
 //    ("pole") or from 0 ("axis"). Noise 0.1, 0.5 and 2 % of F, `samples` readings. The axis model
 //    is fitted to axis truths, the full model to soft truths (full and 90-degree coverage; 2-D:
 //    360 and 180), R known; b/CR is the hard-iron RMSE over the root of the mean trace of the
-//    truth's bound, for the two-step and for its refinement.
+//    truth's bound, for the two-step and for its refinement; "from truth" refines the same
+//    samples from the truth itself (the ML estimate of the truth's own basin: where it is far
+//    from the bound, no start reaches the bound).
 //    Targets: refined axis <= 1.1x on every cell and never failing where the two-step
 //    succeeds; refined full <= 1.1x on every cell.
 // 2. Robustness. 3-D caps of 180 and 90 degrees about random poles, 0.5 % noise, N = 1000; 2 %
@@ -54,8 +56,8 @@ Eigen::Vector3d random_sensor_axis(std::mt19937_64& rng) {
 }
 
 struct EffTally {
-  int trials = 0, bound_ok = 0, ok_two = 0, ok_ref = 0, ref_failed_where_two_ok = 0;
-  double e_two = 0, e_ref = 0, crlb = 0, sigma_ref = 0;
+  int trials = 0, bound_ok = 0, ok_two = 0, ok_ref = 0, ref_failed_where_two_ok = 0, ok_truth = 0;
+  double e_two = 0, e_ref = 0, crlb = 0, sigma_ref = 0, e_truth = 0;
 };
 
 template <typename M, int Dim>
@@ -96,6 +98,15 @@ void efficiency_cell(int samples, bool about_axis, double span, double noise, in
     ++t.ok_ref;
     t.e_ref += err(ref.calibration);
     t.sigma_ref += ref.hard_iron_sigma().squaredNorm();
+    // The same samples refined from the truth: the maximum-likelihood estimate of the truth's own
+    // basin, what no start can beat; where it is far from the bound, the bound is not attained.
+    auto at_truth = two;
+    at_truth.calibration = truth;
+    const auto from_truth = refine<M>(h, at_truth);
+    if (from_truth.ok()) {
+      ++t.ok_truth;
+      t.e_truth += err(from_truth.calibration);
+    }
   }
 }
 
@@ -126,11 +137,11 @@ nlohmann::json run_refine(const Settings& s, bool& ok) {
   std::printf("\n== Refinement (refine.hpp) against the Cramer-Rao bound: hard-iron RMSE / CRLB ==\n");
   std::printf("F = %.1f G; %d samples; %d trials per cell; 'pole': caps about random poles (2-D: arcs from a random start), "
               "'axis': about a random sensor axis (2-D: from heading 0)\n", kF, s.samples, trials);
-  std::printf("%-5s %-4s %-6s %-5s %5s | %8s %8s %9s | %s\n", "model", "dim", "cover", "about", "noise", "two-step",
-              "refined", "sigma/CR", "refine failed where two-step ok");
+  std::printf("%-5s %-4s %-6s %-5s %5s | %8s %8s %9s | %10s | %s\n", "model", "dim", "cover", "about", "noise", "two-step",
+              "refined", "sigma/CR", "from truth", "refine failed where two-step ok");
   std::ofstream csv(out_path(s, "refine.csv"));
   csv << "model,dim,coverage_deg,about,noise_frac,trials,bound_ok,two_step_b_over_crlb,refined_b_over_crlb,"
-         "reported_sigma_over_crlb,refine_failed_where_two_step_ok\n";
+         "reported_sigma_over_crlb,refined_from_truth_b_over_crlb,refine_failed_where_two_step_ok\n";
   nlohmann::json rows = nlohmann::json::array();
   double worst_axis = 0, worst_full = 0;
   int failed = 0;
@@ -155,18 +166,20 @@ nlohmann::json run_refine(const Settings& s, bool& ok) {
             const double r2 = ratio(t.e_two, t.ok_two, t.crlb, t.bound_ok);
             const double rr = ratio(t.e_ref, t.ok_ref, t.crlb, t.bound_ok);
             const double rs = ratio(t.sigma_ref, t.ok_ref, t.crlb, t.bound_ok);
+            const double rt = ratio(t.e_truth, t.ok_truth, t.crlb, t.bound_ok);
             char cover[16];
             std::snprintf(cover, sizeof cover, "%s%.0f", dim == 3 ? "cap" : "arc", span);
             const char* name = model == 0 ? "axis" : "full";
-            std::printf("%-5s %-4d %-6s %-5s %5.1f | %8.2f %8.2f %9.2f | %d\n", name, dim, cover,
-                        about_axis ? "axis" : "pole", 100 * noise, r2, rr, rs, t.ref_failed_where_two_ok);
+            std::printf("%-5s %-4d %-6s %-5s %5.1f | %8.2f %8.2f %9.2f | %10.2f | %d\n", name, dim, cover,
+                        about_axis ? "axis" : "pole", 100 * noise, r2, rr, rs, rt, t.ref_failed_where_two_ok);
             csv << name << "," << dim << "," << span << "," << (about_axis ? "axis" : "pole") << "," << noise << ","
-                << t.trials << "," << t.bound_ok << "," << r2 << "," << rr << "," << rs << ","
+                << t.trials << "," << t.bound_ok << "," << r2 << "," << rr << "," << rs << "," << rt << ","
                 << t.ref_failed_where_two_ok << "\n";
             rows.push_back({{"model", name}, {"dim", dim}, {"coverage_deg", span},
                             {"about", about_axis ? "axis" : "pole"}, {"noise_frac", noise},
                             {"trials", t.trials}, {"two_step_b_over_crlb", r2},
                             {"refined_b_over_crlb", rr}, {"reported_sigma_over_crlb", rs},
+                            {"refined_from_truth_b_over_crlb", rt},
                             {"refine_failed_where_two_step_ok", t.ref_failed_where_two_ok}});
             if (t.ok_ref > 0 && !std::isfinite(rr)) ok = false;
             if (std::isfinite(rr)) (model == 0 ? worst_axis : worst_full) = std::max(model == 0 ? worst_axis : worst_full, rr);
