@@ -314,8 +314,8 @@ nlohmann::json fit_auto(const Eigen::Ref<const Eigen::Matrix<double, Dim, Eigen:
   nlohmann::json j = r.visit([](const auto& x) { return result_json<Dim>(x); });
   const bool refined = r.axis.refinement.refined && r.full.refinement.refined;
   j["model_choice"] = {
-      {"criterion", refined ? "F test on the refined (maximum-likelihood) costs, 1% level"
-                            : "F test on the geometric residuals, 1% level"},
+      {"criterion", refined ? "F tests on the refined (maximum-likelihood) costs: soft iron at 1% / sqrt(hard-iron variance ratio) with the shift test, scale factors at 5%"
+                            : "F tests on the geometric residuals: soft iron at 1%, scale factors at 5%"},
       {"candidates",
        {{"sphere", candidate_json<Dim>(r.sphere)},
         {"axis", candidate_json<Dim>(r.axis)},

@@ -1,4 +1,4 @@
-// magcal heading --calibration cal.json [--columns mx,my,mz] (--accel AX,AY,AZ | --level)
+// magcal heading --calibration cal.json [--columns mx,my,mz] (--accel AX,AY,AZ|auto | --level)
 //                [--location LAT,LON,ALT_M --date YYYY-MM-DD] [--strict] FILE.csv|-
 // Writes FILE.csv to stdout with `heading_deg` appended: the magnetic heading of each row's
 // calibrated field W (h - b), degrees east of magnetic north in [0, 360) (heading.hpp: NED,

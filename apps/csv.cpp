@@ -190,15 +190,21 @@ void split_unit(const std::string& name, std::string& stem, std::string& unit,
       }
     return;
   }
-  const std::size_t sep = body.find_last_of("_ -");
-  if (sep == std::string::npos || sep == 0) return;
-  const std::string u = body.substr(sep + 1);
-  for (const auto& [k, v] : units)
-    if (u == k) {
-      stem = body.substr(0, sep);
-      unit = v;
-      return;
-    }
+  // A suffix: the longest unit of the table that ends the name after a '_', ' ' or '-' (so
+  // "gx_deg_s" reads as gx in deg_s), with a stem before it.
+  std::size_t best = 0;
+  const char* best_unit = nullptr;
+  for (const auto& [k, v] : units) {
+    const std::size_t n = std::char_traits<char>::length(k);
+    if (n <= best || body.size() < n + 2 || body.compare(body.size() - n, n, k) != 0) continue;
+    const char sep = body[body.size() - n - 1];
+    if (sep != '_' && sep != ' ' && sep != '-') continue;
+    best = n;
+    best_unit = v;
+  }
+  if (!best_unit) return;
+  stem = body.substr(0, body.size() - best - 1);
+  unit = best_unit;
 }
 
 /// The first of `families` ("m%": % is the axis letter) whose dim columns are all in the header
@@ -275,8 +281,8 @@ bool find_inertial_columns(const CsvTable& table, bool gyro, std::vector<std::st
                                         {"m/s^2", "m/s^2"}, {"m/s2", "m/s^2"}, {"g", "g"},
                                         {"mg", "mg"}};
   static const UnitTable gyro_units = {{"radps", "rad/s"}, {"rad_s", "rad/s"}, {"rad/s", "rad/s"},
-                                       {"rps", "rad/s"},   {"dps", "deg/s"},   {"deg_s", "deg/s"},
-                                       {"deg/s", "deg/s"}, {"degps", "deg/s"}};
+                                       {"dps", "deg/s"},   {"deg_s", "deg/s"}, {"deg/s", "deg/s"},
+                                       {"degps", "deg/s"}};
   std::string unit;
   if (find_axis_columns(table, 3, gyro ? gyro_families : accel_families,
                         gyro ? gyro_units : accel_units, names, unit)) {

@@ -85,7 +85,8 @@ bool find_field_columns(const CsvTable& table, int dim, std::vector<std::string>
 /// a_<a>, accelerometer_<a>, linear_acceleration_<a>, ... (ax, AccX, accel_x, ax_mps2);
 /// gyroscope g<a>, gyr<a>, gyro<a>, gyro_<a>, g_<a>, gyroscope_<a>, w<a>, omega_<a>,
 /// angular_velocity_<a>, ... (gx, GyroX, gyro_x, gx_radps). A unit suffix the same on every axis
-/// sets `scale`, the factor to m/s^2 (mps2, m_s2, g, mg) or rad/s (radps, rad_s, dps, deg_s);
+/// sets `scale`, the factor to m/s^2 (mps2, ms2, m_s2, g, mg) or rad/s (radps, rad_s, dps,
+/// deg_s, degps);
 /// 1 without one. On failure the message lists the header's columns.
 bool find_inertial_columns(const CsvTable& table, bool gyro, std::vector<std::string>& names,
                            double& scale, std::string& error);

@@ -98,11 +98,13 @@ void efficiency_cell(int samples, bool about_axis, double span, double noise, in
     ++t.ok_ref;
     t.e_ref += err(ref.calibration);
     t.sigma_ref += ref.hard_iron_sigma().squaredNorm();
-    // The same samples refined from the truth: the maximum-likelihood estimate of the truth's own
-    // basin, what no start can beat; where it is far from the bound, the bound is not attained.
+    // The same samples refined from the truth (one start, no second): the maximum-likelihood
+    // estimate of the truth's own basin; where it is far from the bound, the bound is not attained.
     auto at_truth = two;
     at_truth.calibration = truth;
-    const auto from_truth = refine<M>(h, at_truth);
+    RefineOptions<double> one_start;
+    one_start.restart_sigma = std::numeric_limits<double>::infinity();
+    const auto from_truth = refine<M>(h, at_truth, one_start);
     if (from_truth.ok()) {
       ++t.ok_truth;
       t.e_truth += err(from_truth.calibration);

@@ -144,7 +144,7 @@ TEST_CASE("the soft-iron test's level follows the hard-iron variance inflation",
   CHECK(rp.full_vs_axis.significant() == (rp.full_vs_axis.statistic > rp.full_vs_axis.critical));
 }
 
-TEST_CASE("auto refuses a significance level outside (0, 0.5]", "[auto]") {
+TEST_CASE("auto refuses a significance level outside (0, 0.5] and a bad refinement option", "[auto]") {
   auto rng = magcal::test::seeded(840, "auto options");
   const auto h = sim::readings<double, 3>(Calibration3d(), 1.0, 1e-3, sim::cap_directions(200, 180.0, rng), rng);
   for (double bad : {0.0, -0.01, 0.6, std::nan("")}) {
@@ -160,6 +160,17 @@ TEST_CASE("auto refuses a significance level outside (0, 0.5]", "[auto]") {
     CHECK(q.status() == Status::InvalidOption);
     CHECK(std::string(q.reason()).find("alpha_scales") != std::string::npos);
   }
+  // A refinement option out of range is refused too (else every candidate would keep its
+  // two-step fit silently), each candidate saying so.
+  AutoOptions<double> r_bad;
+  r_bad.refinement.restart_sigma = -1.0;
+  const auto rb = auto_fit<double, 3>(h, r_bad);
+  CHECK(rb.status() == Status::InvalidOption);
+  CHECK(rb.sphere.status == Status::InvalidOption);
+  CHECK(rb.full.status == Status::InvalidOption);
+  CHECK(std::string(rb.reason()).find("restart_sigma") != std::string::npos);
+  r_bad.refine = false;  // not refined: not checked
+  CHECK(auto_fit<double, 3>(h, r_bad).ok());
   AutoOptions<double> edge;
   edge.alpha = 0.5;
   edge.alpha_scales = 1e-6;

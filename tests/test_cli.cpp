@@ -316,7 +316,7 @@ TEST_CASE("magcal fit --accel: the magnetometer's mounting rotation, and apply u
     std::ofstream out(dir.file("imu_named.csv"));
     std::string line;
     std::getline(in, line);
-    out << "t,MagX,MagY,MagZ,AccX_g,AccY_g,AccZ_g,yaw,pitch,gx_dps,gy_dps,gz_dps,wx,wy,wz\n";
+    out << "t,MagX,MagY,MagZ,AccX_g,AccY_g,AccZ_g,yaw,pitch,gx_deg_s,gy_deg_s,gz_deg_s,wx,wy,wz\n";
     while (std::getline(in, line)) {
       double v[9];
       REQUIRE(std::sscanf(line.c_str(), "%lf,%lf,%lf,%lf,%lf,%lf,%lf,%lf,%lf", &v[0], &v[1], &v[2], &v[3], &v[4],
@@ -336,7 +336,7 @@ TEST_CASE("magcal fit --accel: the magnetometer's mounting rotation, and apply u
   CHECK(jn["columns"] == nlohmann::json::array({"MagX", "MagY", "MagZ"}));
   CHECK(std::abs(jn["alignment"]["angle_deg"].get<double>() - x["angle_deg"].get<double>()) < 1e-6);
   CHECK(std::abs(jn["alignment"]["dip_deg"].get<double>() - x["dip_deg"].get<double>()) < 1e-6);
-  // The gyro found by name: 100 deg/s (gx_dps) is 1.75 rad/s, accepted; the same 100 read as
+  // The gyro found by name: 100 deg/s (gx_deg_s) is 1.75 rad/s, accepted; the same 100 read as
   // rad/s (wx, no suffix) is refused as more than a gyroscope's range.
   const auto dps = magcal::test::run(kCli + " fit --field 50 --accel auto --gyro auto " +
                                          quote(dir.file("imu_named.csv")), dir.file("err.txt"));

@@ -107,17 +107,26 @@ TEMPLATE_TEST_CASE("the refinement and the automatic choice do not allocate", "[
   robust.loss = Loss::Cauchy;
   AutoOptions<Scalar> ao;
   ao.fit = opt;
-  FitResult<Scalar, Dim, model::Full> plain, rob;
+  // The second start (refine.hpp) taken every time: the sphere model's fit, plain and robust.
+  RefineOptions<Scalar> again;
+  again.restart_sigma = Scalar(0);
+  RefineOptions<Scalar> robust_again = robust;
+  robust_again.restart_sigma = Scalar(0);
+  FitResult<Scalar, Dim, model::Full> plain, rob, plain2, rob2;
   AutoFitResult<Scalar, Dim> chosen;
   {
     NoMalloc guard;
     plain = refine<model::Full>(h, start);
     rob = refined_fit<model::Full>(h, opt, robust);
+    plain2 = refine<model::Full>(h, start, again);
+    rob2 = refined_fit<model::Full>(h, opt, robust_again);
     chosen = auto_fit<Scalar, Dim>(h, ao);
   }
   INFO(plain.reason() << " / " << rob.reason() << " / " << chosen.reason());
   CHECK(plain.ok());
   CHECK(rob.ok());
+  CHECK(plain2.refinement.starts == 2);
+  CHECK(rob2.refinement.starts == 2);
   CHECK(rob.refinement.start_reweightings > 0);
   CHECK(chosen.ok());
   CHECK(chosen.chosen == Model::Full);

@@ -461,6 +461,33 @@ TEST_CASE("the second start: a poorly determined fit is refined again from the s
   CHECK(kept >= 3);
   CHECK(std::sqrt(e_default) < 0.5 * std::sqrt(e_off));
 
+  // A robust loss and an estimated field take the second start too (restart_sigma 0), at the
+  // first run's robust scale and R, so the costs compare; never a higher one.
+  {
+    auto rng2 = test::seeded(776, "refine second start, robust and field estimated");
+    const auto truth2 = sim::random_axis_truth<3>(field, 0.85, 1.15, rng2);
+    const Eigen::Matrix3Xd h2 = sim::readings<double, 3>(
+        truth2, field, 0.02 * field, sim::cap_directions(300, 45.0, rng2, Eigen::Vector3d::UnitZ()), rng2);
+    RefineOptions<double> huber_off = off, huber_all = always;
+    huber_off.loss = huber_all.loss = Loss::Huber;
+    const auto s0 = fit_of<double, 3, model::Axis>(h2, field);
+    REQUIRE(s0.ok());
+    const auto a = refine<model::Axis>(h2, s0, huber_off);
+    const auto b = refine<model::Axis>(h2, s0, huber_all);
+    CHECK(b.refinement.starts == 2);
+    CHECK(b.refinement.scale == a.refinement.scale);
+    if (a.ok() && b.ok()) CHECK(b.refinement.final_cost <= a.refinement.final_cost * (1 + 1e-12));
+    const auto s1 = TwoStep<double, 3, model::Axis>().fit(h2, TwoStepOptions<double>{});
+    REQUIRE(s1.ok());
+    REQUIRE(s1.field_estimated);
+    const auto c = refine<model::Axis>(h2, s1, off);
+    const auto d = refine<model::Axis>(h2, s1, always);
+    CHECK(d.refinement.starts == 2);
+    REQUIRE(d.ok());
+    CHECK(std::abs(d.calibration.correction().determinant() - 1.0) < 1e-9);
+    if (c.ok()) CHECK(d.refinement.final_cost <= c.refinement.final_cost * (1 + 1e-12));
+  }
+
   // A well-determined fit (full sphere, 0.5 % noise) never restarts.
   const auto truth = sim::random_axis_truth<3>(field, 0.85, 1.15, rng);
   const Eigen::Matrix3Xd hs =

@@ -246,20 +246,33 @@ FitResult<Scalar, Dim, Model> model_fit(
 /// Fits the sphere, axis and full models to `samples` (one reading per column, sensor frame,
 /// data's unit) and chooses one by the F tests of the header comment. Uses fixed-size Eigen
 /// types only; no heap (tests/test_no_malloc.cpp runs it under Eigen's allocation guard). An
-/// `alpha` or `alpha_scales` outside (0, 0.5] gives Status::InvalidOption (AutoInvalidOption).
+/// `alpha` or `alpha_scales` outside (0, 0.5] gives Status::InvalidOption (AutoInvalidOption),
+/// and so does a refinement option out of its range when options.refine (RefineInvalidOption).
 template <typename Scalar, int Dim>
 AutoFitResult<Scalar, Dim> auto_fit(
     const Eigen::Ref<const Eigen::Matrix<Scalar, Dim, Eigen::Dynamic>>& samples,
     const AutoOptions<Scalar>& options = {}) {
   AutoFitResult<Scalar, Dim> out;
   const auto level_ok = [](Scalar a) { return a > Scalar(0) && a <= Scalar(0.5); };
-  if (!level_ok(options.alpha) || !level_ok(options.alpha_scales)) {
-    const bool first = !level_ok(options.alpha);
-    out.axis.set(Status::InvalidOption, Reason<Scalar>::make(ReasonCode::AutoInvalidOption)
-                                            .counts(first ? 0 : 1)
-                                            .values(first ? options.alpha : options.alpha_scales));
+  auto refuse = [&out](const Reason<Scalar>& why) {
+    out.sphere.set(Status::InvalidOption, why);
+    out.axis.set(Status::InvalidOption, why);
+    out.full.set(Status::InvalidOption, why);
     out.chosen = Model::AxisAligned;
     return out;
+  };
+  if (!level_ok(options.alpha) || !level_ok(options.alpha_scales)) {
+    const bool first = !level_ok(options.alpha);
+    return refuse(Reason<Scalar>::make(ReasonCode::AutoInvalidOption)
+                      .counts(first ? 0 : 1)
+                      .values(first ? options.alpha : options.alpha_scales));
+  }
+  if (options.refine) {  // else every candidate would keep its two-step fit, silently
+    Scalar bad_value = Scalar(0);
+    const int bad = detail::check_refine_options(options.refinement, bad_value);
+    if (bad >= 0)
+      return refuse(
+          Reason<Scalar>::make(ReasonCode::RefineInvalidOption).counts(bad).values(bad_value));
   }
   out.sphere = model_fit<model::Sphere, Scalar, Dim>(samples, options);
   out.axis = model_fit<model::Axis, Scalar, Dim>(samples, options);

@@ -51,10 +51,14 @@
 // truth of 0.85-1.15, and 3 did not converge; refined from the truth, those samples gave minima
 // near it with a cost as low or lower. So when the first result is not Ok, or its hard iron's
 // 1-sigma exceeds restart_sigma (0.1) times the field strength (the calibration is poorly
-// determined anyway), the refinement runs again from the sphere model's two-step offset with
-// A = I (plain, or with the first run's robust scale so the costs compare) and the result of
-// lower cost is kept: on that cell the refined RMS error went from 8.96x to 1.81x the CRLB,
-// the same as refined from the truth. A well-determined fit never pays for it.
+// determined anyway), the refinement runs again from the sphere model's two-step fit (offset
+// and common scale; the reweighted robust fit when a loss is set, and the first run's robust
+// scale so the costs compare) and the result of lower cost is kept if it is no less determined
+// (hard-iron sigma no larger: on a 45-degree cap at 2 % noise the full model's likelihood also
+// falls, slowly, along ever larger ellipsoids, and one such start ran off to a hard iron of
+// 10,000x the bound), never one above the given start's cost: on that cell the refined RMS
+// error went from 8.96x to 1.81x the CRLB, the same as refined from the truth. A
+// well-determined fit never pays for it.
 //
 // Covariance at the solution: plain loss, sigma^2 (J'J)^-1 with sigma^2 = cost / (N - P);
 // robust loss, the M-estimator's [sum psi^2 / (N - P)] / [mean psi']^2 (J'J)^-1 (Huber, Robust
@@ -105,9 +109,11 @@ struct RefineOptions {
   /// Reweighted two-step fits of refined_fit()'s robust start when a loss is used (>= 0).
   int robust_start_iterations = 4;
   /// Second start (axis and full models): when the refinement from the given start ends not
-  /// Ok, or with a hard-iron 1-sigma (the norm of hard_iron_sigma()) above restart_sigma times
-  /// the field strength, it is refined again from the sphere model's offset with no distortion,
-  /// and the lower cost kept (header comment). >= 0; infinity never restarts, 0 always does.
+  /// Ok, without a covariance, or with a hard-iron 1-sigma (the norm of hard_iron_sigma()) above
+  /// restart_sigma times the field strength, it is refined again from the sphere model's
+  /// two-step fit (offset and common scale; robust when a loss is set), and the lower cost kept
+  /// if its hard-iron sigma is no larger (header comment). >= 0; infinity never restarts, 0 always does (unless the sphere model
+  /// cannot be fitted, or a robust first run has no scale to compare the costs at).
   Scalar restart_sigma = Scalar(0.1);
 };
 
@@ -458,6 +464,12 @@ int check_refine_options(const RefineOptions<Scalar>& o, Scalar& value) noexcept
 
 }  // namespace detail
 
+template <typename Model, typename Scalar, int Dim>
+FitResult<Scalar, Dim, Model> robust_two_step(
+    const typename detail::SamplesView<Scalar, Dim>::type& samples,
+    const FitResult<Scalar, Dim, Model>& start, const TwoStepOptions<Scalar>& options,
+    int iterations);
+
 namespace detail {
 
 /// One Levenberg-Marquardt run of refine() from `start` (options already checked).
@@ -702,32 +714,60 @@ FitResult<Scalar, Dim, Model> refine(
     return first;
   } else {
     const Scalar field = start.field_strength;
-    const bool weak = first.ok() && first.covariance_known &&
-                      !(first.hard_iron_sigma().norm() <= options.restart_sigma * field);
-    if (!(field > Scalar(0)) || std::isinf(options.restart_sigma) || (first.ok() && !weak))
-      return first;
+    const Scalar rs = options.restart_sigma;
+    const bool well_determined = first.ok() && first.refinement.refined && first.covariance_known &&
+                                 rs > Scalar(0) &&
+                                 first.hard_iron_sigma().norm() <= rs * field;
+    if (!(field > Scalar(0)) || std::isinf(rs) || well_determined) return first;
+    // With a robust loss the two runs' costs compare only at one scale: the first run's.
+    const bool robust = options.loss != Loss::None;
+    if (robust && !(first.refinement.refined && first.refinement.scale > Scalar(0))) return first;
     TwoStepOptions<Scalar> so;
+    so.min_coverage = Scalar(0);  // the start was accepted already
     if (!start.field_estimated) so.field_strength = field;
-    const auto sphere = TwoStep<Scalar, Dim, model::Sphere>().fit(samples, so);
-    if (!sphere.ok()) return first;
+    auto sphere = TwoStep<Scalar, Dim, model::Sphere>().fit(samples, so);
+    if (sphere.ok() && robust && options.robust_start_iterations > 0)
+      sphere = robust_two_step<model::Sphere>(samples, sphere, so, options.robust_start_iterations);
+    if (!sphere.ok() || !(sphere.field_strength > Scalar(0))) return first;
+    // The sphere model's fit (offset and common scale) at this refinement's R: its corrected
+    // radius is sphere.field_strength, so W = (R / R_s) W_s.
     FitResult<Scalar, Dim, Model> second_start = start;
     second_start.calibration = Calibration<Scalar, Dim>(
-        sphere.calibration.hard_iron(), Eigen::Matrix<Scalar, Dim, Dim>::Identity(), Model::kind);
+        sphere.calibration.hard_iron(),
+        (field / sphere.field_strength) * sphere.calibration.correction(), Model::kind);
     RefineOptions<Scalar> o2 = options;
-    if (options.loss != Loss::None && first.refinement.refined) o2.loss_scale = first.refinement.scale;
+    if (robust) o2.loss_scale = first.refinement.scale;
     auto second = detail::refine_once<Model>(samples, second_start, o2);
-    const bool usable2 = second.refinement.refined &&
-                         (second.ok() || second.status == Status::NotConverged);
-    const bool usable1 = first.refinement.refined &&
-                         (first.ok() || first.status == Status::NotConverged);
-    const bool take = usable2 && (!usable1 || (second.ok() && !first.ok()) ||
-                                  (second.ok() == first.ok() &&
-                                   second.refinement.final_cost < first.refinement.final_cost));
+    auto usable = [](const FitResult<Scalar, Dim, Model>& r) {
+      return r.refinement.refined && (r.ok() || r.status == Status::NotConverged);
+    };
+    // The lower cost is kept when it is not less determined: the second result needs a
+    // covariance, and a hard-iron sigma no larger than the first's (a barely determined fit's
+    // likelihood can keep falling along ever larger ellipsoids, its sigma growing with them).
+    // After a first run that failed (singular, or no estimate) only an Ok second is taken, and
+    // never at a cost above the given start's (the first run's initial cost).
+    bool take = false;
+    if (usable(second) && second.covariance_known) {
+      if (usable(first))
+        take = second.refinement.final_cost < first.refinement.final_cost &&
+               (!first.covariance_known ||
+                second.hard_iron_sigma().norm() <= first.hard_iron_sigma().norm());
+      else
+        take = second.ok() && (!first.refinement.refined ||
+                               second.refinement.final_cost <= first.refinement.initial_cost);
+    }
     FitResult<Scalar, Dim, Model>& kept = take ? second : first;
     kept.refinement.starts = 2;
     kept.refinement.second_start_kept = take;
-    // The cost the refinement started from is the given start's.
-    if (take && first.refinement.refined) kept.refinement.initial_cost = first.refinement.initial_cost;
+    if (take && first.refinement.refined) {
+      // The cost the refinement started from is the given start's.
+      kept.refinement.initial_cost = first.refinement.initial_cost;
+      if (kept.status == Status::NotConverged)
+        kept.set(Status::NotConverged, Reason<Scalar>::make(ReasonCode::RefineNotConverged)
+                                           .counts(kept.refinement.iterations)
+                                           .values(kept.refinement.initial_cost,
+                                                   kept.refinement.final_cost));
+    }
     return kept;
   }
 }

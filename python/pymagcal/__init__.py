@@ -315,6 +315,8 @@ def fit(samples: Any, field: Optional[float] = None, location: Optional[Sequence
     strength, source, ref = _resolve_field(a.shape[1], field, location, date, field_model, unit)
     if not (0.0 <= min_coverage < 1.0):
         raise ValueError(f"min_coverage must lie in [0, 1), got {min_coverage}")
+    if not (0.0 < alpha <= 0.5):
+        raise ValueError(f"alpha must lie in (0, 0.5], got {alpha}")
     work = a.astype(np.float64) if (refine and a.dtype != np.float64) else a
     r = _core.fit(work, model, strength, float(min_coverage), float(alpha), bool(diagnostics),
                   bool(refine), robust or "none", float(robust_scale), int(max_iterations))

@@ -155,8 +155,9 @@ def result_to_cli_json(cal: Calibration, unit: str) -> Dict[str, Any]:
     if r.get("model_choice") is not None:
         mc = r["model_choice"]
         j["model_choice"] = {
-            "criterion": ("F test on the refined (maximum-likelihood) costs, 1% level"
-                          if mc.get("refined") else "F test on the geometric residuals, 1% level"),
+            "criterion": ("F tests on the refined (maximum-likelihood) costs: soft iron at 1% / sqrt(hard-iron variance ratio) with the shift test, scale factors at 5%"
+                          if mc.get("refined") else
+                          "F tests on the geometric residuals: soft iron at 1%, scale factors at 5%"),
             "candidates": mc["candidates"],
             "axis_vs_sphere": mc["axis_vs_sphere"],
             "full_vs_axis": mc["full_vs_axis"],

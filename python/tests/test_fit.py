@@ -142,6 +142,9 @@ def test_invalid_arguments_raise(rng):
         pymagcal.fit(h, model="ellipse")
     with pytest.raises(ValueError, match="min_coverage"):
         pymagcal.fit(h, min_coverage=1.0)
+    for bad in (0.0, 0.6, float("nan")):
+        with pytest.raises(ValueError, match=r"alpha must lie in \(0, 0.5\]"):
+            pymagcal.fit(h, alpha=bad)
     with pytest.raises(ValueError, match="not both"):
         pymagcal.fit(h, field=1.0, location=(0, 0, 0), date="2025-01-01")
     with pytest.raises(ValueError, match="robust must be"):
