@@ -309,24 +309,27 @@ TEST_CASE("magcal fit --accel: the magnetometer's mounting rotation, and apply u
   CHECK(aligned < 0.5);
   CHECK(symmetric > 3.0 * aligned);
 
-  // The columns found by their common names: the same log with MagX.. and AccX_g.. (in g, so the
-  // suffix's factor must bring it back to m/s^2) gives the same alignment with --accel auto.
-  {
+  // The log rewritten under another header: each data line of imu.csv through `row`.
+  auto rewrite = [&](const std::string& name, const std::string& header, auto row) {
     std::ifstream in(dir.file("imu.csv"));
-    std::ofstream out(dir.file("imu_named.csv"));
+    std::ofstream out(dir.file(name));
     std::string line;
     std::getline(in, line);
-    out << "t,MagX,MagY,MagZ,AccX_g,AccY_g,AccZ_g,yaw,pitch,gx_deg_s,gy_deg_s,gz_deg_s,wx,wy,wz\n";
-    while (std::getline(in, line)) {
-      double v[9];
-      REQUIRE(std::sscanf(line.c_str(), "%lf,%lf,%lf,%lf,%lf,%lf,%lf,%lf,%lf", &v[0], &v[1], &v[2], &v[3], &v[4],
-                          &v[5], &v[6], &v[7], &v[8]) == 9);
-      char buf[512];
-      std::snprintf(buf, sizeof buf, "%.2f,%.10g,%.10g,%.10g,%.12g,%.12g,%.12g,%.6f,%.6f,100,0,0,100,0,0\n", v[0],
-                    v[1], v[2], v[3], v[4] / 9.80665, v[5] / 9.80665, v[6] / 9.80665, v[7], v[8]);
-      out << buf;
-    }
-  }
+    out << header << "\n";
+    while (std::getline(in, line)) out << row(line) << "\n";
+  };
+  // The columns found by their common names: the same log with MagX.. and AccX_g.. (in g, so the
+  // suffix's factor must bring it back to m/s^2) gives the same alignment with --accel auto.
+  rewrite("imu_named.csv", "t,MagX,MagY,MagZ,AccX_g,AccY_g,AccZ_g,yaw,pitch,gx_deg_s,gy_deg_s,gz_deg_s,wx,wy,wz",
+          [](const std::string& line) {
+            double v[9];
+            REQUIRE(std::sscanf(line.c_str(), "%lf,%lf,%lf,%lf,%lf,%lf,%lf,%lf,%lf", &v[0], &v[1], &v[2], &v[3],
+                                &v[4], &v[5], &v[6], &v[7], &v[8]) == 9);
+            char buf[512];
+            std::snprintf(buf, sizeof buf, "%.2f,%.10g,%.10g,%.10g,%.12g,%.12g,%.12g,%.6f,%.6f,100,0,0,100,0,0", v[0],
+                          v[1], v[2], v[3], v[4] / 9.80665, v[5] / 9.80665, v[6] / 9.80665, v[7], v[8]);
+            return std::string(buf);
+          });
   const auto named = magcal::test::run(kCli + " fit --field 50 --accel auto " + quote(dir.file("imu_named.csv")),
                                        dir.file("err.txt"));
   INFO(magcal::test::slurp(dir.file("err.txt")));
@@ -351,18 +354,11 @@ TEST_CASE("magcal fit --accel: the magnetometer's mounting rotation, and apply u
                                     " --columns MagX,MagY,MagZ --accel auto " + quote(dir.file("imu_named.csv")));
   CHECK(hn.exit_code == 0);
   // No accelerometer columns: the message lists the header.
-  {
-    std::ifstream in(dir.file("imu.csv"));
-    std::ofstream out(dir.file("mag_only.csv"));
-    std::string line;
-    std::getline(in, line);
-    out << "t,mx,my,mz\n";
-    while (std::getline(in, line)) {
-      std::size_t cut = 0;
-      for (int c = 0; c < 4; ++c) cut = line.find(',', cut) + 1;
-      out << line.substr(0, cut - 1) << "\n";
-    }
-  }
+  rewrite("mag_only.csv", "t,mx,my,mz", [](const std::string& line) {
+    std::size_t cut = 0;
+    for (int c = 0; c < 4; ++c) cut = line.find(',', cut) + 1;
+    return line.substr(0, cut - 1);
+  });
   const auto none = magcal::test::run(kCli + " fit --field 50 --accel auto " + quote(dir.file("mag_only.csv")),
                                       dir.file("err.txt"));
   CHECK(none.exit_code == 2);
