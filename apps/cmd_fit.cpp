@@ -1,6 +1,6 @@
 // magcal fit [--dim 2|3] [--field R | --location LAT,LON,ALT_M --date YYYY-MM-DD
 //            [--field-model igrf14|wmm2025] [--unit uT|nT|G|mG|T]] [--columns mx,my,mz]
-//            [--window T0,T1] [--model sphere|axis|full|auto] [--no-refine]
+//            [--window T0,T1|auto|all] [--model sphere|axis|full|auto] [--no-refine]
 //            [--robust none|huber|cauchy] [--strict] [--output F]
 //            [--accel AX,AY,AZ|auto [--gyro GX,GY,GZ|auto] [--time T]] FILE.csv|-
 // Without --columns the field columns are found by their common names (csv.hpp), and a unit
@@ -16,6 +16,7 @@
 #endif
 
 #include <magcal/magcal.hpp>
+#include <magcal/segments.hpp>
 #include "magcal_instances.hpp"  // the fits and diagnostics, compiled once (instances/)
 
 #include <nlohmann/json.hpp>
@@ -431,6 +432,60 @@ std::string add_alignment(const FitArgs& a, const LoadedSamples& loaded,
   return {};
 }
 
+/// `--window auto` (the default when the log has a time column): the calibration window that
+/// segments.hpp finds, the rows outside it dropped from `loaded`. Fills `window` (the JSON
+/// object: source auto, t0, t1, samples, segments). A time column that does not increase is an
+/// error for an explicit `--window auto` and a warning otherwise (then all rows are used, as
+/// when no segment's fit is Ok).
+std::string auto_window(const FitArgs& a, int dim, LoadedSamples& loaded, nlohmann::json& window) {
+  const bool asked = a.window == "auto";
+  const auto tcol = a.time.empty() ? time_column(loaded.table) : column_index(loaded.table, a.time);
+  window = {{"source", "all"}};
+  if (!tcol) {
+    if (asked) return "--window auto needs a time column (seconds): t, t_s, or --time NAME";
+    return {};
+  }
+  const std::size_t n = loaded.rows.size();
+  Eigen::VectorXd time(static_cast<Eigen::Index>(n));
+  for (std::size_t k = 0; k < n; ++k) {
+    double t = 0;
+    if (!parse_number(loaded.table.rows[loaded.rows[k]][*tcol], t)) t = std::nan("");
+    time(static_cast<Eigen::Index>(k)) = t;
+  }
+  const auto fallback = [&](const std::string& why) -> std::string {
+    if (asked && why.find("increase") != std::string::npos) return "--window auto: " + why;
+    std::cerr << "magcal fit: warning: --window auto: " << why << "; all rows used\n";
+    window["auto_reason"] = why;
+    return {};
+  };
+  if (n < 2) return fallback("fewer than 2 rows");
+  magcal::SegmentResult w;
+  if (dim == 3)
+    w = magcal::calibration_window<double, 3>(
+        Eigen::Map<const Eigen::Matrix3Xd>(loaded.values.data(), 3, static_cast<Eigen::Index>(n)), time);
+  else
+    w = magcal::calibration_window<double, 2>(
+        Eigen::Map<const Eigen::Matrix2Xd>(loaded.values.data(), 2, static_cast<Eigen::Index>(n)), time);
+  if (!w.ok())
+    return fallback(std::string(w.reason) + (w.status == magcal::Status::Degenerate &&
+                                                     std::string(w.reason).find("increase") != std::string::npos
+                                                 ? " (column '" + loaded.table.header[*tcol] + "')"
+                                                 : std::string()));
+  nlohmann::json segments = nlohmann::json::array();
+  for (const auto& s : w.segments)
+    segments.push_back({{"t0", s.t0}, {"t1", s.t1}, {"samples", s.end - s.begin},
+                        {"turn_deg", s.turn_deg}, {"fit_ok", s.fit_ok}, {"chosen", s.chosen}});
+  window = {{"source", "auto"}, {"t0", w.t0}, {"t1", w.t1}, {"samples", w.end - w.begin},
+            {"segments", segments}};
+  const auto b = static_cast<std::size_t>(w.begin), e = static_cast<std::size_t>(w.end);
+  const auto d = static_cast<std::size_t>(dim);
+  loaded.rows = std::vector<std::size_t>(loaded.rows.begin() + static_cast<std::ptrdiff_t>(b),
+                                         loaded.rows.begin() + static_cast<std::ptrdiff_t>(e));
+  loaded.values = std::vector<double>(loaded.values.begin() + static_cast<std::ptrdiff_t>(b * d),
+                                      loaded.values.begin() + static_cast<std::ptrdiff_t>(e * d));
+  return {};
+}
+
 int run_fit(const FitArgs& a) {
   if (a.field && !(std::isfinite(*a.field) && *a.field > 0))
     return usage_error("--field must be a positive, finite field strength (got " +
@@ -438,7 +493,6 @@ int run_fit(const FitArgs& a) {
   if (!(a.min_coverage >= 0 && a.min_coverage < 1))
     return usage_error("--min-coverage must lie in [0, 1)");
   if (!a.gyro.empty() && a.accel.empty()) return usage_error("--gyro needs --accel");
-  if (!a.time.empty() && a.gyro.empty()) return usage_error("--time needs --gyro");
   if (!a.accel.empty() && a.dim != 3) return usage_error("--accel needs a 3-axis fit (--dim 3)");
 
   // The field columns: named by --columns, else found by their common names (csv.hpp).
@@ -448,7 +502,7 @@ int run_fit(const FitArgs& a) {
     return usage_error("--columns must name " + std::to_string(a.dim) + " columns for --dim " +
                        std::to_string(a.dim));
   std::optional<double> t0, t1;
-  if (!a.window.empty()) {
+  if (!a.window.empty() && a.window != "auto" && a.window != "all") {
     const auto parts = split_list(a.window);
     double v0 = 0, v1 = 0;
     if (parts.size() != 2 || !parse_number(parts[0], v0) || !parse_number(parts[1], v1) ||
@@ -468,6 +522,13 @@ int run_fit(const FitArgs& a) {
   std::string error;
   if (!load_samples(a.file, selection, loaded, error)) return usage_error(error);
   names = loaded.names;
+  nlohmann::json window = {{"source", "all"}};
+  if (t0) {
+    window = {{"source", "given"}, {"t0", *t0}, {"t1", *t1}, {"samples", loaded.rows.size()}};
+  } else if (a.window != "all") {
+    const std::string why = auto_window(a, a.dim, loaded, window);
+    if (!why.empty()) return usage_error(why);
+  }
   // The unit a column name carries (mx_uT) is the data's unit unless --unit says otherwise.
   std::string unit = a.unit;
   if (!loaded.unit.empty()) {
@@ -530,6 +591,7 @@ int run_fit(const FitArgs& a) {
   if (!model_field.is_null()) j["reference_field"] = model_field;
   j["unit"] = unit;
   j["columns"] = names;
+  j["window"] = window;
   j["skipped_rows"] = skipped;
   j["rows"] = static_cast<std::int64_t>(loaded.table.rows.size());
 
@@ -561,7 +623,11 @@ CLI::App* add_fit_command(CLI::App& app, int* exit_code) {
   cmd->add_option("--columns", args->columns,
                   "field columns, e.g. mx,my,mz (default: found by their common names, mx, mag_x, "
                   "MagX, mx_uT, ..., the unit taken from a suffix)");
-  cmd->add_option("--window", args->window, "T0,T1: use rows whose t (or t_s) lies in [T0, T1]");
+  cmd->add_option("--window", args->window,
+                  "T0,T1: use rows whose t (or t_s) lies in [T0, T1]; auto (the default when the "
+                  "log has a time column): the longest stretch of motion over which the "
+                  "distortion is constant, found from the jumps in the field magnitude's level "
+                  "and spread (segments.hpp; the JSON lists the segments); all: every row");
   cmd->add_option("--output", args->output, "also write the JSON result to this file");
   cmd->add_flag("--no-refine", args->no_refine,
                 "report the plain two-step fit, without the maximum-likelihood refinement (and "
@@ -580,7 +646,8 @@ CLI::App* add_fit_command(CLI::App& app, int* exit_code) {
                   "GX,GY,GZ: gyroscope columns (rad/s; or auto: gx, gyro_x, GyroX, gx_radps, "
                   "gx_dps, ..., a deg/s suffix converted) with --accel: gravity carried through "
                   "the motion, and the magnetometer's delay estimated");
-  cmd->add_option("--time", args->time, "time column in seconds for --gyro (default t or t_s)");
+  cmd->add_option("--time", args->time,
+                  "time column in seconds for --window auto and --gyro (default t or t_s)");
   cmd->add_option("--min-coverage", args->min_coverage,
                   "smallest accepted spread ratio of the samples (default 0.05)");
   auto* unit = cmd->add_option("--unit", args->unit,

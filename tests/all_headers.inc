@@ -18,6 +18,7 @@
 #include <magcal/refine.hpp>
 #include <magcal/refine_summary.hpp>
 #include <magcal/sample_buffer.hpp>
+#include <magcal/segments.hpp>
 #include <magcal/simulation.hpp>
 #include <magcal/status.hpp>
 #include <magcal/swing.hpp>

@@ -10,10 +10,13 @@
 
 #include <nlohmann/json.hpp>
 
+#include <Eigen/Core>
+
 #include <sys/wait.h>
 #include <unistd.h>
 
 #include <algorithm>
+#include <array>
 #include <cctype>
 #include <cmath>
 #include <cstdio>
@@ -789,3 +792,83 @@ TEST_CASE("fit --location: a zero or unusable reference field is a usage error",
         kMalformed);
 }
 #endif
+
+namespace {
+/// A log (t_s, mx, my, mz in uT, 100 rows/s) whose hard iron changes: 15 s at rest without a
+/// magnet; the magnet attached at rest (0.5 s) and 3.5 s at rest with it; 30 s of motion with
+/// it; removed during the motion (0.5 s); 10 s of motion without it. `time`: false leaves the
+/// time column out.
+std::string magnet_log(bool time) {
+  std::mt19937_64 rng(21);
+  std::normal_distribution<double> noise(0.0, 0.3);
+  const Eigen::Vector3d board(1.0, -2.0, 0.5), magnet(18.0, -9.0, 12.0);
+  std::string text = time ? "t_s,mx,my,mz\n" : "mx,my,mz\n";
+  double a = 0.3, b = 1.1;
+  char buf[160];
+  for (int k = 0; k < 5950; ++k) {
+    const double t = 0.01 * k;
+    const bool moving = t >= 19.0;
+    if (moving) {
+      a += 0.02;
+      b += 0.0074;
+    }
+    double s = t < 15.0 ? 0.0 : t < 15.5 ? (t - 15.0) / 0.5 : t < 49.0 ? 1.0 : t < 49.5 ? (49.5 - t) / 0.5 : 0.0;
+    const Eigen::Vector3d u(std::cos(a) * std::sin(b), std::sin(a) * std::sin(b), std::cos(b));
+    const Eigen::Vector3d h = 50.0 * u + (1 - s) * board + s * magnet +
+                              Eigen::Vector3d(noise(rng), noise(rng), noise(rng));
+    if (time) std::snprintf(buf, sizeof buf, "%.2f,%.6f,%.6f,%.6f\n", t, h.x(), h.y(), h.z());
+    else std::snprintf(buf, sizeof buf, "%.6f,%.6f,%.6f\n", h.x(), h.y(), h.z());
+    text += buf;
+  }
+  return text;
+}
+}  // namespace
+
+TEST_CASE("fit --window auto: the span of one distortion is found; all and T0,T1 override it", "[cli][fit]") {
+  const auto f = write_file("magnet.csv", magnet_log(true));
+  // The default with a time column: the magnet is fully on over [15.5, 49.0] s.
+  const Run r = magcal({"fit", f});
+  INFO(r.err);
+  REQUIRE(r.code == kOk);
+  const auto j = r.json();
+  const auto& w = j["window"];
+  CHECK(w["source"] == "auto");
+  CHECK(w["t0"].get<double>() >= 15.5);
+  CHECK(w["t0"].get<double>() <= 16.0);
+  CHECK(w["t1"].get<double>() <= 49.2);
+  CHECK(w["t1"].get<double>() >= 48.5);
+  CHECK(w["samples"] == j["samples"]);
+  REQUIRE(w["segments"].size() >= 2);
+  int chosen = 0;
+  for (const auto& s : w["segments"]) chosen += s["chosen"].get<bool>() ? 1 : 0;
+  CHECK(chosen >= 1);
+  for (int i = 0; i < 3; ++i)
+    CHECK(std::abs(j["hard_iron"][i].get<double>() - std::array<double, 3>{18.0, -9.0, 12.0}[std::size_t(i)]) < 0.2);
+  CHECK(all_finite(j));
+  // --window auto says so too; all takes every row (and fits worse); T0,T1 is the window given.
+  CHECK(magcal({"fit", "--window", "auto", f}).json()["window"] == w);
+  const auto all = magcal({"fit", "--window", "all", f}).json();
+  CHECK(all["window"]["source"] == "all");
+  CHECK(all["samples"] == 5950);
+  CHECK(all["residual_rms"].get<double>() > 5 * j["residual_rms"].get<double>());
+  const auto given = magcal({"fit", "--window", "20,40", f}).json();
+  CHECK(given["window"]["source"] == "given");
+  CHECK(given["window"]["samples"] == 2001);
+  // Without a time column: every row, unless --window auto is asked for (then an error).
+  const auto untimed = write_file("magnet_untimed.csv", magnet_log(false));
+  const auto u = magcal({"fit", untimed}).json();
+  CHECK(u["window"]["source"] == "all");
+  CHECK(u["samples"] == 5950);
+  expect_malformed(magcal({"fit", "--window", "auto", untimed}), "magcal fit", "needs a time column");
+  // A time that runs backwards: a warning and every row by default, an error when asked for.
+  std::string back = magnet_log(true);
+  const auto at = back.find("\n30.00,");
+  REQUIRE(at != std::string::npos);
+  back.replace(at + 1, 5, "10.00");
+  const auto backwards = write_file("magnet_back.csv", back);
+  const Run rb = magcal({"fit", backwards});
+  CHECK(has(rb.err, "do not increase"));
+  CHECK(rb.json()["window"]["source"] == "all");
+  CHECK(has(rb.json()["window"]["auto_reason"].get<std::string>(), "t_s"));
+  expect_malformed(magcal({"fit", "--window", "auto", backwards}), "magcal fit", "do not increase");
+}

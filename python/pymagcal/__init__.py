@@ -39,6 +39,7 @@ __all__ = [
     "GeomagError",
     "MODELS",
     "STATUSES",
+    "calibration_window",
     "decimal_year",
     "field",
     "fit",
@@ -523,3 +524,19 @@ def true_heading(magnetic_heading_deg: Any, declination_deg: Any) -> np.ndarray:
     h = np.asarray(magnetic_heading_deg, dtype=np.float64) + np.asarray(declination_deg, dtype=np.float64)
     out = np.mod(h, 360.0)
     return np.where(out >= 360.0, 0.0, out)
+
+
+def calibration_window(samples: Any, times: Any) -> Dict[str, Any]:
+    """Which part of a log is the calibration (segments.hpp): the log cut where the field
+    magnitude's level or spread jumps (a disturbance attached or removed), the segment with the
+    most motion whose fit is Ok, grown over the readings on the same ellipsoid.
+
+    ``samples`` (N, 2) or (N, 3) raw readings, ``times`` (N,) seconds, strictly increasing.
+    Returns a dict: status ("ok" or why not), reason, begin/end (rows [begin, end)), t0/t1,
+    noise, turn_step_deg, and segments (a list of dicts: begin, end, t0, t1, turn_deg, fit_ok,
+    chosen)."""
+    h = np.ascontiguousarray(_samples(samples), dtype=np.float64)
+    t = np.ascontiguousarray(np.asarray(times, dtype=np.float64).reshape(-1))
+    if t.shape[0] != h.shape[0]:
+        raise ValueError(f"times must have one entry per reading ({h.shape[0]}), got {t.shape[0]}")
+    return _core.calibration_window(h, t)

@@ -62,6 +62,8 @@ def fit(samples: ArrayLike, field: Optional[float] = None,
         refine: bool = True, robust: Optional[str] = None, robust_scale: float = 0.0,
         max_iterations: int = 200) -> Calibration: ...
 
+def calibration_window(samples: ArrayLike, times: ArrayLike) -> Dict[str, Any]: ...
+
 class Accumulator:
     dim: int
     model: str

@@ -15,11 +15,11 @@ import os
 import shutil
 import sys
 import tempfile
-from typing import Any, Dict, List, Optional, Sequence
+from typing import Any, Dict, List, Optional, Sequence, Tuple
 
 import numpy as np
 
-from . import Calibration, GeomagError, field as reference_field, fit as fit_samples
+from . import Calibration, GeomagError, calibration_window, field as reference_field, fit as fit_samples
 from . import readers
 
 EXIT_OK, EXIT_USAGE, EXIT_CANNOT_CALIBRATE = 0, 2, 3
@@ -193,6 +193,42 @@ def _plot(path: str, h: np.ndarray, cal: Calibration) -> None:
     plt.close(fig)
 
 
+def _auto_window(args: argparse.Namespace, h: np.ndarray, loaded: Any, kind: str) -> Tuple[np.ndarray, Dict[str, Any]]:
+    """``--window auto`` (the default with a time column), as magcal fit does it: the rows of
+    the window segments.hpp finds, and the JSON's ``window`` object."""
+    asked = args.window == "auto"
+    has_time = kind != "csv" or loaded.meta.get("time_column") is not None
+    window_json: Dict[str, Any] = {"source": "all"}
+    if not has_time:
+        if asked:
+            raise UsageError("--window auto needs a time column (seconds): t, t_s, or --time NAME")
+        return h, window_json
+    t = loaded.t
+    if kind != "csv":  # the log's rows kept by run_fit: in no window, finite
+        t = t[np.all(np.isfinite(loaded.mag), axis=1)]
+
+    def fallback(why: str) -> Tuple[np.ndarray, Dict[str, Any]]:
+        if asked and "increase" in why:
+            raise UsageError("--window auto: " + why)
+        print(f"magcal fit: warning: --window auto: {why}; all rows used", file=sys.stderr)
+        window_json["auto_reason"] = why
+        return h, window_json
+
+    if len(h) < 2:
+        return fallback("fewer than 2 rows")
+    w = calibration_window(h, t)
+    if w["status"] != "ok":
+        why = w["reason"]
+        if "increase" in why and kind == "csv":
+            why += f" (column '{loaded.meta['time_column']}')"
+        return fallback(why)
+    segments = [{"t0": s["t0"], "t1": s["t1"], "samples": s["end"] - s["begin"],
+                 "turn_deg": s["turn_deg"], "fit_ok": s["fit_ok"], "chosen": s["chosen"]}
+                for s in w["segments"]]
+    return h[w["begin"]:w["end"]], {"source": "auto", "t0": w["t0"], "t1": w["t1"],
+                                    "samples": w["end"] - w["begin"], "segments": segments}
+
+
 def run_fit(args: argparse.Namespace) -> int:
     if args.field is not None and not (math.isfinite(args.field) and args.field > 0):
         raise UsageError(f"--field must be a positive, finite field strength (got {args.field:.6f})")
@@ -203,7 +239,7 @@ def run_fit(args: argparse.Namespace) -> int:
     if bool(args.location) != bool(args.date):
         raise UsageError("--location and --date need each other")
     window = None
-    if args.window:
+    if args.window and args.window not in ("auto", "all"):
         try:
             t0, t1 = (float(v) for v in args.window.split(","))
         except ValueError:
@@ -257,6 +293,15 @@ def run_fit(args: argparse.Namespace) -> int:
     except readers.ReaderError as e:
         raise UsageError(str(e)) from e
 
+    # The calibration window: given, every row, or (the default with a time column) found.
+    if window is not None:
+        window_json: Dict[str, Any] = {"source": "given", "t0": window[0], "t1": window[1],
+                                       "samples": len(h)}
+    elif args.window == "all":
+        window_json = {"source": "all"}
+    else:
+        h, window_json = _auto_window(args, h, loaded, kind)
+
     try:
         cal = fit_samples(h, field=args.field,
                           location=_parse_location(args.location) if args.location else None,
@@ -277,6 +322,7 @@ def run_fit(args: argparse.Namespace) -> int:
         j["reference_field"] = cal.reference_field
     j["unit"] = unit
     j["columns"] = names
+    j["window"] = window_json
     j["skipped_rows"] = skipped
     j["rows"] = rows
     if log_info is not None:
@@ -311,7 +357,9 @@ def main(argv: Optional[Sequence[str]] = None) -> int:
                    help="unit of the data (CSV: default nT; a log: its own unit, converted if given)")
     f.add_argument("--columns", help="CSV field columns, e.g. mx,my,mz (default: found by their "
                    "common names, mx, mag_x, MagX, mx_uT, ..., the unit taken from a suffix)")
-    f.add_argument("--window", help="T0,T1: rows whose time (CSV: t or t_s; logs: seconds) lies in [T0, T1]")
+    f.add_argument("--window", help="T0,T1: rows whose time (CSV: t or t_s; logs: seconds) lies in [T0, T1]; "
+                   "auto (the default with a time column): the longest stretch of motion over which the "
+                   "distortion is constant (the JSON lists the segments); all: every row")
     f.add_argument("--instance", type=int, default=0, help="magnetometer instance in a log (default 0)")
     f.add_argument("--output", help="also write the JSON result to this file")
     f.add_argument("--strict", action="store_true", help="refuse non-finite rows instead of skipping them")

@@ -250,7 +250,8 @@ def read_csv(path: str, columns: Optional[Sequence[str]] = None, unit: str = "nT
     return LogSamples(mag=m, t=np.asarray(ts, dtype=np.float64), unit=unit, source=path,
                       meta={"rows": len(rows), "skipped_rows": skipped,
                             "first_skipped_line": first_skipped, "in_window": in_window,
-                            "columns": list(columns), "named_unit": named_unit})
+                            "columns": list(columns), "named_unit": named_unit,
+                            "time_column": header[tcol] if tcol is not None else None})
 
 
 # ---- PX4 ULog ----------------------------------------------------------------------------------

@@ -7,6 +7,7 @@
 #include "bindings.hpp"
 
 #include <magcal/refine.hpp>
+#include <magcal/segments.hpp>
 // The module in the build tree (tests/python.cmake) links the explicit instantiations the tests
 // share (instances/) instead of compiling its own; the wheel (python/CMakeLists.txt) does not.
 #ifdef MAGCAL_PYMAGCAL_SHARED_INSTANCES
@@ -255,6 +256,42 @@ void register_fit(nb::module_& m) {
         nb::arg("loss"), nb::arg("loss_scale"), nb::arg("max_iterations"),
         "fit(samples (N, D) C-contiguous, model, field, min_coverage, alpha, diagnostics, "
         "refine, loss, loss_scale, max_iterations) -> dict");
+  if constexpr (std::is_same_v<S, double>) {
+    // segments.hpp's calibration window (double only: pymagcal converts float32 for it).
+    m.def("calibration_window", [](const SamplesIn<S, D>& a, const WeightsIn<S>& t) {
+      if (t.shape(0) != a.shape(0)) throw nb::value_error("times must have one entry per reading");
+      const auto h = as_columns<S, D>(a);
+      const Eigen::Map<const Eigen::VectorXd> times(t.data(), Eigen::Index(t.shape(0)));
+      magcal::SegmentResult w;
+      {
+        nb::gil_scoped_release release;
+        w = magcal::calibration_window<double, D>(h, times);
+      }
+      nb::dict d;
+      d["status"] = magcal::to_string(w.status);
+      d["reason"] = std::string(w.reason);
+      d["begin"] = w.begin;
+      d["end"] = w.end;
+      d["t0"] = w.t0;
+      d["t1"] = w.t1;
+      d["noise"] = w.noise;
+      d["turn_step_deg"] = w.boundary_turn_deg;
+      nb::list segs;
+      for (const auto& s : w.segments) {
+        nb::dict e;
+        e["begin"] = s.begin;
+        e["end"] = s.end;
+        e["t0"] = s.t0;
+        e["t1"] = s.t1;
+        e["turn_deg"] = s.turn_deg;
+        e["fit_ok"] = s.fit_ok;
+        e["chosen"] = s.chosen;
+        segs.append(e);
+      }
+      d["segments"] = segs;
+      return d;
+    });
+  }
   bind_accumulator<S, D, magcal::model::Sphere>(m);
   bind_accumulator<S, D, magcal::model::Axis>(m);
   bind_accumulator<S, D, magcal::model::Full>(m);

@@ -130,3 +130,62 @@ def test_fit_reads_standard_input(rng, tmp_path):
     empty = subprocess.run([sys.executable, "-m", "pymagcal", "fit", "-"], stdin=subprocess.DEVNULL,
                            capture_output=True, text=True, env=dict(os.environ))
     assert empty.returncode == 2 and "<stdin>" in empty.stderr and "empty" in empty.stderr
+
+
+def magnet_log(path, time=True):
+    """t_s, mx, my, mz (uT, 100 rows/s): 15 s at rest, a magnet attached (0.5 s), 3.5 s at rest
+    and 30 s of motion with it, removed during the motion (0.5 s), 10 s of motion without it."""
+    rng = np.random.default_rng(21)
+    t = 0.01 * np.arange(5950)
+    moving = t >= 19.0
+    steps = np.cumsum(moving)
+    a, b = 0.3 + 0.02 * steps, 1.1 + 0.0074 * steps
+    u = np.column_stack([np.cos(a) * np.sin(b), np.sin(a) * np.sin(b), np.cos(b)])
+    s = np.interp(t, [0, 15.0, 15.5, 49.0, 49.5, 60], [0, 0, 1, 1, 0, 0])
+    board, magnet = np.array([1.0, -2.0, 0.5]), np.array([18.0, -9.0, 12.0])
+    h = 50.0 * u + (1 - s)[:, None] * board + s[:, None] * magnet + rng.normal(0, 0.3, (len(t), 3))
+    with open(path, "w") as f:
+        f.write("t_s,mx,my,mz\n" if time else "mx,my,mz\n")
+        for ti, row in zip(t, h):
+            f.write((f"{float(ti)!r}," if time else "") + ",".join(repr(float(v)) for v in row) + "\n")
+    return t, h
+
+
+def test_calibration_window_finds_the_magnet_span(tmp_path):
+    t, h = magnet_log(tmp_path / "m.csv")
+    w = pymagcal.calibration_window(h, t)
+    assert w["status"] == "ok", w["reason"]
+    # (the removal ends at 49.5 s; a block whose shift lies across the field is not seen)
+    assert 15.5 <= w["t0"] <= 16.0 and 48.5 <= w["t1"] <= 49.5
+    assert w["segments"][0]["begin"] == 0 and w["segments"][-1]["end"] == len(t)
+    bad = pymagcal.calibration_window(h, t[::-1].copy())
+    assert bad["status"] == "degenerate" and "increase" in bad["reason"]
+    with pytest.raises(ValueError):
+        pymagcal.calibration_window(h, t[:10])
+
+
+@pytest.mark.parametrize("window", [None, "auto", "all", "20,40"])
+def test_fit_window_matches_the_cli(tmp_path, window):
+    csv = tmp_path / "m.csv"
+    magnet_log(csv)
+    args = ["fit", "--field", "50", *(["--window", window] if window else []), str(csv)]
+    code, out, err = run(*args)
+    assert code == 0, err
+    j = json.loads(out)
+    assert j["window"]["source"] == {None: "auto", "auto": "auto", "all": "all", "20,40": "given"}[window]
+    if j["window"]["source"] == "auto":
+        np.testing.assert_allclose(j["hard_iron"], [18.0, -9.0, 12.0], atol=0.2)
+    cli = os.environ.get("MAGCAL_CLI")
+    if cli:
+        p = subprocess.run([cli, *args], capture_output=True, text=True)
+        assert p.returncode == code
+        assert_same_json(json.loads(p.stdout), j)
+
+
+def test_fit_window_auto_needs_time(tmp_path):
+    csv = tmp_path / "untimed.csv"
+    magnet_log(csv, time=False)
+    code, out, err = run("fit", str(csv))
+    assert code == 0 and json.loads(out)["window"] == {"source": "all"}
+    code, _, err = run("fit", "--window", "auto", str(csv))
+    assert code == 2 and "needs a time column" in err
