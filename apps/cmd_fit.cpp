@@ -17,6 +17,7 @@
 
 #include <magcal/magcal.hpp>
 #include <magcal/segments.hpp>
+#include <magcal/tilt.hpp>
 #include "magcal_instances.hpp"  // the fits and diagnostics, compiled once (instances/)
 
 #include <nlohmann/json.hpp>
@@ -392,12 +393,28 @@ std::string add_alignment(const FitArgs& a, const LoadedSamples& loaded,
   magcal::AlignmentOptions<double> o;
   o.estimate_delay = gyr.cols() > 0;
   if (expected_dip_deg) o.expected_dip_rad = magcal::deg_to_rad(*expected_dip_deg);
-  const auto r = magcal::align_with_imu<double>(cal, mag, acc, gyr, time, o);
+  // With a gyroscope, gravity at every sample from the forward-backward complementary smoother
+  // (tilt.hpp; the gyro bias from the first rest in the rows used); without, the quasi-static
+  // samples alone.
+  magcal::AlignmentResult<double> r;
+  nlohmann::json tilt;
+  if (gyr.cols() > 0) {
+    Eigen::Matrix3Xd up(3, mag.cols());
+    const auto s = magcal::smooth_gravity<double>(acc, gyr, time, magcal::TiltOptions<double>{}, up);
+    tilt["status"] = magcal::to_string(s.status);
+    tilt["reason"] = s.reason;
+    tilt["rest_found"] = s.rest_found;
+    tilt["gyro_bias_radps"] = {s.gyro_bias(0), s.gyro_bias(1), s.gyro_bias(2)};
+    r = magcal::align<double>(cal, mag, up, o, time);  // a failed smoother leaves zero columns
+  } else {
+    r = magcal::align_with_imu<double>(cal, mag, acc, gyr, time, o);
+  }
   nlohmann::json x;
   x["status"] = magcal::to_string(r.status);
   x["code"] = magcal::to_string(r.code);
   x["reason"] = r.reason();
-  x["gravity_source"] = gyr.cols() > 0 ? "gyro-carried" : "quasi-static";
+  x["gravity_source"] = gyr.cols() > 0 ? "gyro-smoothed" : "quasi-static";
+  if (gyr.cols() > 0) x["tilt"] = tilt;
   x["samples"] = r.samples;
   x["iterations"] = r.iterations;
   const Eigen::Vector3d rv = r.rotation_vector, sg = r.rotation_sigma_rad();
@@ -644,8 +661,8 @@ CLI::App* add_fit_command(CLI::App& app, int* exit_code) {
                   "aligned; with --location the place's dip guards it)");
   cmd->add_option("--gyro", args->gyro,
                   "GX,GY,GZ: gyroscope columns (rad/s; or auto: gx, gyro_x, GyroX, gx_radps, "
-                  "gx_dps, ..., a deg/s suffix converted) with --accel: gravity carried through "
-                  "the motion, and the magnetometer's delay estimated");
+                  "gx_dps, ..., a deg/s suffix converted) with --accel: gravity at every sample "
+                  "from the tilt smoother (tilt.hpp), and the magnetometer's delay estimated");
   cmd->add_option("--time", args->time,
                   "time column in seconds for --window auto and --gyro (default t or t_s)");
   cmd->add_option("--min-coverage", args->min_coverage,

@@ -22,6 +22,7 @@
 #include <magcal/simulation.hpp>
 #include <magcal/status.hpp>
 #include <magcal/swing.hpp>
+#include <magcal/tilt.hpp>
 #include <magcal/two_step.hpp>
 #if __has_include(<magcal/ekf.hpp>)
 #include <magcal/ekf.hpp>

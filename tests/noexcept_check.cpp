@@ -29,3 +29,13 @@ template magcal::HeadingResult<float> magcal::true_heading_deg<float>(
     const magcal::HeadingResult<float>&, float) noexcept;
 template magcal::HeadingResult<double> magcal::tilt_compensated_heading_deg<double>(
     const Eigen::Matrix<double, 3, 1>&, const Eigen::Matrix<double, 3, 1>&, double) noexcept;
+
+// The tilt smoother (tilt.hpp): float and double.
+template magcal::TiltResult<float> magcal::smooth_gravity<float>(
+    const magcal::detail::View3X<float>&, const magcal::detail::View3X<float>&,
+    const magcal::detail::ViewX<float>&, const magcal::TiltOptions<float>&,
+    magcal::detail::Out3X<float>) noexcept;
+template magcal::TiltResult<double> magcal::smooth_gravity<double>(
+    const magcal::detail::View3X<double>&, const magcal::detail::View3X<double>&,
+    const magcal::detail::ViewX<double>&, const magcal::TiltOptions<double>&,
+    magcal::detail::Out3X<double>) noexcept;

@@ -18,6 +18,7 @@
 #include <magcal/auto_fit.hpp>
 #include <magcal/refine.hpp>
 #include <magcal/segments.hpp>
+#include <magcal/tilt.hpp>
 
 #include <Eigen/Geometry>
 
@@ -300,8 +301,34 @@ TEST_CASE("BROAD: refined full model and magnetometer-to-IMU alignment against t
     AlignmentOptions<double> od = o;
     od.estimate_delay = true;
     const auto a_delay = align<double>(refined.calibration, h, carried, od, t.time);
+    // The tilt smoother (tilt.hpp) over the whole recording, which starts and ends at rest (the
+    // gyro bias from the initial rest), then cut to the window; and over the window alone (no
+    // rest in it: bias 0), as `magcal fit --window` gives it.
+    ImuTrial whole;
+    REQUIRE(load_imu((dir / spec.file).string(), -1e300, 1e300, whole));
+    Eigen::Index first = 0;
+    while (first < whole.time.size() && !(whole.time(first) >= spec.t0)) ++first;
+    REQUIRE(first + h.cols() <= whole.time.size());
+    REQUIRE(whole.time(first) == t.time(0));
+    REQUIRE(whole.time(first + h.cols() - 1) == t.time(h.cols() - 1));
+    Eigen::Matrix3Xd smoothed_all(3, whole.time.size()), smoothed_window(3, h.cols());
+    const auto tilt_all = smooth_gravity<double>(whole.acc, whole.gyr, whole.time,
+                                                 TiltOptions<double>{}, smoothed_all);
+    const auto tilt_window = smooth_gravity<double>(t.acc, t.gyr, t.time, TiltOptions<double>{},
+                                                    smoothed_window);
+    REQUIRE(tilt_all.ok());
+    REQUIRE(tilt_window.ok());
+    const Eigen::Matrix3Xd smoothed = smoothed_all.middleCols(first, h.cols());
+    const auto a_smooth = align<double>(refined.calibration, h, smoothed, od, t.time);
+    const auto a_smooth_w = align<double>(refined.calibration, h, smoothed_window, od, t.time);
+    std::printf("\nBROAD %s: tilt smoother over the recording: %s, bias (%.5f %.5f %.5f) rad/s "
+                "from rest [%.2f, %.2f] s; over the window: %s\n",
+                spec.file, tilt_all.reason, tilt_all.gyro_bias.x(), tilt_all.gyro_bias.y(),
+                tilt_all.gyro_bias.z(), whole.time(tilt_all.rest_begin),
+                whole.time(tilt_all.rest_end - 1), tilt_window.reason);
     INFO("static " << a_static.reason() << "; gyro " << a_gyro.reason() << "; delay "
-                   << a_delay.reason());
+                   << a_delay.reason() << "; smoother " << a_smooth.reason()
+                   << "; smoother on the window " << a_smooth_w.reason());
 
     auto with = [&](const Calibration3d& cal) {
       return [&cal](const Eigen::Vector3d& m) { return Eigen::Vector3d(cal.apply(m)); };
@@ -322,14 +349,16 @@ TEST_CASE("BROAD: refined full model and magnetometer-to-IMU alignment against t
     add("refined full + align (quasi-static)", with(a_static.calibration));
     add("refined full + align (gyro-carried)", with(a_gyro.calibration));
     add("refined full + align (gyro, delay)", with(a_delay.calibration));
+    add("refined full + align (tilt smoother, delay)", with(a_smooth.calibration));
+    add("  same, smoother on the window only", with(a_smooth_w.calibration));
     std::printf("\nBROAD %s, t in [%.0f, %.0f] s: %lld samples, %lld with a reference and "
                 "|omega| < 1 rad/s, %lld quasi-static (|g| %.3f m/s^2)\n",
                 spec.file, spec.t0, spec.t1, static_cast<long long>(h.cols()),
                 static_cast<long long>(used), static_cast<long long>(sel.count), sel.gravity);
-    std::printf("  %-38s %12s %12s %12s\n", "calibration", "heading RMS", "|B| p2p", "|B| sd");
+    std::printf("  %-44s %12s %12s %12s\n", "calibration", "heading RMS", "|B| p2p", "|B| sd");
     for (const auto& r : rows)
-      std::printf("  %-38s %10.2f d %9.2f uT %9.3f uT\n", r.name, r.heading, r.p2p, r.sd);
-    for (const auto* a : {&a_static, &a_gyro, &a_delay}) {
+      std::printf("  %-44s %10.2f d %9.2f uT %9.3f uT\n", r.name, r.heading, r.p2p, r.sd);
+    for (const auto* a : {&a_static, &a_gyro, &a_delay, &a_smooth, &a_smooth_w}) {
       const Eigen::Vector3d s = a->rotation_sigma_rad();
       std::printf("  align %-9s: %s; angle %.3f deg about (%.3f %.3f %.3f), sigmas %.4f %.4f "
                   "%.4f deg; dip %.3f +- %.4f deg; delay %.2f +- %.2f ms; %lld samples, "
@@ -344,7 +373,7 @@ TEST_CASE("BROAD: refined full model and magnetometer-to-IMU alignment against t
     }
     const double raw = rows[0].heading, ref = rows[4].heading;
     // Every alignment ends in a value: Ok, or a refusal with its reason; never NaN.
-    for (const auto* a : {&a_static, &a_gyro, &a_delay}) {
+    for (const auto* a : {&a_static, &a_gyro, &a_delay, &a_smooth, &a_smooth_w}) {
       CHECK((a->ok() || a->status == Status::Degenerate || a->status == Status::TooFewSamples ||
              a->status == Status::NotConverged));
       // An Ok alignment is at its minimum (the delay's fit once stopped after one damped step).
@@ -369,8 +398,16 @@ TEST_CASE("BROAD: refined full model and magnetometer-to-IMU alignment against t
       // against raw 2.85 deg, so the bound asserted is the measured regression, 0.2 deg.
       CHECK(ref <= raw + 0.2);
     }
-    // The alignment's targets (<= 3.4 and <= 3.0 deg) are not met on these recordings: see
-    // docs/alignment.md for the numbers and why; nothing about its heading is asserted here.
+    // The alignment's targets (issue 12: <= 3.4 deg on 32, <= 3.0 deg on 33) are met with the
+    // tilt smoother's gravity (measured 3.32 and 2.88 deg; the gravity carried from rests,
+    // track_gravity(), misses them: docs/alignment.md). Trial 02: no worse than raw plus the
+    // measured regression (2.90 against 2.85 deg), 0.1 deg.
+    const double smooth = rows[8].heading;
+    REQUIRE(std::string(rows[8].name) == "refined full + align (tilt smoother, delay)");
+    CHECK(a_smooth.ok());
+    if (file.rfind("32", 0) == 0) CHECK(smooth <= 3.4);
+    else if (file.rfind("33", 0) == 0) CHECK(smooth <= 3.0);
+    else CHECK(smooth <= raw + 0.1);
   }
 }
 

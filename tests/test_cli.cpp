@@ -345,6 +345,12 @@ TEST_CASE("magcal fit --accel: the magnetometer's mounting rotation, and apply u
                                          quote(dir.file("imu_named.csv")), dir.file("err.txt"));
   CHECK(dps.exit_code != 2);
   CHECK(magcal::test::slurp(dir.file("err.txt")).find("35 rad/s") == std::string::npos);
+  // With the gyroscope, gravity comes from the tilt smoother (tilt.hpp).
+  REQUIRE(dps.exit_code == 0);
+  const auto jd = nlohmann::json::parse(dps.out);
+  CHECK(jd["alignment"]["gravity_source"] == "gyro-smoothed");
+  CHECK(jd["alignment"]["tilt"]["status"] == "ok");
+  CHECK(jd["alignment"]["tilt"]["gyro_bias_radps"].size() == 3);
   const auto radps = magcal::test::run(kCli + " fit --field 50 --accel auto --gyro wx,wy,wz " +
                                            quote(dir.file("imu_named.csv")), dir.file("err.txt"));
   CHECK(radps.exit_code == 2);

@@ -18,6 +18,8 @@
 #include "magcal/refine.hpp"
 #include "magcal/refine_summary.hpp"
 #include "magcal/sample_buffer.hpp"
+#include "magcal/segments.hpp"
 #include "magcal/status.hpp"
 #include "magcal/swing.hpp"
+#include "magcal/tilt.hpp"
 #include "magcal/two_step.hpp"
