@@ -1,7 +1,7 @@
 // magcal fit [--dim 2|3] [--field R | --location LAT,LON,ALT_M --date YYYY-MM-DD
 //            [--field-model igrf14|wmm2025] [--unit uT|nT|G|mG|T]] [--columns mx,my,mz]
 //            [--window T0,T1|auto|all] [--model sphere|axis|full|auto] [--no-refine]
-//            [--robust none|huber|cauchy] [--strict] [--output F]
+//            [--robust none|huber|cauchy] [--strict] [--output F] [--plot F.svg]
 //            [--accel AX,AY,AZ|auto [--gyro GX,GY,GZ|auto] [--time T]] FILE.csv|-
 // Without --columns the field columns are found by their common names (csv.hpp), and a unit
 // suffix in their names (mx_uT) is the data's unit.
@@ -10,6 +10,7 @@
 #include "commands.hpp"
 #include "calibration_file.hpp"
 #include "csv.hpp"
+#include "plot_svg.hpp"
 
 #ifdef MAGCAL_HAVE_GEOMAG
 #include "geomag_cli.hpp"
@@ -43,6 +44,7 @@ struct FitArgs {
   std::string columns;
   std::string window;
   std::string output;
+  std::string plot;  // --plot FILE.svg
   std::string unit = "nT";
   bool unit_given = false;  // --unit on the command line (else a column name's unit, else nT)
   bool strict = false;
@@ -348,7 +350,7 @@ nlohmann::json fit_samples(const std::vector<double>& values, const std::string&
 /// accelerometer's frame (alignment.hpp), added to `j` as "alignment"; when Ok the correction
 /// becomes W' = R W (model "aligned"), which magcal apply uses unchanged. Returns an empty string
 /// or a usage error.
-std::string add_alignment(const FitArgs& a, const LoadedSamples& loaded,
+std::string add_alignment(const FitArgs& a, LoadedSamples& loaded,
                           const std::vector<double>& values, std::optional<double> expected_dip_deg,
                           nlohmann::json& j) {
   Eigen::Matrix3Xd acc, gyr(3, 0);
@@ -394,13 +396,45 @@ std::string add_alignment(const FitArgs& a, const LoadedSamples& loaded,
   o.estimate_delay = gyr.cols() > 0;
   if (expected_dip_deg) o.expected_dip_rad = magcal::deg_to_rad(*expected_dip_deg);
   // With a gyroscope, gravity at every sample from the forward-backward complementary smoother
-  // (tilt.hpp; the gyro bias from the first rest in the rows used); without, the quasi-static
-  // samples alone.
+  // (tilt.hpp), run over every row of the log (the IMU does not see what the window leaves out:
+  // the rests before and after give the gyro's bias), then the window's rows; over the window's
+  // rows alone when the whole log's inertial columns or time cannot be read. Without a
+  // gyroscope, the quasi-static samples alone.
   magcal::AlignmentResult<double> r;
   nlohmann::json tilt;
   if (gyr.cols() > 0) {
     Eigen::Matrix3Xd up(3, mag.cols());
-    const auto s = magcal::smooth_gravity<double>(acc, gyr, time, magcal::TiltOptions<double>{}, up);
+    const std::vector<std::size_t> window_rows = loaded.rows;
+    const std::size_t rows_all = loaded.table.rows.size();
+    loaded.rows.resize(rows_all);
+    for (std::size_t k = 0; k < rows_all; ++k) loaded.rows[k] = k;
+    Eigen::Matrix3Xd acc_all, gyr_all;
+    std::string ignored;
+    bool whole = rows_all > window_rows.size() && inertial_matrix(loaded, a.accel, false, acc_all, ignored) &&
+                 inertial_matrix(loaded, a.gyro, true, gyr_all, ignored);
+    loaded.rows = window_rows;
+    Eigen::VectorXd time_all;
+    if (whole) {
+      const auto tcol = a.time.empty() ? time_column(loaded.table) : column_index(loaded.table, a.time);
+      time_all.resize(static_cast<Eigen::Index>(rows_all));
+      for (std::size_t k = 0; k < rows_all && whole; ++k) {
+        double t = 0;
+        whole = parse_number(loaded.table.rows[k][*tcol], t) && std::isfinite(t) &&
+                (k == 0 || t > time_all(static_cast<Eigen::Index>(k) - 1));
+        time_all(static_cast<Eigen::Index>(k)) = t;
+      }
+    }
+    magcal::TiltResult<double> s;
+    if (whole) {
+      Eigen::Matrix3Xd up_all(3, static_cast<Eigen::Index>(rows_all));
+      s = magcal::smooth_gravity<double>(acc_all, gyr_all, time_all, magcal::TiltOptions<double>{}, up_all);
+      whole = s.ok();
+      if (whole)
+        for (std::size_t k = 0; k < window_rows.size(); ++k)
+          up.col(static_cast<Eigen::Index>(k)) = up_all.col(static_cast<Eigen::Index>(window_rows[k]));
+    }
+    if (!whole) s = magcal::smooth_gravity<double>(acc, gyr, time, magcal::TiltOptions<double>{}, up);
+    tilt["over"] = whole ? "log" : "rows fitted";
     tilt["status"] = magcal::to_string(s.status);
     tilt["reason"] = s.reason;
     tilt["rest_found"] = s.rest_found;
@@ -458,6 +492,7 @@ std::string auto_window(const FitArgs& a, int dim, LoadedSamples& loaded, nlohma
   const bool asked = a.window == "auto";
   const auto tcol = a.time.empty() ? time_column(loaded.table) : column_index(loaded.table, a.time);
   window = {{"source", "all"}};
+  if (!a.time.empty() && !tcol) return "--time: no column named '" + a.time + "' in the header";
   if (!tcol) {
     if (asked) return "--window auto needs a time column (seconds): t, t_s, or --time NAME";
     return {};
@@ -477,12 +512,16 @@ std::string auto_window(const FitArgs& a, int dim, LoadedSamples& loaded, nlohma
   };
   if (n < 2) return fallback("fewer than 2 rows");
   magcal::SegmentResult w;
+  magcal::TwoStepOptions<double> fit_options;  // the segments' fits accept what the fit will
+  fit_options.min_coverage = a.min_coverage;
   if (dim == 3)
     w = magcal::calibration_window<double, 3>(
-        Eigen::Map<const Eigen::Matrix3Xd>(loaded.values.data(), 3, static_cast<Eigen::Index>(n)), time);
+        Eigen::Map<const Eigen::Matrix3Xd>(loaded.values.data(), 3, static_cast<Eigen::Index>(n)), time, {},
+        fit_options);
   else
     w = magcal::calibration_window<double, 2>(
-        Eigen::Map<const Eigen::Matrix2Xd>(loaded.values.data(), 2, static_cast<Eigen::Index>(n)), time);
+        Eigen::Map<const Eigen::Matrix2Xd>(loaded.values.data(), 2, static_cast<Eigen::Index>(n)), time, {},
+        fit_options);
   if (!w.ok())
     return fallback(std::string(w.reason) + (w.status == magcal::Status::Degenerate &&
                                                      std::string(w.reason).find("increase") != std::string::npos
@@ -494,6 +533,10 @@ std::string auto_window(const FitArgs& a, int dim, LoadedSamples& loaded, nlohma
                         {"turn_deg", s.turn_deg}, {"fit_ok", s.fit_ok}, {"chosen", s.chosen}});
   window = {{"source", "auto"}, {"t0", w.t0}, {"t1", w.t1}, {"samples", w.end - w.begin},
             {"segments", segments}};
+  if (w.end - w.begin < static_cast<std::int64_t>(n))
+    std::cerr << "magcal fit: --window auto: fitting the " << (w.end - w.begin) << " of " << n
+              << " rows with t in [" << format_short(w.t0) << ", " << format_short(w.t1)
+              << "] s (one distortion, the most motion; --window all for every row)\n";
   const auto b = static_cast<std::size_t>(w.begin), e = static_cast<std::size_t>(w.end);
   const auto d = static_cast<std::size_t>(dim);
   loaded.rows = std::vector<std::size_t>(loaded.rows.begin() + static_cast<std::ptrdiff_t>(b),
@@ -511,6 +554,8 @@ int run_fit(const FitArgs& a) {
     return usage_error("--min-coverage must lie in [0, 1)");
   if (!a.gyro.empty() && a.accel.empty()) return usage_error("--gyro needs --accel");
   if (!a.accel.empty() && a.dim != 3) return usage_error("--accel needs a 3-axis fit (--dim 3)");
+  if (!a.plot.empty() && !(a.plot.size() > 4 && a.plot.compare(a.plot.size() - 4, 4, ".svg") == 0))
+    return usage_error("--plot writes SVG: name a FILE.svg (a PNG: python -m pymagcal fit --plot FILE.png)");
 
   // The field columns: named by --columns, else found by their common names (csv.hpp).
   std::vector<std::string> names;
@@ -612,6 +657,26 @@ int run_fit(const FitArgs& a) {
   j["skipped_rows"] = skipped;
   j["rows"] = static_cast<std::int64_t>(loaded.table.rows.size());
 
+  if (!a.plot.empty()) {
+    PlotInput p;
+    p.dim = a.dim;
+    p.values = &loaded.values;
+    p.calibrated = ok;
+    if (ok) {
+      for (int r = 0; r < a.dim; ++r) {
+        p.hard_iron(r) = j["hard_iron"][std::size_t(r)].get<double>();
+        for (int c = 0; c < a.dim; ++c) p.correction(r, c) = j["correction"][std::size_t(r)][std::size_t(c)].get<double>();
+      }
+      p.field = j["field"].get<double>();
+    }
+    p.unit = unit;
+    p.title = (a.file == "-" ? std::string("<stdin>") : a.file) + ": model " +
+              (j.contains("model") && j["model"].is_string() ? j["model"].get<std::string>() : std::string("-")) +
+              ", " + std::to_string(loaded.values.size() / std::size_t(a.dim)) + " readings, status " +
+              j["status"].get<std::string>();
+    std::string why;
+    if (!write_plot_svg(a.plot, p, why)) return usage_error(why);
+  }
   const std::string text = j.dump(2) + "\n";
   if (!a.output.empty()) {
     std::ofstream out(a.output, std::ios::binary);
@@ -642,10 +707,13 @@ CLI::App* add_fit_command(CLI::App& app, int* exit_code) {
                   "MagX, mx_uT, ..., the unit taken from a suffix)");
   cmd->add_option("--window", args->window,
                   "T0,T1: use rows whose t (or t_s) lies in [T0, T1]; auto (the default when the "
-                  "log has a time column): the longest stretch of motion over which the "
-                  "distortion is constant, found from the jumps in the field magnitude's level "
-                  "and spread (segments.hpp; the JSON lists the segments); all: every row");
+                  "log has a time column): the stretch of one distortion with the most motion, "
+                  "cut where the field magnitude's level or spread jumps (segments.hpp; the "
+                  "JSON lists the segments); all: every row");
   cmd->add_option("--output", args->output, "also write the JSON result to this file");
+  cmd->add_option("--plot", args->plot,
+                  "FILE.svg: draw the locus before and after and the cells of the sphere the "
+                  "calibrated directions visit (the picture to check before trusting a fit)");
   cmd->add_flag("--no-refine", args->no_refine,
                 "report the plain two-step fit, without the maximum-likelihood refinement (and "
                 "so without sigmas)");

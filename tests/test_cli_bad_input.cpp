@@ -422,7 +422,7 @@ TEST_CASE("fit --accel/--gyro/--time: bad inertial input gets a clear message", 
   expect_malformed(magcal({"fit", "--accel", "ax,ay,az", "--gyro", "gx,gy,gz", backwards}), "magcal fit",
                    "does not increase");
   expect_malformed(magcal({"fit", "--accel", "ax,ay,az", "--gyro", "gx,gy,gz", "--time", "when", f}),
-                   "magcal fit", "needs a time column");
+                   "magcal fit", "--time: no column named 'when'");
   // One level attitude cannot show a rotation: the fit is kept, the alignment says why.
   const Run r = magcal({"fit", "--field", "50", "--accel", "ax,ay,az", f});
   INFO(r.err);
@@ -871,4 +871,58 @@ TEST_CASE("fit --window auto: the span of one distortion is found; all and T0,T1
   CHECK(rb.json()["window"]["source"] == "all");
   CHECK(has(rb.json()["window"]["auto_reason"].get<std::string>(), "t_s"));
   expect_malformed(magcal({"fit", "--window", "auto", backwards}), "magcal fit", "do not increase");
+}
+
+TEST_CASE("fit --plot FILE.svg: the locus before and after and the cells visited", "[cli][fit]") {
+  const auto f = write_file("plot.csv", good_csv(3, 400));
+  const std::string svg = (temp().path / "fit.svg").string();
+  const Run r = magcal({"fit", "--field", "50", "--plot", svg, f});
+  INFO(r.err);
+  REQUIRE(r.code == kOk);
+  const std::string text = read_file(svg);
+  CHECK(text.rfind("<?xml", 0) == 0);
+  CHECK(has(text, "<svg"));
+  CHECK(has(text, "</svg>"));
+  CHECK(has(text, "calibrated, circle |B| = 50.0"));
+  CHECK(has(text, "cells visited: "));
+  CHECK(has(text, " of 72"));
+  CHECK_FALSE(has(text, "nan"));
+  // 2-D: the 36 sectors of the circle.
+  const auto f2 = write_file("plot2.csv", good_csv(2, 300));
+  const std::string svg2 = (temp().path / "fit2.svg").string();
+  REQUIRE(magcal({"fit", "--dim", "2", "--field", "50", "--plot", svg2, f2}).code == kOk);
+  CHECK(has(read_file(svg2), " of 36"));
+  // A fit that is not Ok still draws the raw locus and says why there is no calibration.
+  const auto flat = write_file("plot_flat.csv", "mx,my,mz\n1,2,3\n1,2,3\n1,2,3\n1,2,3\n");
+  const std::string svg3 = (temp().path / "fit3.svg").string();
+  const Run bad = magcal({"fit", "--plot", svg3, flat});
+  CHECK(bad.code == 3);
+  CHECK(has(read_file(svg3), "no calibration"));
+  // PNG is the Python CLI's (matplotlib); this one writes SVG and says so.
+  expect_malformed(magcal({"fit", "--plot", (temp().path / "fit.png").string(), f}), "magcal fit", "--plot writes SVG");
+  expect_malformed(magcal({"fit", "--plot", "/nonexistent-dir/fit.svg", f}), "magcal fit", "cannot write");
+}
+
+TEST_CASE("fit: readings at rest (a noise cloud) cannot be calibrated, and say so", "[cli][fit]") {
+  std::mt19937_64 rng(3);
+  std::normal_distribution<double> n(0.0, 0.3);
+  std::string text = "mx,my,mz\n";
+  char buf[96];
+  for (int k = 0; k < 500; ++k) {
+    std::snprintf(buf, sizeof buf, "%.4f,%.4f,%.4f\n", 20 + n(rng), -30 + n(rng), 35 + n(rng));
+    text += buf;
+  }
+  const auto f = write_file("rest.csv", text);
+  for (const char* model : {"auto", "full", "sphere"}) {
+    const Run r = magcal({"fit", "--model", model, f});
+    INFO(model << ": " << r.out);
+    CHECK(r.code == 3);
+    const auto j = r.json();
+    CHECK(j["status"] != "ok");
+    if (std::string(model) != "auto") {  // auto reports its first candidate's (the axis model's)
+      CHECK(j["status"] == "degenerate");
+      CHECK(j["reason_code"] == "noise_cloud");
+      CHECK(has(j["reason"].get<std::string>(), "not rotated"));
+    }
+  }
 }

@@ -125,3 +125,55 @@ TEST_CASE("to_string names every status", "[status]") {
   CHECK(std::string(to_string(Status::TooFewSamples)) == "too_few_samples");
   CHECK(std::string(to_string(Status::NotAnEllipsoid)) == "not_an_ellipsoid");
 }
+
+namespace {
+template <int Dim, typename Model>
+void check_cloud_refused(double sigma) {
+  std::mt19937_64 rng(41);
+  std::normal_distribution<double> n(0.0, sigma);
+  Eigen::Matrix<double, Dim, Eigen::Dynamic> h(Dim, 2000);
+  Eigen::Matrix<double, Dim, 1> at;
+  for (int i = 0; i < Dim; ++i) at(i) = 20.0 - 15.0 * i;
+  for (Eigen::Index k = 0; k < h.cols(); ++k) {
+    h.col(k) = at;
+    for (int i = 0; i < Dim; ++i) h(i, k) += n(rng);
+  }
+  for (const bool given : {false, true}) {
+    TwoStepOptions<double> o;
+    if (given) o.field_strength = 50.0;
+    const auto r = two_step_fit<double, Dim, Model>(h, o);
+    INFO("Dim " << Dim << " field " << (given ? "given" : "estimated") << ": " << r.reason());
+    CHECK(r.status == Status::Degenerate);
+    CHECK(r.why().code == ReasonCode::NoiseCloud);
+    CHECK(r.calibration.hard_iron().isZero());
+    TwoStepAccumulator<double, Dim, Model> acc;
+    for (Eigen::Index k = 0; k < h.cols(); ++k) acc.add(h.col(k));
+    const auto s = acc.solve(o);
+    INFO("streaming: " << s.reason());
+    CHECK(s.status == Status::Degenerate);
+    CHECK(s.why().code == ReasonCode::NoiseCloud);
+  }
+}
+}  // namespace
+
+TEST_CASE("a cloud of readings at rest is refused, not fitted by a noise-sized ellipsoid", "[degenerate]") {
+  // Before: the full and sphere fits of 2000 readings at one attitude (noise 0.3, |h| ~ 50) were
+  // Ok, the hard iron the cloud's centre, R 0.53 with the field estimated (residual 0.40 R).
+  check_cloud_refused<3, model::Full>(0.3);
+  check_cloud_refused<3, model::Sphere>(0.3);
+  check_cloud_refused<2, model::Full>(0.3);
+  check_cloud_refused<2, model::Sphere>(0.3);
+  // auto_fit and the refinement have no Ok candidate then.
+  std::mt19937_64 rng(42);
+  std::normal_distribution<double> n(0.0, 0.3);
+  Eigen::Matrix3Xd h(3, 2000);
+  for (Eigen::Index k = 0; k < h.cols(); ++k) h.col(k) = Eigen::Vector3d(20 + n(rng), -30 + n(rng), 35 + n(rng));
+  CHECK_FALSE(auto_fit<double, 3>(h).ok());
+  CHECK_FALSE(refined_fit<model::Full>(h).ok());
+  // A rotated sensor with 10 % noise on a full sphere keeps its Ok (residual ~0.10 of R).
+  auto truth = sim::random_soft_iron_truth<3>(25.0, 0.05, 0.9, 1.1, rng);
+  const auto g = sim::readings<double, 3>(truth, 50.0, 5.0, sim::cap_directions(2000, 180.0, rng), rng);
+  const auto f = two_step_fit<double, 3, model::Full>(g);
+  INFO(f.reason());
+  CHECK(f.ok());
+}

@@ -210,3 +210,47 @@ TEST_CASE("find_segments / calibration_window: bad input gets a status and a rea
   CHECK(s.begin == 0);
   CHECK(s.end == 300);
 }
+
+TEST_CASE("calibration_window: times in ms or epoch microseconds are refused; epoch seconds work",
+          "[segments]") {
+  const Eigen::Matrix3d i3 = Eigen::Matrix3d::Identity();
+  const std::vector<Phase> phases = {{10.0, false, kB0, i3}, {4.5, false, kMagnet, soft_iron()},
+                                     {30.0, true, kMagnet, soft_iron()}, {10.0, true, kB0, i3}};
+  const Log log = simulate(phases, 0.5, 0.3, 9);
+  const SegmentResult base = calibration_window<double, 3>(log.h, log.t);
+  REQUIRE(base.ok());
+  // Seconds since 2026 (1.8e9 s): the same window, shifted.
+  const Eigen::VectorXd epoch = log.t.array() + 1.8e9;
+  const SegmentResult shifted = calibration_window<double, 3>(log.h, epoch);
+  INFO(shifted.reason);
+  REQUIRE(shifted.ok());
+  // (the same to a few readings: 1.8e9 + t rounds t to 2.4e-7 s, which moves a block's edge)
+  CHECK(std::abs(shifted.begin - base.begin) <= 3);
+  CHECK(std::abs(shifted.end - base.end) <= 3);
+  // Milliseconds, and epoch microseconds (where adding a 0.05 s step to a double stalls):
+  // too sparse for 2-second windows, said so at once.
+  for (const double scale : {1e3, 1e6}) {
+    const Eigen::VectorXd t = (log.t.array() * scale + (scale > 1e3 ? 1.8e15 : 0.0)).matrix();
+    const SegmentResult r = calibration_window<double, 3>(log.h, t);
+    INFO(r.reason);
+    CHECK(r.status == Status::Degenerate);
+    CHECK(std::string(r.reason).find("seconds") != std::string::npos);
+  }
+}
+
+TEST_CASE("calibration_window: a log of unrelated attitudes (each reading a new direction)", "[segments]") {
+  // Successive readings 90 degrees apart on average: the turn is counted in steps of at most
+  // 30 degrees, so the log moves (before, the step was 5 x the median turn, 430 degrees, and no
+  // segment could turn at all).
+  std::mt19937_64 rng(13);
+  const auto truth = sim::random_soft_iron_truth<3>(20.0, 0.05, 0.9, 1.1, rng);
+  const auto h = sim::readings<double, 3>(truth, 50.0, 0.1, sim::cap_directions(400, 180.0, rng), rng);
+  Eigen::VectorXd t(400);
+  for (Eigen::Index k = 0; k < 400; ++k) t(k) = 0.1 * double(k);
+  const SegmentResult w = calibration_window<double, 3>(h, t);
+  INFO(w.reason);
+  REQUIRE(w.ok());
+  CHECK(w.boundary_turn_deg <= 30.0);
+  CHECK(w.begin == 0);
+  CHECK(w.end == 400);
+}

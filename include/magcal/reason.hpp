@@ -58,6 +58,7 @@ enum class ReasonCode : std::uint8_t {
   RefineSingular,          ///< value[0] = smallest/largest pivot of the scaled information
   RefineNoResiduals,       ///< count = samples with a defined residual, total = parameters
   AutoInvalidOption,       ///< count = which option (0 alpha, 1 alpha_scales), value[0] = its value
+  NoiseCloud,              ///< count = samples, value = {residual / fitted radius, coverage}
 };
 
 /// Short machine-readable name of a code ("too_few_samples", "planar_axis", ...).
@@ -101,6 +102,7 @@ constexpr const char* to_string(ReasonCode c) noexcept {
     case ReasonCode::RefineSingular: return "refine_singular";
     case ReasonCode::RefineNoResiduals: return "refine_no_residuals";
     case ReasonCode::AutoInvalidOption: return "auto_invalid_option";
+    case ReasonCode::NoiseCloud: return "noise_cloud";
   }
   return "unknown";
 }
@@ -338,6 +340,12 @@ void render_reason(const Reason<Scalar>& reason, int dim, Model model, char* out
     case ReasonCode::AutoInvalidOption:
       print_to(out, size, "model choice option %s out of (0, 0.5] (got %.3g)",
                c == 1 ? "alpha_scales" : "alpha", double(v[0]));
+      return;
+    case ReasonCode::NoiseCloud:
+      print_to(out, size,
+               "the %lld samples form one cloud (the fit's residual is %.2f of its radius, the "
+               "spread ratio %.2f): the sensor was not rotated, or its noise is a quarter of the "
+               "field", c, double(v[0]), double(v[1]));
       return;
   }
   print_to(out, size, "unknown reason");

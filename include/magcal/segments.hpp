@@ -14,7 +14,8 @@
 // so that two windows at rest compare by their noise. Boundaries closer than `window_s` keep the
 // stronger. The motion of a segment is the angle its field direction turns, counted in steps of
 // at least `min_turn_deg` (and 5 times the median turn between successive readings, so noise at
-// rest counts for little): a segment at rest turns ~0 degrees however long it lasts.
+// rest counts for little; at most 30 degrees): a segment at rest turns ~0 degrees however long
+// it lasts.
 //
 // Batch code: allocates (the magnitudes, the segment list); not for the streaming path.
 #pragma once
@@ -136,6 +137,19 @@ SegmentResult find_segments(const Eigen::Ref<const Eigen::Matrix<Scalar, Dim, Ei
       return out;
     }
 
+  // Times not in seconds (ms, us) or a sparse log: a window would hold too few readings, and
+  // a block one; say so rather than cut or grow on single readings.
+  {
+    std::vector<double> dt(static_cast<std::size_t>(n - 1));
+    for (std::int64_t k = 1; k < n; ++k) dt[static_cast<std::size_t>(k - 1)] = static_cast<double>(times(k) - times(k - 1));
+    const double median_dt = detail::median_of(dt);
+    if (median_dt * static_cast<double>(o.min_window_samples) > o.window_s) {
+      out.status = Status::Degenerate;
+      out.reason = "the readings are too sparse for the segment windows (fewer than "
+                   "min_window_samples per window_s): are the times in seconds?";
+      return out;
+    }
+  }
   // Magnitudes about their mean (the windows' sums then lose nothing to cancellation), and
   // prefix sums of them and their squares.
   std::vector<double> r(static_cast<std::size_t>(n));
@@ -161,8 +175,11 @@ SegmentResult find_segments(const Eigen::Ref<const Eigen::Matrix<Scalar, Dim, Ei
       a[static_cast<std::size_t>(k - 1)] =
           detail::angle_between(samples.col(k).template cast<double>(), samples.col(k - 1).template cast<double>());
     }
-    out.noise = std::max(detail::median_of(d) / 0.954, 1e-3 * (mean + s1[static_cast<std::size_t>(n)] / double(n)));
-    out.boundary_turn_deg = std::max(o.min_turn_deg, 5.0 * detail::median_of(a) * 180.0 / 3.14159265358979323846);
+    out.noise = std::max({detail::median_of(d) / 0.954, 1e-3 * (mean + s1[static_cast<std::size_t>(n)] / double(n)),
+                          std::numeric_limits<double>::min()});
+    // (At most 30 degrees: a log of unrelated attitudes, or a fast turn at a low rate, turns
+    // by tens of degrees between readings, and each of them counts.)
+    out.boundary_turn_deg = std::min(30.0, std::max(o.min_turn_deg, 5.0 * detail::median_of(a) * 180.0 / 3.14159265358979323846));
   }
 
   // Candidate boundaries and their scores (>= 1: a boundary).
@@ -179,29 +196,42 @@ SegmentResult find_segments(const Eigen::Ref<const Eigen::Matrix<Scalar, Dim, Ei
     const double var = (s2[static_cast<std::size_t>(j)] - s2[static_cast<std::size_t>(i)]) / m - mu * mu;
     sd = std::max(std::sqrt(std::max(var, 0.0)), out.noise);
   };
+  // Candidates at readings' times, at least step_s apart (at most N of them, whatever the
+  // times' magnitude: a float step could stall on epoch microseconds).
   std::int64_t i0 = 0, i1 = 0, i2 = 0;
   const double log_ratio = std::log(o.spread_ratio);
-  for (double c = t_first + o.window_s; c <= t_last - o.window_s; c += o.step_s) {
-    while (i0 < n && static_cast<double>(times(i0)) < c - o.window_s) ++i0;
-    while (i1 < n && static_cast<double>(times(i1)) < c) ++i1;
-    while (i2 < n && static_cast<double>(times(i2)) < c + o.window_s) ++i2;
-    if (i1 - i0 < o.min_window_samples || i2 - i1 < o.min_window_samples) continue;
-    double m1, sd1, m2, sd2;
-    window_stats(i0, i1, m1, sd1);
-    window_stats(i1, i2, m2, sd2);
-    const double spread = std::abs(std::log(sd1 / sd2)) / log_ratio;
-    const double level = std::abs(m1 - m2) / std::sqrt(0.5 * (sd1 * sd1 + sd2 * sd2)) / o.level_z;
-    cands.push_back({c, i1, std::max(spread, level)});
+  for (std::int64_t k = 0; k < n;) {
+    const double c = static_cast<double>(times(k));
+    if (c - t_first >= o.window_s && c <= t_last - o.window_s) {
+      while (i0 < n && static_cast<double>(times(i0)) < c - o.window_s) ++i0;
+      i1 = k;
+      while (i2 < n && static_cast<double>(times(i2)) < c + o.window_s) ++i2;
+      if (i1 - i0 >= o.min_window_samples && i2 - i1 >= o.min_window_samples) {
+        double m1, sd1, m2, sd2;
+        window_stats(i0, i1, m1, sd1);
+        window_stats(i1, i2, m2, sd2);
+        const double spread = std::abs(std::log(sd1 / sd2)) / log_ratio;
+        const double level = std::abs(m1 - m2) / std::sqrt(0.5 * (sd1 * sd1 + sd2 * sd2)) / o.level_z;
+        cands.push_back({c, i1, std::max(spread, level)});
+      }
+    }
+    const std::int64_t from = k;
+    while (k < n && static_cast<double>(times(k)) < c + o.step_s) ++k;
+    if (k == from) ++k;
   }
-  // The strongest boundaries first; one within window_s of a stronger one is the same change.
-  std::vector<Candidate> order = cands;
-  std::sort(order.begin(), order.end(), [](const Candidate& a, const Candidate& b) { return a.score > b.score; });
+  // The strongest boundaries first; a candidate within window_s of a stronger cut is the same
+  // change (marked: the candidates are in time order, so a cut blocks a run of them).
+  std::vector<std::size_t> order(cands.size());
+  for (std::size_t c = 0; c < order.size(); ++c) order[c] = c;
+  std::sort(order.begin(), order.end(), [&](std::size_t a, std::size_t b) { return cands[a].score > cands[b].score; });
+  std::vector<bool> blocked(cands.size(), false);
   std::vector<Candidate> cuts;
-  for (const auto& c : order) {
-    if (c.score < 1) break;
-    bool near = false;
-    for (const auto& k : cuts) near = near || std::abs(k.t - c.t) < o.window_s;
-    if (!near) cuts.push_back(c);
+  for (const std::size_t c : order) {
+    if (!(cands[c].score >= 1)) break;
+    if (blocked[c]) continue;
+    cuts.push_back(cands[c]);
+    for (std::size_t q = c; q < cands.size() && cands[q].t - cands[c].t < o.window_s; ++q) blocked[q] = true;
+    for (std::size_t q = c; q-- > 0 && cands[c].t - cands[q].t < o.window_s;) blocked[q] = true;
   }
   std::sort(cuts.begin(), cuts.end(), [](const Candidate& a, const Candidate& b) { return a.t < b.t; });
 
@@ -279,13 +309,21 @@ SegmentResult calibration_window(const Eigen::Ref<const Eigen::Matrix<Scalar, Di
     done[ref] = true;
     Fit f = fit_range(segs[ref].begin, segs[ref].end);
     if (!f.ok()) continue;
+    // The fit is made again when the segment has grown by a quarter since it was made, and a
+    // neighbour refused is tested again only under a new fit: O(N log N) in all, not O(N S).
+    std::int64_t fitted = segs[ref].end - segs[ref].begin, version = 0;
+    double limit = o.grow_ratio * std::max(median_residual(f, segs[ref].begin, segs[ref].end), 0.6745 * out.noise);
+    std::vector<std::int64_t> refused(segs.size(), -1);
     for (bool grew = true; grew;) {
       grew = false;
-      const double limit = o.grow_ratio * std::max(median_residual(f, segs[ref].begin, segs[ref].end), 0.6745 * out.noise);
       for (const bool left : {true, false}) {
         if (left ? ref == 0 : ref + 1 >= segs.size()) continue;
         const std::size_t nb = left ? ref - 1 : ref + 1;
-        if (median_residual(f, segs[nb].begin, segs[nb].end) > limit) continue;
+        if (refused[nb] == version) continue;
+        if (median_residual(f, segs[nb].begin, segs[nb].end) > limit) {
+          refused[nb] = version;
+          continue;
+        }
         const std::size_t keep = left ? nb : ref;
         segs[keep].begin = std::min(segs[ref].begin, segs[nb].begin);
         segs[keep].end = std::max(segs[ref].end, segs[nb].end);
@@ -295,10 +333,19 @@ SegmentResult calibration_window(const Eigen::Ref<const Eigen::Matrix<Scalar, Di
         const std::size_t gone = left ? ref : nb;
         segs.erase(segs.begin() + static_cast<std::ptrdiff_t>(gone));
         done.erase(done.begin() + static_cast<std::ptrdiff_t>(gone));
+        refused.erase(refused.begin() + static_cast<std::ptrdiff_t>(gone));
         ref = keep;
         done[ref] = true;
-        const Fit g = fit_range(segs[ref].begin, segs[ref].end);
-        if (g.ok()) f = g;
+        const std::int64_t size = segs[ref].end - segs[ref].begin;
+        if (4 * size >= 5 * fitted) {
+          const Fit g = fit_range(segs[ref].begin, segs[ref].end);
+          if (g.ok()) {
+            f = g;
+            limit = o.grow_ratio * std::max(median_residual(f, segs[ref].begin, segs[ref].end), 0.6745 * out.noise);
+            ++version;
+          }
+          fitted = size;
+        }
         grew = true;
         break;
       }
@@ -324,15 +371,20 @@ SegmentResult calibration_window(const Eigen::Ref<const Eigen::Matrix<Scalar, Di
     // whose readings have left the ellipsoid does.
     const double limit = o.grow_ratio * std::max(median_residual(fit, lo, hi), 0.6745 * out.noise);
     const auto consistent = [&](std::int64_t b, std::int64_t end) { return median_residual(fit, b, end) <= limit; };
+    // Blocks of block_s, and of at least min_window_samples readings (a median of a few).
     while (lo > 0) {  // the block of readings in [t(lo) - block_s, t(lo))
       std::int64_t b = lo - 1;
-      while (b > 0 && static_cast<double>(times(b - 1)) >= static_cast<double>(times(lo)) - o.block_s) --b;
+      while (b > 0 && (static_cast<double>(times(b - 1)) >= static_cast<double>(times(lo)) - o.block_s ||
+                       lo - b < o.min_window_samples))
+        --b;
       if (!consistent(b, lo)) break;
       lo = b;
     }
     while (hi < n) {  // the block in (t(hi - 1), t(hi - 1) + block_s]
       std::int64_t e = hi + 1;
-      while (e < n && static_cast<double>(times(e)) <= static_cast<double>(times(hi - 1)) + o.block_s) ++e;
+      while (e < n && (static_cast<double>(times(e)) <= static_cast<double>(times(hi - 1)) + o.block_s ||
+                       e - hi < o.min_window_samples))
+        ++e;
       if (!consistent(hi, e)) break;
       hi = e;
     }

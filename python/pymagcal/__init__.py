@@ -526,12 +526,13 @@ def true_heading(magnetic_heading_deg: Any, declination_deg: Any) -> np.ndarray:
     return np.where(out >= 360.0, 0.0, out)
 
 
-def calibration_window(samples: Any, times: Any) -> Dict[str, Any]:
+def calibration_window(samples: Any, times: Any, min_coverage: float = 0.05) -> Dict[str, Any]:
     """Which part of a log is the calibration (segments.hpp): the log cut where the field
     magnitude's level or spread jumps (a disturbance attached or removed), the segment with the
     most motion whose fit is Ok, grown over the readings on the same ellipsoid.
 
-    ``samples`` (N, 2) or (N, 3) raw readings, ``times`` (N,) seconds, strictly increasing.
+    ``samples`` (N, 2) or (N, 3) raw readings, ``times`` (N,) seconds, strictly increasing;
+    ``min_coverage`` as for fit() (the segments' fits accept what the fit will).
     Returns a dict: status ("ok" or why not), reason, begin/end (rows [begin, end)), t0/t1,
     noise, turn_step_deg, and segments (a list of dicts: begin, end, t0, t1, turn_deg, fit_ok,
     chosen)."""
@@ -539,4 +540,6 @@ def calibration_window(samples: Any, times: Any) -> Dict[str, Any]:
     t = np.ascontiguousarray(np.asarray(times, dtype=np.float64).reshape(-1))
     if t.shape[0] != h.shape[0]:
         raise ValueError(f"times must have one entry per reading ({h.shape[0]}), got {t.shape[0]}")
-    return _core.calibration_window(h, t)
+    if not (0 <= min_coverage < 1):
+        raise ValueError(f"min_coverage must lie in [0, 1), got {min_coverage!r}")
+    return _core.calibration_window(h, t, float(min_coverage))

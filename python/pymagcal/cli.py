@@ -201,7 +201,7 @@ def _auto_window(args: argparse.Namespace, h: np.ndarray, loaded: Any, kind: str
     window_json: Dict[str, Any] = {"source": "all"}
     if not has_time:
         if asked:
-            raise UsageError("--window auto needs a time column (seconds): t, t_s, or --time NAME")
+            raise UsageError("--window auto needs a time column (seconds): t or t_s")
         return h, window_json
     t = loaded.t
     if kind != "csv":  # the log's rows kept by run_fit: in no window, finite
@@ -216,12 +216,16 @@ def _auto_window(args: argparse.Namespace, h: np.ndarray, loaded: Any, kind: str
 
     if len(h) < 2:
         return fallback("fewer than 2 rows")
-    w = calibration_window(h, t)
+    w = calibration_window(h, t, args.min_coverage)
     if w["status"] != "ok":
         why = w["reason"]
         if "increase" in why and kind == "csv":
             why += f" (column '{loaded.meta['time_column']}')"
         return fallback(why)
+    if w["end"] - w["begin"] < len(h):
+        print(f"magcal fit: --window auto: fitting the {w['end'] - w['begin']} of {len(h)} rows with t in "
+              f"[{w['t0']:.6g}, {w['t1']:.6g}] s (one distortion, the most motion; --window all for every row)",
+              file=sys.stderr)
     segments = [{"t0": s["t0"], "t1": s["t1"], "samples": s["end"] - s["begin"],
                  "turn_deg": s["turn_deg"], "fit_ok": s["fit_ok"], "chosen": s["chosen"]}
                 for s in w["segments"]]

@@ -258,14 +258,16 @@ void register_fit(nb::module_& m) {
         "refine, loss, loss_scale, max_iterations) -> dict");
   if constexpr (std::is_same_v<S, double>) {
     // segments.hpp's calibration window (double only: pymagcal converts float32 for it).
-    m.def("calibration_window", [](const SamplesIn<S, D>& a, const WeightsIn<S>& t) {
+    m.def("calibration_window", [](const SamplesIn<S, D>& a, const WeightsIn<S>& t, double min_coverage) {
       if (t.shape(0) != a.shape(0)) throw nb::value_error("times must have one entry per reading");
       const auto h = as_columns<S, D>(a);
       const Eigen::Map<const Eigen::VectorXd> times(t.data(), Eigen::Index(t.shape(0)));
       magcal::SegmentResult w;
       {
         nb::gil_scoped_release release;
-        w = magcal::calibration_window<double, D>(h, times);
+        magcal::TwoStepOptions<double> fit_options;
+        fit_options.min_coverage = min_coverage;
+        w = magcal::calibration_window<double, D>(h, times, {}, fit_options);
       }
       nb::dict d;
       d["status"] = magcal::to_string(w.status);
@@ -290,7 +292,7 @@ void register_fit(nb::module_& m) {
       }
       d["segments"] = segs;
       return d;
-    });
+    }, nb::arg("samples"), nb::arg("times"), nb::arg("min_coverage") = 0.05);
   }
   bind_accumulator<S, D, magcal::model::Sphere>(m);
   bind_accumulator<S, D, magcal::model::Axis>(m);

@@ -279,11 +279,26 @@ bool finish_step_two(const typename Alg::Theta& theta, const Options& options,
 
 /// Marks a finished fit Ok if every number it reports is finite; otherwise NumericalFailure
 /// with the identity calibration. Shared by the batch and streaming solves.
+///
+/// And refuses a cloud of readings about one point (a sensor at rest, or spinning so little
+/// that noise is all there is): an ellipsoid of the noise's own size fits such a cloud, leaving
+/// a residual of about 0.40 of its radius (0.5 in 2-D) for a Gaussian cloud, which the checks
+/// of the motion pass (the cloud is isotropic). A rotated sensor leaves its noise, a few % of
+/// the field at most (measured: 0.34 at worst on 45-degree caps at 2 % noise, where the spread
+/// ratio is under 0.4). Degenerate, NoiseCloud, when the spread ratio is over 0.5 and the
+/// residual over a quarter of the radius.
 template <typename Result>
 void accept_if_finite(Result& r) {
   using Scalar = decltype(r.field_strength);
   if (std::isfinite(r.residual_rms) && std::isfinite(r.residual_max) &&
       r.calibration.correction().allFinite() && r.calibration.hard_iron().allFinite()) {
+    if (r.coverage > Scalar(0.5) && r.residual_rms > Scalar(0.25) * r.field_strength) {
+      r.calibration = Calibration<Scalar, std::decay_t<decltype(r.calibration)>::Dim>();
+      r.set(Status::Degenerate, Reason<Scalar>::make(ReasonCode::NoiseCloud)
+                                    .counts(r.samples)
+                                    .values(r.residual_rms / r.field_strength, r.coverage));
+      return;
+    }
     r.set(Status::Ok, Reason<Scalar>::make(ReasonCode::Ok));
     return;
   }
