@@ -303,7 +303,7 @@ TEST_CASE("BROAD: refined full model and magnetometer-to-IMU alignment against t
     const auto a_delay = align<double>(refined.calibration, h, carried, od, t.time);
     // The tilt smoother (tilt.hpp) over the whole recording, which starts and ends at rest (the
     // gyro bias from the initial rest), then cut to the window; and over the window alone (no
-    // rest in it: bias 0), as `magcal fit --window` gives it.
+    // rest in it: bias 0). `magcal fit` runs it over the whole log, as the first.
     ImuTrial whole;
     REQUIRE(load_imu((dir / spec.file).string(), -1e300, 1e300, whole));
     Eigen::Index first = 0;
