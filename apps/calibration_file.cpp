@@ -89,7 +89,9 @@ bool load_calibration(const std::string& path, Eigen::VectorXd& b, Eigen::Matrix
 }
 
 bool inertial_columns(const LoadedSamples& loaded, const std::vector<std::string>& names,
-                      const char* what, Eigen::Matrix3Xd& out, std::string& error) {
+                      const char* what, Eigen::Matrix3Xd& out, std::string& error,
+                      const std::vector<std::size_t>* rows_given) {
+  const std::vector<std::size_t>& rows = rows_given ? *rows_given : loaded.rows;
   std::size_t col[3] = {0, 0, 0};
   for (int i = 0; i < 3; ++i) {
     const auto idx = column_index(loaded.table, names[static_cast<std::size_t>(i)]);
@@ -99,13 +101,13 @@ bool inertial_columns(const LoadedSamples& loaded, const std::vector<std::string
     }
     col[i] = *idx;
   }
-  out.resize(3, static_cast<Eigen::Index>(loaded.rows.size()));
-  for (std::size_t k = 0; k < loaded.rows.size(); ++k) {
-    const auto& row = loaded.table.rows[loaded.rows[k]];
+  out.resize(3, static_cast<Eigen::Index>(rows.size()));
+  for (std::size_t k = 0; k < rows.size(); ++k) {
+    const auto& row = loaded.table.rows[rows[k]];
     for (int i = 0; i < 3; ++i) {
       double v = 0;
       if (!parse_number(row[col[i]], v)) {
-        error = std::string(what) + ": line " + std::to_string(loaded.table.line_numbers[loaded.rows[k]]) +
+        error = std::string(what) + ": line " + std::to_string(loaded.table.line_numbers[rows[k]]) +
                 ": cell '" + row[col[i]].substr(0, 40) + "' is not a number";
         return false;
       }
@@ -116,7 +118,7 @@ bool inertial_columns(const LoadedSamples& loaded, const std::vector<std::string
 }
 
 bool inertial_matrix(const LoadedSamples& loaded, const std::string& spec, bool gyro,
-                     Eigen::Matrix3Xd& out, std::string& error) {
+                     Eigen::Matrix3Xd& out, std::string& error, const std::vector<std::size_t>* rows) {
   const char* what = gyro ? "--gyro" : "--accel";
   std::vector<std::string> names;
   double scale = 1.0;
@@ -130,9 +132,24 @@ bool inertial_matrix(const LoadedSamples& loaded, const std::string& spec, bool 
       return false;
     }
   }
-  if (!inertial_columns(loaded, names, what, out, error)) return false;
+  if (!inertial_columns(loaded, names, what, out, error, rows)) return false;
   if (scale != 1.0) out *= scale;
   return true;
+}
+
+std::size_t read_times(const CsvTable& table, std::size_t tcol, const std::vector<std::size_t>& rows,
+                       Eigen::VectorXd& out) {
+  out.resize(static_cast<Eigen::Index>(rows.size()));
+  std::size_t first_bad = rows.size();
+  for (std::size_t k = 0; k < rows.size(); ++k) {
+    double t = 0;
+    if (!parse_number(table.rows[rows[k]][tcol], t)) t = std::nan("");
+    out(static_cast<Eigen::Index>(k)) = t;
+    if (first_bad == rows.size() &&
+        (!std::isfinite(t) || (k > 0 && !(t > out(static_cast<Eigen::Index>(k) - 1)))))
+      first_bad = k;
+  }
+  return first_bad;
 }
 
 bool load_calibration_and_columns(const std::string& path, const std::string& columns, Eigen::VectorXd& b,

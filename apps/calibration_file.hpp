@@ -31,15 +31,25 @@ bool load_field_log(const std::string& file, const std::vector<std::string>& nam
 /// `cells` joined by commas (a CSV row as read, without quoting), no line end.
 std::string join_cells(const std::vector<std::string>& cells);
 
-/// The three columns `names` of the rows taken in `loaded`, 3 x N, or an error message (`what`
-/// names the option: "--accel"). A cell that is not a number is an error; NaN and Inf are kept.
+/// The three columns `names` of the rows taken in `loaded` (or of the table rows `rows`, when
+/// given), 3 x N, or an error message (`what` names the option: "--accel"). A cell that is not
+/// a number is an error; NaN and Inf are kept.
 bool inertial_columns(const LoadedSamples& loaded, const std::vector<std::string>& names,
-                      const char* what, Eigen::Matrix3Xd& out, std::string& error);
+                      const char* what, Eigen::Matrix3Xd& out, std::string& error,
+                      const std::vector<std::size_t>* rows = nullptr);
 
 /// The accelerometer's (gyro false) or the gyroscope's columns as the option `spec` names them:
 /// "auto" finds them by their common names (find_inertial_columns: the unit suffix's factor to
-/// m/s^2 or rad/s applied), anything else is three comma-separated names. 3 x N, or an error.
+/// m/s^2 or rad/s applied), anything else is three comma-separated names. 3 x N (the rows
+/// taken, or `rows`), or an error.
 bool inertial_matrix(const LoadedSamples& loaded, const std::string& spec, bool gyro,
-                     Eigen::Matrix3Xd& out, std::string& error);
+                     Eigen::Matrix3Xd& out, std::string& error,
+                     const std::vector<std::size_t>* rows = nullptr);
+
+/// The times (s) in column `tcol` of the table rows `rows`, NaN where a cell is not a number.
+/// Returns the index into `rows` of the first time that is not finite or not above the one
+/// before it, or rows.size() when every time is finite and increasing.
+std::size_t read_times(const CsvTable& table, std::size_t tcol, const std::vector<std::size_t>& rows,
+                       Eigen::VectorXd& out);
 
 }  // namespace magcal_cli

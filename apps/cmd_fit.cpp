@@ -350,7 +350,7 @@ nlohmann::json fit_samples(const std::vector<double>& values, const std::string&
 /// accelerometer's frame (alignment.hpp), added to `j` as "alignment"; when Ok the correction
 /// becomes W' = R W (model "aligned"), which magcal apply uses unchanged. Returns an empty string
 /// or a usage error.
-std::string add_alignment(const FitArgs& a, LoadedSamples& loaded,
+std::string add_alignment(const FitArgs& a, const LoadedSamples& loaded,
                           const std::vector<double>& values, std::optional<double> expected_dip_deg,
                           nlohmann::json& j) {
   Eigen::Matrix3Xd acc, gyr(3, 0);
@@ -369,17 +369,14 @@ std::string add_alignment(const FitArgs& a, LoadedSamples& loaded,
     const auto tcol = a.time.empty() ? time_column(loaded.table) : column_index(loaded.table, a.time);
     if (!tcol) return "--gyro needs a time column (seconds): --time NAME, or a column t or t_s";
     const std::string& tname = loaded.table.header[*tcol];
-    time.resize(static_cast<Eigen::Index>(loaded.rows.size()));
-    for (std::size_t k = 0; k < loaded.rows.size(); ++k) {
-      double t = 0;
-      const auto line = loaded.table.line_numbers[loaded.rows[k]];
-      if (!parse_number(loaded.table.rows[loaded.rows[k]][*tcol], t) || !std::isfinite(t))
+    const std::size_t bad = read_times(loaded.table, *tcol, loaded.rows, time);
+    if (bad < loaded.rows.size()) {
+      const auto k = static_cast<Eigen::Index>(bad);
+      const auto line = loaded.table.line_numbers[loaded.rows[bad]];
+      if (!std::isfinite(time(k)))
         return "--time: line " + std::to_string(line) + ": the time is not a finite number";
-      if (k > 0 && !(t > time(static_cast<Eigen::Index>(k) - 1)))
-        return "--time: line " + std::to_string(line) + ": the time column '" + tname +
-               "' does not increase (" + format_short(time(static_cast<Eigen::Index>(k) - 1)) +
-               " then " + format_short(t) + ")";
-      time(static_cast<Eigen::Index>(k)) = t;
+      return "--time: line " + std::to_string(line) + ": the time column '" + tname +
+             "' does not increase (" + format_short(time(k - 1)) + " then " + format_short(time(k)) + ")";
     }
   }
   const Eigen::Map<const Eigen::Matrix3Xd> mag(values.data(), 3,
@@ -404,34 +401,25 @@ std::string add_alignment(const FitArgs& a, LoadedSamples& loaded,
   nlohmann::json tilt;
   if (gyr.cols() > 0) {
     Eigen::Matrix3Xd up(3, mag.cols());
-    const std::vector<std::size_t> window_rows = loaded.rows;
     const std::size_t rows_all = loaded.table.rows.size();
-    loaded.rows.resize(rows_all);
-    for (std::size_t k = 0; k < rows_all; ++k) loaded.rows[k] = k;
+    std::vector<std::size_t> every(rows_all);
+    for (std::size_t k = 0; k < rows_all; ++k) every[k] = k;
     Eigen::Matrix3Xd acc_all, gyr_all;
-    std::string ignored;
-    bool whole = rows_all > window_rows.size() && inertial_matrix(loaded, a.accel, false, acc_all, ignored) &&
-                 inertial_matrix(loaded, a.gyro, true, gyr_all, ignored);
-    loaded.rows = window_rows;
     Eigen::VectorXd time_all;
-    if (whole) {
-      const auto tcol = a.time.empty() ? time_column(loaded.table) : column_index(loaded.table, a.time);
-      time_all.resize(static_cast<Eigen::Index>(rows_all));
-      for (std::size_t k = 0; k < rows_all && whole; ++k) {
-        double t = 0;
-        whole = parse_number(loaded.table.rows[k][*tcol], t) && std::isfinite(t) &&
-                (k == 0 || t > time_all(static_cast<Eigen::Index>(k) - 1));
-        time_all(static_cast<Eigen::Index>(k)) = t;
-      }
-    }
+    std::string ignored;
+    const auto tcol = a.time.empty() ? time_column(loaded.table) : column_index(loaded.table, a.time);
+    bool whole = rows_all > loaded.rows.size() &&
+                 inertial_matrix(loaded, a.accel, false, acc_all, ignored, &every) &&
+                 inertial_matrix(loaded, a.gyro, true, gyr_all, ignored, &every) &&
+                 read_times(loaded.table, *tcol, every, time_all) == rows_all;
     magcal::TiltResult<double> s;
     if (whole) {
       Eigen::Matrix3Xd up_all(3, static_cast<Eigen::Index>(rows_all));
       s = magcal::smooth_gravity<double>(acc_all, gyr_all, time_all, magcal::TiltOptions<double>{}, up_all);
       whole = s.ok();
       if (whole)
-        for (std::size_t k = 0; k < window_rows.size(); ++k)
-          up.col(static_cast<Eigen::Index>(k)) = up_all.col(static_cast<Eigen::Index>(window_rows[k]));
+        for (std::size_t k = 0; k < loaded.rows.size(); ++k)
+          up.col(static_cast<Eigen::Index>(k)) = up_all.col(static_cast<Eigen::Index>(loaded.rows[k]));
     }
     if (!whole) s = magcal::smooth_gravity<double>(acc, gyr, time, magcal::TiltOptions<double>{}, up);
     tilt["over"] = whole ? "log" : "rows fitted";
@@ -498,12 +486,8 @@ std::string auto_window(const FitArgs& a, int dim, LoadedSamples& loaded, nlohma
     return {};
   }
   const std::size_t n = loaded.rows.size();
-  Eigen::VectorXd time(static_cast<Eigen::Index>(n));
-  for (std::size_t k = 0; k < n; ++k) {
-    double t = 0;
-    if (!parse_number(loaded.table.rows[loaded.rows[k]][*tcol], t)) t = std::nan("");
-    time(static_cast<Eigen::Index>(k)) = t;
-  }
+  Eigen::VectorXd time;
+  read_times(loaded.table, *tcol, loaded.rows, time);  // segments.hpp says what is wrong with them
   const auto fallback = [&](const std::string& why) -> std::string {
     if (asked && why.find("increase") != std::string::npos) return "--window auto: " + why;
     std::cerr << "magcal fit: warning: --window auto: " << why << "; all rows used\n";

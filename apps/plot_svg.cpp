@@ -1,5 +1,7 @@
 #include "plot_svg.hpp"
 
+#include <magcal/diagnostics.hpp>
+
 #include <algorithm>
 #include <cmath>
 #include <cstdio>
@@ -124,14 +126,9 @@ bool write_plot_svg(const std::string& path, const PlotInput& in, std::string& e
       const double r = std::sqrt(m.x() * m.x() + m.y() * m.y() + (d == 3 ? m.z() * m.z() : 0.0));
       if (!(r > 0) || !std::isfinite(r)) continue;
       const Eigen::Vector3d u = m / r;
-      const double turn = (std::atan2(u.y(), u.x()) + kPi) / (2 * kPi);
-      int c = 0;
-      if (d == 3) {
-        const int band = std::min(5, std::max(0, int(std::floor((u.z() + 1) * 3))));
-        c = band * 12 + std::min(11, std::max(0, int(std::floor(turn * 12))));
-      } else {
-        c = std::min(35, std::max(0, int(std::floor(turn * 36))));
-      }
+      // diagnostics.hpp's cells, so the picture counts what the JSON's cells_visited counts.
+      const int c = d == 3 ? magcal::detail::cell_of<double, 3>(u)
+                           : magcal::detail::cell_of<double, 2>(Eigen::Vector2d(u.head<2>()));
       ++count[std::size_t(c)];
     }
     const int peak = std::max(1, *std::max_element(count.begin(), count.end()));
