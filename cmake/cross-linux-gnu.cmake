@@ -7,8 +7,23 @@
 # target: the cross presets switch the apps, the benchmark and magcal::geomag off.
 set(CMAKE_SYSTEM_NAME Linux)
 
-set(CMAKE_C_COMPILER ${MAGCAL_CROSS_TRIPLE}-gcc)
-set(CMAKE_CXX_COMPILER ${MAGCAL_CROSS_TRIPLE}-g++)
+# The compiler: the triple's g++ (Debian's g++-<triple>), or with -DMAGCAL_CROSS_CLANG=ON (the
+# cross presets) clang++ --target=<triple> on the same target headers, libraries and linker,
+# about 3x quicker to build the tests (CI's time; docs/reliability.md, "CI time, seventh pass").
+# clang contracts a*b+c into a fused multiply-add only within one expression by default, g++ also
+# across statements (-ffp-contract=fast): the cross builds ask clang for g++'s, the stricter test
+# of rounding that depends on FMA.
+if(MAGCAL_CROSS_CLANG)
+  set(CMAKE_C_COMPILER clang)
+  set(CMAKE_CXX_COMPILER clang++)
+  set(CMAKE_C_COMPILER_TARGET ${MAGCAL_CROSS_TRIPLE})
+  set(CMAKE_CXX_COMPILER_TARGET ${MAGCAL_CROSS_TRIPLE})
+  set(CMAKE_C_FLAGS_INIT "-ffp-contract=fast ${MAGCAL_CROSS_CLANG_FLAGS}")
+  set(CMAKE_CXX_FLAGS_INIT "-ffp-contract=fast ${MAGCAL_CROSS_CLANG_FLAGS}")
+else()
+  set(CMAKE_C_COMPILER ${MAGCAL_CROSS_TRIPLE}-gcc)
+  set(CMAKE_CXX_COMPILER ${MAGCAL_CROSS_TRIPLE}-g++)
+endif()
 
 set(CMAKE_FIND_ROOT_PATH /usr/${MAGCAL_CROSS_TRIPLE})
 set(CMAKE_FIND_ROOT_PATH_MODE_PROGRAM NEVER)

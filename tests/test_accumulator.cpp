@@ -333,7 +333,8 @@ TEMPLATE_TEST_CASE("block add() equals add() one at a time, to rounding, and rec
 
   // Forgetting: the block takes the one-at-a-time path, so the sums are the same to the bit
   // where the compiler forms each product and sum alone; where it fuses multiply-adds (aarch64
-  // contracts by default: __FP_FAST_FMA) the two call sites may fuse differently, and the sums
+  // contracts by default: g++ defines __FP_FAST_FMA, clang __ARM_FEATURE_FMA, and x86-64 with
+  // FMA __FMA__) the two call sites may fuse differently, and the sums
   // agree to rounding, checked with the tolerance of the block sums above (under qemu-aarch64
   // those differ by 1.4e-7 to 2.4e-7 scaled in float and 3.2e-16 to 4.1e-16 in double).
   Acc one_f, block_f;
@@ -341,7 +342,7 @@ TEMPLATE_TEST_CASE("block add() equals add() one at a time, to rounding, and rec
   block_f.set_forgetting_factor(Scalar(0.999));
   for (Eigen::Index k = 0; k < n; ++k) one_f.add(h.col(k));
   block_f.add(h);
-#if defined(__FP_FAST_FMA) || defined(__FP_FAST_FMAF)
+#if defined(__FP_FAST_FMA) || defined(__FP_FAST_FMAF) || defined(__ARM_FEATURE_FMA) || defined(__FMA__)
   CHECK(gram_difference(one_f.gram(), block_f.gram()) < tol);
 #else
   CHECK(one_f.gram() == block_f.gram());

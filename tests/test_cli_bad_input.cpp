@@ -835,7 +835,10 @@ TEST_CASE("fit --window auto: the span of one distortion is found; all and T0,T1
   CHECK(w["source"] == "auto");
   CHECK(w["t0"].get<double>() >= 15.5);
   CHECK(w["t0"].get<double>() <= 16.0);
-  CHECK(w["t1"].get<double>() <= 49.2);
+  // The end: the magnet leaves over [49.0, 49.5] s, and a block of that ramp whose offset change
+  // lies across the field direction of its readings moves |h| little and may pass the block
+  // test (gcc's Release and sanitize builds stop at 49.1-49.2, clang's sanitize build at 49.32).
+  CHECK(w["t1"].get<double>() <= 49.5);
   CHECK(w["t1"].get<double>() >= 48.5);
   CHECK(w["samples"] == j["samples"]);
   REQUIRE(w["segments"].size() >= 2);

@@ -28,7 +28,7 @@
 
 #include <algorithm>
 #include <cmath>
-#include <cstdint>
+#include <cstddef>
 #include <limits>
 #include <vector>
 
@@ -41,7 +41,7 @@ struct SegmentOptions {
   double spread_ratio = 4.0;  ///< a boundary: the spread of |h| changes by more than this factor
   double level_z = 4.0;       ///< ... or its level by more than this many pooled spreads
   double min_turn_deg = 5.0;  ///< the motion is counted in turns of at least this
-  std::int64_t min_window_samples = 10;  ///< a window with fewer readings tests nothing
+  Eigen::Index min_window_samples = 10;  ///< a window with fewer readings tests nothing
   /// calibration_window(): a neighbouring segment, or a block of readings at the window's edge,
   /// joins when the median of its |(|W (h - b)| - R)| under the fit is at most this many times
   /// the fit's own (or the noise's).
@@ -54,7 +54,7 @@ struct SegmentOptions {
 
 /// A run of readings [begin, end) (indices of the input) with one distortion.
 struct Segment {
-  std::int64_t begin = 0, end = 0;
+  Eigen::Index begin = 0, end = 0;
   double t0 = 0, t1 = 0;   ///< time of the first and the last reading
   double turn_deg = 0;     ///< the angle the field direction turns over it (motion)
   bool fit_ok = false;     ///< calibration_window(): the full model's fit of it alone is Ok
@@ -69,7 +69,7 @@ struct SegmentResult {
   double noise = 0;               ///< the floor of the spreads (data's unit)
   double boundary_turn_deg = 0;   ///< the turn step the motion was counted in
   /// calibration_window(): the chosen window, readings [begin, end), times [t0, t1].
-  std::int64_t begin = 0, end = 0;
+  Eigen::Index begin = 0, end = 0;
   double t0 = 0, t1 = 0;
   bool ok() const noexcept { return status == Status::Ok; }
 };
@@ -107,7 +107,7 @@ SegmentResult find_segments(const Eigen::Ref<const Eigen::Matrix<Scalar, Dim, Ei
                             const SegmentOptions& o = {}) {
   static_assert(Dim == 2 || Dim == 3, "magcal: Dim must be 2 or 3");
   SegmentResult out;
-  const std::int64_t n = samples.cols();
+  const Eigen::Index n = samples.cols();
   if (n < 2 || times.size() != n) {
     out.reason = n < 2 ? "fewer than 2 readings" : "times and readings differ in number";
     return out;
@@ -130,7 +130,7 @@ SegmentResult find_segments(const Eigen::Ref<const Eigen::Matrix<Scalar, Dim, Ei
     out.reason = "a reading or a time is NaN or infinite";
     return out;
   }
-  for (std::int64_t k = 1; k < n; ++k)
+  for (Eigen::Index k = 1; k < n; ++k)
     if (!(times(k) > times(k - 1))) {
       out.status = Status::Degenerate;
       out.reason = "the times do not increase";
@@ -141,7 +141,7 @@ SegmentResult find_segments(const Eigen::Ref<const Eigen::Matrix<Scalar, Dim, Ei
   // a block one; say so rather than cut or grow on single readings.
   {
     std::vector<double> dt(static_cast<std::size_t>(n - 1));
-    for (std::int64_t k = 1; k < n; ++k) dt[static_cast<std::size_t>(k - 1)] = static_cast<double>(times(k) - times(k - 1));
+    for (Eigen::Index k = 1; k < n; ++k) dt[static_cast<std::size_t>(k - 1)] = static_cast<double>(times(k) - times(k - 1));
     const double median_dt = detail::median_of(dt);
     if (median_dt * static_cast<double>(o.min_window_samples) > o.window_s) {
       out.status = Status::Degenerate;
@@ -154,7 +154,7 @@ SegmentResult find_segments(const Eigen::Ref<const Eigen::Matrix<Scalar, Dim, Ei
   // prefix sums of them and their squares.
   std::vector<double> r(static_cast<std::size_t>(n));
   double mean = 0;
-  for (std::int64_t k = 0; k < n; ++k) {
+  for (Eigen::Index k = 0; k < n; ++k) {
     r[static_cast<std::size_t>(k)] = static_cast<double>(samples.col(k).norm());
     mean += r[static_cast<std::size_t>(k)];
   }
@@ -170,7 +170,7 @@ SegmentResult find_segments(const Eigen::Ref<const Eigen::Matrix<Scalar, Dim, Ei
   // The turn step: 5 times the median angle between successive readings, at least min_turn_deg.
   {
     std::vector<double> d(static_cast<std::size_t>(n - 1)), a(static_cast<std::size_t>(n - 1));
-    for (std::int64_t k = 1; k < n; ++k) {
+    for (Eigen::Index k = 1; k < n; ++k) {
       d[static_cast<std::size_t>(k - 1)] = std::abs(r[static_cast<std::size_t>(k)] - r[static_cast<std::size_t>(k - 1)]);
       a[static_cast<std::size_t>(k - 1)] =
           detail::angle_between(samples.col(k).template cast<double>(), samples.col(k - 1).template cast<double>());
@@ -185,12 +185,12 @@ SegmentResult find_segments(const Eigen::Ref<const Eigen::Matrix<Scalar, Dim, Ei
   // Candidate boundaries and their scores (>= 1: a boundary).
   struct Candidate {
     double t;
-    std::int64_t index;  // first reading at or after t
+    Eigen::Index index;  // first reading at or after t
     double score;
   };
   std::vector<Candidate> cands;
   const double t_first = static_cast<double>(times(0)), t_last = static_cast<double>(times(n - 1));
-  const auto window_stats = [&](std::int64_t i, std::int64_t j, double& mu, double& sd) {
+  const auto window_stats = [&](Eigen::Index i, Eigen::Index j, double& mu, double& sd) {
     const double m = static_cast<double>(j - i);
     mu = (s1[static_cast<std::size_t>(j)] - s1[static_cast<std::size_t>(i)]) / m;
     const double var = (s2[static_cast<std::size_t>(j)] - s2[static_cast<std::size_t>(i)]) / m - mu * mu;
@@ -198,9 +198,9 @@ SegmentResult find_segments(const Eigen::Ref<const Eigen::Matrix<Scalar, Dim, Ei
   };
   // Candidates at readings' times, at least step_s apart (at most N of them, whatever the
   // times' magnitude: a float step could stall on epoch microseconds).
-  std::int64_t i0 = 0, i1 = 0, i2 = 0;
+  Eigen::Index i0 = 0, i1 = 0, i2 = 0;
   const double log_ratio = std::log(o.spread_ratio);
-  for (std::int64_t k = 0; k < n;) {
+  for (Eigen::Index k = 0; k < n;) {
     const double c = static_cast<double>(times(k));
     if (c - t_first >= o.window_s && c <= t_last - o.window_s) {
       while (i0 < n && static_cast<double>(times(i0)) < c - o.window_s) ++i0;
@@ -215,7 +215,7 @@ SegmentResult find_segments(const Eigen::Ref<const Eigen::Matrix<Scalar, Dim, Ei
         cands.push_back({c, i1, std::max(spread, level)});
       }
     }
-    const std::int64_t from = k;
+    const Eigen::Index from = k;
     while (k < n && static_cast<double>(times(k)) < c + o.step_s) ++k;
     if (k == from) ++k;
   }
@@ -235,18 +235,18 @@ SegmentResult find_segments(const Eigen::Ref<const Eigen::Matrix<Scalar, Dim, Ei
   }
   std::sort(cuts.begin(), cuts.end(), [](const Candidate& a, const Candidate& b) { return a.t < b.t; });
 
-  std::int64_t begin = 0;
+  Eigen::Index begin = 0;
   const double step = out.boundary_turn_deg * 3.14159265358979323846 / 180.0;
   for (std::size_t s = 0; s <= cuts.size(); ++s) {
-    const std::int64_t end = s < cuts.size() ? cuts[s].index : n;
+    const Eigen::Index end = s < cuts.size() ? cuts[s].index : n;
     if (end <= begin) continue;
     Segment seg;
     seg.begin = begin;
     seg.end = end;
     seg.t0 = static_cast<double>(times(begin));
     seg.t1 = static_cast<double>(times(end - 1));
-    std::int64_t anchor = begin, turns = 0;
-    for (std::int64_t k = begin + 1; k < end; ++k)
+    Eigen::Index anchor = begin, turns = 0;
+    for (Eigen::Index k = begin + 1; k < end; ++k)
       if (detail::angle_between(samples.col(k).template cast<double>(), samples.col(anchor).template cast<double>()) > step) {
         ++turns;
         anchor = k;
@@ -279,9 +279,9 @@ SegmentResult calibration_window(const Eigen::Ref<const Eigen::Matrix<Scalar, Di
   SegmentResult out = find_segments<Scalar, Dim>(samples, times, o);
   if (!out.ok()) return out;
   auto& segs = out.segments;
-  const std::int64_t n = samples.cols();
+  const Eigen::Index n = samples.cols();
   TwoStep<Scalar, Dim, model::Full> solver;
-  const auto fit_range = [&](std::int64_t b, std::int64_t e) {
+  const auto fit_range = [&](Eigen::Index b, Eigen::Index e) {
     return solver.fit(samples.middleCols(b, e - b), fit_options);
   };
   // Neighbours of one distortion are joined: from the segment with the most motion (a fit that
@@ -292,9 +292,9 @@ SegmentResult calibration_window(const Eigen::Ref<const Eigen::Matrix<Scalar, Di
   // fit is not the test (a noise cloud at rest is fitted by a tiny ellipsoid of its own).
   std::vector<double> abs_res;
   using Fit = FitResult<Scalar, Dim, model::Full>;
-  const auto median_residual = [&](const Fit& f, std::int64_t b, std::int64_t end) {
+  const auto median_residual = [&](const Fit& f, Eigen::Index b, Eigen::Index end) {
     abs_res.clear();
-    for (std::int64_t k = b; k < end; ++k)
+    for (Eigen::Index k = b; k < end; ++k)
       abs_res.push_back(std::abs(static_cast<double>(f.calibration.apply(samples.col(k)).norm() - f.field_strength)));
     return detail::median_of(abs_res);
   };
@@ -311,9 +311,9 @@ SegmentResult calibration_window(const Eigen::Ref<const Eigen::Matrix<Scalar, Di
     if (!f.ok()) continue;
     // The fit is made again when the segment has grown by a quarter since it was made, and a
     // neighbour refused is tested again only under a new fit: O(N log N) in all, not O(N S).
-    std::int64_t fitted = segs[ref].end - segs[ref].begin, version = 0;
+    Eigen::Index fitted = segs[ref].end - segs[ref].begin, version = 0;
     double limit = o.grow_ratio * std::max(median_residual(f, segs[ref].begin, segs[ref].end), 0.6745 * out.noise);
-    std::vector<std::int64_t> refused(segs.size(), -1);
+    std::vector<Eigen::Index> refused(segs.size(), -1);
     for (bool grew = true; grew;) {
       grew = false;
       for (const bool left : {true, false}) {
@@ -336,7 +336,7 @@ SegmentResult calibration_window(const Eigen::Ref<const Eigen::Matrix<Scalar, Di
         refused.erase(refused.begin() + static_cast<std::ptrdiff_t>(gone));
         ref = keep;
         done[ref] = true;
-        const std::int64_t size = segs[ref].end - segs[ref].begin;
+        const Eigen::Index size = segs[ref].end - segs[ref].begin;
         if (4 * size >= 5 * fitted) {
           const Fit g = fit_range(segs[ref].begin, segs[ref].end);
           if (g.ok()) {
@@ -358,8 +358,8 @@ SegmentResult calibration_window(const Eigen::Ref<const Eigen::Matrix<Scalar, Di
   for (auto& seg : segs) seg.fit_ok = fit_range(seg.begin, seg.end).ok();
   for (const std::size_t s : by_motion) {
     if (segs[s].turn_deg < o.min_segment_turn_deg) break;
-    const std::int64_t len = segs[s].end - segs[s].begin;
-    std::int64_t lo = segs[s].begin + len / 4, hi = segs[s].end - len / 4;
+    const Eigen::Index len = segs[s].end - segs[s].begin;
+    Eigen::Index lo = segs[s].begin + len / 4, hi = segs[s].end - len / 4;
     auto fit = fit_range(lo, hi);
     if (!fit.ok()) {
       lo = segs[s].begin;
@@ -370,10 +370,10 @@ SegmentResult calibration_window(const Eigen::Ref<const Eigen::Matrix<Scalar, Di
     // Median absolute residuals: a spike in a block does not stop the growth, a block most of
     // whose readings have left the ellipsoid does.
     const double limit = o.grow_ratio * std::max(median_residual(fit, lo, hi), 0.6745 * out.noise);
-    const auto consistent = [&](std::int64_t b, std::int64_t end) { return median_residual(fit, b, end) <= limit; };
+    const auto consistent = [&](Eigen::Index b, Eigen::Index end) { return median_residual(fit, b, end) <= limit; };
     // Blocks of block_s, and of at least min_window_samples readings (a median of a few).
     while (lo > 0) {  // the block of readings in [t(lo) - block_s, t(lo))
-      std::int64_t b = lo - 1;
+      Eigen::Index b = lo - 1;
       while (b > 0 && (static_cast<double>(times(b - 1)) >= static_cast<double>(times(lo)) - o.block_s ||
                        lo - b < o.min_window_samples))
         --b;
@@ -381,7 +381,7 @@ SegmentResult calibration_window(const Eigen::Ref<const Eigen::Matrix<Scalar, Di
       lo = b;
     }
     while (hi < n) {  // the block in (t(hi - 1), t(hi - 1) + block_s]
-      std::int64_t e = hi + 1;
+      Eigen::Index e = hi + 1;
       while (e < n && (static_cast<double>(times(e)) <= static_cast<double>(times(hi - 1)) + o.block_s ||
                        e - hi < o.min_window_samples))
         ++e;
