@@ -75,6 +75,7 @@ magcal_add_test(test_segments SOURCES test_segments.cpp)
 if(MAGCAL_TEST_CHOICE_ALIGNMENT)
   magcal_add_test(test_alignment SOURCES test_alignment.cpp)
   magcal_add_test(test_tilt SOURCES test_tilt.cpp)
+  magcal_add_test(test_joint SOURCES test_joint.cpp)
 endif()
 
 # The core headers compile with exceptions and RTTI off (embedded profile). A compile-only check

@@ -7,6 +7,7 @@
 #include <magcal/diagnostics.hpp>
 #include <magcal/fit_result.hpp>
 #include <magcal/heading.hpp>
+#include <magcal/joint.hpp>
 #include <magcal/magcal.hpp>
 #include <magcal/models/axis.hpp>
 #include <magcal/models/full.hpp>

@@ -321,6 +321,11 @@ TEST_CASE("BROAD: refined full model and magnetometer-to-IMU alignment against t
     const Eigen::Matrix3Xd smoothed = smoothed_all.middleCols(first, h.cols());
     const auto a_smooth = align<double>(refined.calibration, h, smoothed, od, t.time);
     const auto a_smooth_w = align<double>(refined.calibration, h, smoothed_window, od, t.time);
+    // The joint refinement (joint.hpp) from the smoother's alignment: calibration, rotation and
+    // dip together, the delay held; its guards keep the sequential estimate where they refuse.
+    JointOptions<double> oj;
+    oj.max_delay_s = od.max_delay_s;
+    const auto joint = joint_refine(refined, a_smooth, h, smoothed, oj, t.time);
     std::printf("\nBROAD %s: tilt smoother over the recording: %s, bias (%.5f %.5f %.5f) rad/s "
                 "from rest [%.2f, %.2f] s; over the window: %s\n",
                 spec.file, tilt_all.reason, tilt_all.gyro_bias.x(), tilt_all.gyro_bias.y(),
@@ -351,6 +356,7 @@ TEST_CASE("BROAD: refined full model and magnetometer-to-IMU alignment against t
     add("refined full + align (gyro, delay)", with(a_delay.calibration));
     add("refined full + align (tilt smoother, delay)", with(a_smooth.calibration));
     add("  same, smoother on the window only", with(a_smooth_w.calibration));
+    add("refined full + align, joint (joint_refine)", with(joint.calibration));
     std::printf("\nBROAD %s, t in [%.0f, %.0f] s: %lld samples, %lld with a reference and "
                 "|omega| < 1 rad/s, %lld quasi-static (|g| %.3f m/s^2)\n",
                 spec.file, spec.t0, spec.t1, static_cast<long long>(h.cols()),
@@ -371,6 +377,12 @@ TEST_CASE("BROAD: refined full model and magnetometer-to-IMU alignment against t
                   rad_to_deg(a->dip_sigma_rad()), 1e3 * a->delay_s, 1e3 * a->delay_sigma_s(),
                   static_cast<long long>(a->samples), a->residual_rms, a->excitation);
     }
+    std::printf("  joint: %s [%s]; %d iterations, cost %.1f -> %.1f; dip %.3f deg (moved %.3f), "
+                "singular values moved %.4f, |B| sd ratio %.4f, excitation %.3f; angle %.3f deg\n",
+                joint.reason(), to_string(joint.code), joint.iterations, joint.initial_cost,
+                joint.final_cost, rad_to_deg(joint.dip_rad), rad_to_deg(joint.dip_change_rad),
+                joint.singular_value_change, joint.spread_ratio, joint.excitation,
+                rad_to_deg(Eigen::AngleAxisd(joint.rotation).angle()));
     const double raw = rows[0].heading, ref = rows[4].heading;
     // Every alignment ends in a value: Ok, or a refusal with its reason; never NaN.
     for (const auto* a : {&a_static, &a_gyro, &a_delay, &a_smooth, &a_smooth_w}) {
@@ -408,6 +420,17 @@ TEST_CASE("BROAD: refined full model and magnetometer-to-IMU alignment against t
     if (file.rfind("32", 0) == 0) CHECK(smooth <= 3.4);
     else if (file.rfind("33", 0) == 0) CHECK(smooth <= 3.0);
     else CHECK(smooth <= raw + 0.1);
+    // The joint refinement: taken on all three (no guard fires), better than the sequential on
+    // the disturbed trials (measured 3.32 -> 3.06 and 2.88 -> 2.76 deg), and 0.03 deg worse on 02
+    // (2.90 -> 2.94): asserted as measured, with the regression bounded.
+    const double joint_heading = rows[10].heading;
+    REQUIRE(std::string(rows[10].name) == "refined full + align, joint (joint_refine)");
+    INFO("joint: " << joint.reason());
+    CHECK(joint.ok());
+    CHECK(joint.joint);
+    CHECK(joint.calibration.correction().allFinite());
+    if (file.rfind("32", 0) == 0 || file.rfind("33", 0) == 0) CHECK(joint_heading < smooth - 0.05);
+    else CHECK(joint_heading <= smooth + 0.1);
   }
 }
 

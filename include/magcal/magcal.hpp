@@ -11,6 +11,7 @@
 #include "magcal/diagnostics.hpp"
 #include "magcal/fit_result.hpp"
 #include "magcal/heading.hpp"
+#include "magcal/joint.hpp"
 #include "magcal/models/tags.hpp"
 #include "magcal/normal_equations.hpp"
 #include "magcal/options.hpp"
