@@ -421,7 +421,7 @@ TEST_CASE("BROAD: refined full model and magnetometer-to-IMU alignment against t
     else if (file.rfind("33", 0) == 0) CHECK(smooth <= 3.0);
     else CHECK(smooth <= raw + 0.1);
     // The joint refinement: taken on all three (no guard fires), better than the sequential on
-    // the disturbed trials (measured 3.32 -> 3.06 and 2.88 -> 2.76 deg), and 0.03 deg worse on 02
+    // the disturbed trials (measured 3.32 -> 3.06 and 2.88 -> 2.76 deg), and 0.04 deg worse on 02
     // (2.90 -> 2.94): asserted as measured, with the regression bounded.
     const double joint_heading = rows[10].heading;
     REQUIRE(std::string(rows[10].name) == "refined full + align, joint (joint_refine)");

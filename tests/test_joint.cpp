@@ -273,6 +273,10 @@ TEST_CASE("a vanishing dip weight gives back the sequential estimate", "[joint]"
   o.dip_weight = 1e-8;
   const auto tiny = joint_refine(p.fit, p.seq, s.mag, s.up, o);
   INFO("tiny weight: " << tiny.reason() << ", moved " << moved(tiny));
+  // Taken (measured: Ok after 1 iteration, 0.0007 sigma from the sequential), not refused: a
+  // refusal would return the sequential estimate and pass the next check trivially.
+  CHECK(tiny.joint);
+  CHECK(tiny.code == JointCode::Ok);
   CHECK(finite(tiny));
   CHECK(moved(tiny) < 0.05);
   o.dip_weight = 0.0;
@@ -457,6 +461,13 @@ TEST_CASE("bad input to the joint refinement never crashes and never gives NaN",
     auto delayed = p.seq;
     delayed.delay_s = 0.01;
     CHECK(joint_refine(p.fit, delayed, s.mag, s.up).code == JointCode::NoTime);
+    // A delay beyond max_delay_s would extrapolate gravity past the samples kept.
+    const Eigen::VectorXd times = Eigen::VectorXd::LinSpaced(400, 0.0, 4.0);
+    delayed.delay_s = 0.2;
+    const auto far = joint_refine(p.fit, delayed, s.mag, s.up, {}, times);
+    CHECK(far.code == JointCode::InvalidOption);
+    CHECK_FALSE(far.joint);
+    CHECK(finite(far));
   }
   SECTION("non-finite or not Ok inputs, invalid options") {
     auto bad = p.seq;
@@ -474,6 +485,9 @@ TEST_CASE("bad input to the joint refinement never crashes and never gives NaN",
     CHECK(joint_refine(fit, p.seq, s.mag, s.up).code == JointCode::FitNotOk);
     fit = p.fit;
     fit.set(Status::Degenerate, fit.why());
+    CHECK(joint_refine(fit, p.seq, s.mag, s.up).code == JointCode::FitNotOk);
+    fit = p.fit;  // a robust fit: its scale is not the plain noise sigma the joint cost needs
+    fit.refinement.loss = Loss::Huber;
     CHECK(joint_refine(fit, p.seq, s.mag, s.up).code == JointCode::FitNotOk);
     JointOptions<double> o;
     o.dip_weight = -1.0;

@@ -23,7 +23,7 @@
 //     dr/db = -W'^T dr/dm,   dr/dW'_ij = (dr/dm)_i d_j (+ the direct term for r_m).
 //
 // Where it helps and where it breaks (BROAD, test_broad.cpp's windows): heading RMS 3.32 -> 3.06
-// deg and 2.89 -> 2.76 deg on two disturbed trials (32, 33), 0.03 deg worse on an undisturbed
+// deg and 2.88 -> 2.76 deg on two disturbed trials (32, 33), 0.04 deg worse on an undisturbed
 // one (02). With little rotation variety the dip term pulls the soft iron where the magnitude
 // term cannot hold it (the first half of trial 02, excitation 0.09: a singular value of W' moved
 // 32 %, the dip 4.6 deg, the held-out heading RMS 10.7 -> 22.5 deg). Hence the guards of
@@ -92,7 +92,7 @@ enum class JointCode : std::uint8_t {
   Ok,                 ///< the joint estimate is taken
   InvalidOption,      ///< an option is out of range
   SizeMismatch,       ///< mag, up (and time, when given) do not have one column per sample
-  FitNotOk,           ///< the calibration fit is not Ok, or has no usable noise sigma or field
+  FitNotOk,           ///< the fit is not Ok, has no usable noise sigma or field, or a robust loss
   SequentialNotOk,    ///< the sequential alignment is not Ok
   NonFiniteInput,     ///< a non-finite calibration, rotation, dip, delay or residual RMS
   NoTime,             ///< the sequential delay is not zero but no strictly increasing time
@@ -129,12 +129,15 @@ constexpr const char* to_string(JointCode c) noexcept {
 constexpr const char* joint_reason(JointCode c) noexcept {
   switch (c) {
     case JointCode::Ok: return "ok (joint estimate of calibration, alignment and dip)";
-    case JointCode::InvalidOption: return "sequential kept: a joint option is out of range";
+    case JointCode::InvalidOption:
+      return "sequential kept: a joint option is out of range (or max_delay_s is below the "
+             "alignment's delay)";
     case JointCode::SizeMismatch:
       return "sequential kept: the magnetometer, gravity and time data do not have one column "
              "per sample";
     case JointCode::FitNotOk:
-      return "sequential kept: the calibration fit is not Ok or has no noise sigma or field";
+      return "sequential kept: the calibration fit is not Ok, has no noise sigma or field, or "
+             "used a robust loss (the joint fit is plain least squares)";
     case JointCode::SequentialNotOk:
       return "no joint estimate: the sequential alignment is not Ok (see its own reason)";
     case JointCode::NonFiniteInput:
@@ -187,7 +190,8 @@ struct JointResult {
   Scalar dip_rad = Scalar(0);  ///< dip, rad, positive down
   Scalar delay_s = Scalar(0);  ///< the sequential delay, held (s)
   /// 1-sigma (see the header comment: optimistic for time-correlated residuals). When joint:
-  /// from the joint information; otherwise the sequential alignment's (hard iron zero).
+  /// from the joint information; otherwise the sequential alignment's, and the hard iron's
+  /// the fit's (once the fit has passed its check).
   Vector3 rotation_sigma_rad = Vector3::Zero();  ///< small rotations about the body axes
   Scalar dip_sigma_rad = Scalar(0);
   Vector3 hard_iron_sigma = Vector3::Zero();     ///< data's unit
@@ -195,7 +199,9 @@ struct JointResult {
   bool covariance_known = false;
   int iterations = 0;
   Termination termination = Termination::NotRun;
-  Scalar initial_cost = Scalar(0), final_cost = Scalar(0);  ///< C of (1), unitless
+  /// C of (1), unitless, at the sequential start and at the joint fit's end (after a guard's
+  /// refusal: the refused fit's; iterations and termination are the joint fit's too).
+  Scalar initial_cost = Scalar(0), final_cost = Scalar(0);
   std::int64_t magnitude_samples = 0, dip_samples = 0;     ///< residuals of each term
   std::int64_t rejected = 0;  ///< samples with neither residual (non-finite, zero, ends)
   // Guard statistics (zero when not reached).
@@ -279,7 +285,9 @@ struct JointProblem {
     bool valid = false;
     Scalar cost = Scalar(0);        // C of (1)
     Scalar ss_m = Scalar(0), ss_d = Scalar(0);  // unweighted sums of squares
-    Scalar sum_n = Scalar(0), sum_n2 = Scalar(0);  // of |m| over the magnitude samples
+    // Of |m| - F over the magnitude samples (shifted by the field held: no cancellation in
+    // float, where sd |m| / |m| is ~1e-2).
+    Scalar sum_n = Scalar(0), sum_n2 = Scalar(0);
     Info h = Info::Zero();
     Row g = Row::Zero();
     std::int64_t used_m = 0, used_d = 0, used_any = 0;
@@ -297,7 +305,7 @@ struct JointProblem {
       if (magnitude(h, b, w, field, r, jac ? &j : nullptr)) {
         any = true;
         e.ss_m += r * r;
-        const Scalar n = (w * (h - b)).norm();
+        const Scalar n = (w * (h - b)).norm() - field;
         e.sum_n += n;
         e.sum_n2 += n * n;
         ++e.used_m;
@@ -452,9 +460,16 @@ JointResult<Scalar> joint_refine(const FitResult<Scalar, 3, FitModel>& fit,
   }
   if (up.cols() != mag.cols() || (time.size() != 0 && time.size() != mag.cols()))
     return refuse(Status::InvalidOption, JointCode::SizeMismatch);
+  // The magnitude term is the plain least-squares one: a robust fit's scale is not a noise
+  // sigma and its outliers would enter unweighted.
   if (!fit.ok() || !(fit.refinement.noise_sigma > Scalar(0)) || !fin(fit.refinement.noise_sigma) ||
-      !(fit.field_strength > Scalar(0)) || !fin(fit.field_strength))
+      !(fit.field_strength > Scalar(0)) || !fin(fit.field_strength) ||
+      fit.refinement.loss != Loss::None)
     return refuse(Status::InvalidOption, JointCode::FitNotOk);
+  {  // the sequential hard iron is the fit's: its sigma, until a joint estimate replaces it
+    const Vector3 hs = fit.hard_iron_sigma();
+    if (hs.allFinite()) out.hard_iron_sigma = hs;
+  }
   const Vector3 b0 = sequential.calibration.hard_iron();
   const Matrix3 w0 = sequential.calibration.correction();
   const Scalar dip0 = sequential.dip_rad;
@@ -470,6 +485,10 @@ JointResult<Scalar> joint_refine(const FitResult<Scalar, 3, FitModel>& fit,
   } else if (sequential.delay_s != Scalar(0)) {
     return refuse(Status::InvalidOption, JointCode::NoTime);
   }
+  // Gravity is interpolated at t_k - delay within the samples kept max_delay_s from the ends:
+  // a larger delay would extrapolate it.
+  if (with_time && !(std::abs(sequential.delay_s) <= o.max_delay_s))
+    return refuse(Status::InvalidOption, JointCode::InvalidOption);
 
   const detail::AlignmentProblem<Scalar> ap{sequential.calibration, mag, up, time, with_time,
                                             o.max_delay_s};
@@ -570,8 +589,10 @@ JointResult<Scalar> joint_refine(const FitResult<Scalar, 3, FitModel>& fit,
   };
   const Scalar sd0 = spread(seq), sd1 = spread(ev);
   out.spread_ratio = sd0 > Scalar(0) ? sd1 / sd0 : (sd1 > Scalar(0) ? pi<Scalar> : Scalar(1));
-  if (!fin(out.singular_value_change) || !fin(out.spread_ratio))
+  if (!fin(out.singular_value_change) || !fin(out.spread_ratio)) {
+    out.singular_value_change = out.spread_ratio = Scalar(0);
     return refuse(Status::NumericalFailure, JointCode::NotFinite);
+  }
   if (!(std::abs(out.dip_change_rad) <= o.max_dip_change_rad))
     return refuse(Status::Degenerate, JointCode::DipMoved);
   if (!(out.singular_value_change <= o.max_singular_value_change))
