@@ -5,6 +5,7 @@
 // the magnetometer, the degenerate motions refused with the unobservable direction named, and bad
 // input that never crashes or returns NaN.
 #include "catch.hpp"
+#include "attitude_support.hpp"
 #include "test_support.hpp"
 
 #include <magcal/alignment.hpp>
@@ -21,35 +22,19 @@ using namespace magcal;
 
 namespace {
 
+using test::field_n;
+using test::kUpN;
+using test::random_rotation;
+using test::rotation_about;
+using test::rotation_error;
+
 using Mat3X = Eigen::Matrix<double, 3, Eigen::Dynamic>;
-
-/// A rotation uniform on SO(3) (normalised Gaussian quaternion).
-Eigen::Matrix3d random_rotation(std::mt19937_64& rng) {
-  std::normal_distribution<double> g(0.0, 1.0);
-  Eigen::Quaterniond q(g(rng), g(rng), g(rng), g(rng));
-  q.normalize();
-  return q.toRotationMatrix();
-}
-
-Eigen::Matrix3d rotation_about(const Eigen::Vector3d& axis, double angle_rad) {
-  return Eigen::AngleAxisd(angle_rad, axis.normalized()).toRotationMatrix();
-}
 
 /// A mount rotation of `min_deg` to `max_deg` about a random axis.
 Eigen::Matrix3d random_mount(double min_deg, double max_deg, std::mt19937_64& rng) {
   std::uniform_real_distribution<double> a(min_deg, max_deg);
   return rotation_about(sim::random_unit_vector(rng), deg_to_rad(a(rng)));
 }
-
-/// Small-angle error of an estimated rotation: log(R_est R_true'), body frame (rad).
-Eigen::Vector3d rotation_error(const Eigen::Matrix3d& est, const Eigen::Matrix3d& truth) {
-  const Eigen::AngleAxisd aa(est * truth.transpose());
-  return aa.angle() * aa.axis();
-}
-
-/// NED: gravity's specific force points up, (0, 0, -1); the field is (cos I, 0, sin I).
-const Eigen::Vector3d kUpN(0.0, 0.0, -1.0);
-Eigen::Vector3d field_n(double dip_rad) { return {std::cos(dip_rad), 0.0, std::sin(dip_rad)}; }
 
 struct Scene {
   Mat3X mag;   // raw, sensor frame

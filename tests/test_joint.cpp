@@ -4,6 +4,7 @@
 // a vanishing dip weight giving back the sequential estimate, each guard falling back to the
 // sequential estimate and saying which, and bad input that never crashes or returns NaN.
 #include "catch.hpp"
+#include "attitude_support.hpp"
 #include "test_support.hpp"
 
 #include <magcal/alignment.hpp>
@@ -21,29 +22,16 @@ using namespace magcal;
 
 namespace {
 
+using test::field_n;
+using test::kUpN;
+using test::random_rotation;
+using test::rotation_about;
+using test::rotation_error;
+
 using Mat3X = Eigen::Matrix<double, 3, Eigen::Dynamic>;
 using FullFit = FitResult<double, 3, model::Full>;
 
-Eigen::Matrix3d random_rotation(std::mt19937_64& rng) {
-  std::normal_distribution<double> g(0.0, 1.0);
-  Eigen::Quaterniond q(g(rng), g(rng), g(rng), g(rng));
-  q.normalize();
-  return q.toRotationMatrix();
-}
-
-Eigen::Matrix3d rotation_about(const Eigen::Vector3d& axis, double angle_rad) {
-  return Eigen::AngleAxisd(angle_rad, axis.normalized()).toRotationMatrix();
-}
-
-/// Small-angle error log(R_est R_true'), body frame (rad).
-Eigen::Vector3d rotation_error(const Eigen::Matrix3d& est, const Eigen::Matrix3d& truth) {
-  const Eigen::AngleAxisd aa(est * truth.transpose());
-  return aa.angle() * aa.axis();
-}
-
 constexpr double kField = 50.0;
-const Eigen::Vector3d kUpN(0.0, 0.0, -1.0);  // NED: specific force at rest points up
-Eigen::Vector3d field_n(double dip_rad) { return {std::cos(dip_rad), 0.0, std::sin(dip_rad)}; }
 
 struct Scene {
   Mat3X mag;  // raw, sensor frame

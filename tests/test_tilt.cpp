@@ -6,6 +6,7 @@
 // the smoothed gravity against a known mount rotation (better than with track_gravity()), and
 // bad input (each case its status, never NaN).
 #include "catch.hpp"
+#include "attitude_support.hpp"
 #include "test_support.hpp"
 
 #include <magcal/alignment.hpp>
@@ -25,10 +26,12 @@ using namespace magcal;
 
 namespace {
 
+using test::field_n;
+using test::kUpN;
+using test::rotation_error;
+
 using Mat3X = Eigen::Matrix<double, 3, Eigen::Dynamic>;
 
-const Eigen::Vector3d kUpN(0.0, 0.0, -1.0);  // NED: gravity's specific force points up
-Eigen::Vector3d field_n(double dip_rad) { return {std::cos(dip_rad), 0.0, std::sin(dip_rad)}; }
 
 struct Log {
   Mat3X acc, gyr, mag, up_true;
@@ -119,11 +122,6 @@ Err up_error(const Log& s, const Mat3X& up) {
   }
   e.rms_deg = e.used ? std::sqrt(sum2 / double(e.used)) : 0.0;
   return e;
-}
-
-Eigen::Vector3d rotation_error(const Eigen::Matrix3d& est, const Eigen::Matrix3d& truth) {
-  const Eigen::AngleAxisd aa(est * truth.transpose());
-  return aa.angle() * aa.axis();
 }
 
 }  // namespace
