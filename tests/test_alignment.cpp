@@ -488,9 +488,18 @@ TEST_CASE("bad input to the alignment never crashes and never gives NaN", "[alig
   SECTION("the field along gravity (at a magnetic pole)") {
     auto p = scene(300, cal, r_am, pi<double> / 2, 0.0, 0.0, rng,
                    [&](Eigen::Index) { return random_rotation(rng); });
-    const auto r = align<double>(cal, p.mag, p.up);
+    // Without an expected dip so steep a dip is refused (NearPole: see the next test case).
+    const auto unreferenced = align<double>(cal, p.mag, p.up);
+    INFO(unreferenced.reason());
+    CHECK(unreferenced.status == Status::Degenerate);
+    CHECK(unreferenced.code == AlignmentCode::NearPole);
+    CHECK(std::abs(rad_to_deg(unreferenced.dip_rad) - 90.0) < 0.5);
+    AlignmentOptions<double> o;
+    o.expected_dip_rad = pi<double> / 2;  // the place is known to be at the pole
+    const auto r = align<double>(cal, p.mag, p.up, o);
     INFO(r.reason());
     CHECK(finite(r));
+    CHECK(r.code != AlignmentCode::NearPole);
     // Each sample then gives v_k = -u_k, a full direction pair, so the rotation is determined
     // (Wahba's problem), though to second order only: dr/dphi = v x u vanishes at the solution,
     // and the iteration creeps. When it says Ok, the rotation must be right.
@@ -523,6 +532,63 @@ TEST_CASE("an alignment stopped away from its minimum is not Ok", "[alignment]")
   CHECK(early.code == AlignmentCode::NotConverged);
   CHECK(early.newton_step_sigma > 1.0);
   CHECK(std::string(early.reason()).find("Gauss-Newton step left") != std::string::npos);
+}
+
+TEST_CASE("a steep dip with no expected dip is refused: a spin about one axis slides there",
+          "[alignment]") {
+  auto rng = test::seeded(1290, "alignment near pole");
+  const auto cal = random_cal(rng);
+  const Eigen::Matrix3d r_am = random_mount(5.0, 10.0, rng);
+  const double dip = deg_to_rad(55.0);
+  // A spin about the body z axis alone, tilted 50 deg: the rotation about z is traded against the
+  // dip along a valley of equally good fits; with noise the cost falls along it towards the
+  // vertical (the residual's noise scales with cos I), where each sample's magnetic east is
+  // mostly noise and the excitation looks healthy.
+  const Eigen::Matrix3d tilt = rotation_about(Eigen::Vector3d(1.0, 0.3, 0.0), deg_to_rad(50.0));
+  const auto s = scene(1500, cal, r_am, dip, 0.005, 0.005, rng, [&](Eigen::Index k) {
+    const double a = 2.0 * pi<double> * double(k % 500) / 500.0;
+    return Eigen::Matrix3d(tilt * rotation_about(Eigen::Vector3d::UnitZ(), a));
+  });
+  const auto r = align<double>(cal, s.mag, s.up);
+  INFO(r.reason() << "; dip " << rad_to_deg(r.dip_rad) << " deg, excitation " << r.excitation
+                  << ", rotation error " << rad_to_deg(rotation_error(r.rotation, r_am).norm()) << " deg");
+  CHECK(r.status == Status::Degenerate);
+  CHECK(r.code == AlignmentCode::NearPole);
+  CHECK(std::abs(rad_to_deg(r.dip_rad)) > 85.0);
+  CHECK(std::string(r.reason()).find("steeper than 85.00") != std::string::npos);
+  CHECK(r.rotation.allFinite());
+  CHECK(r.covariance.allFinite());
+  // With the check off, every other test passes this estimate (the excitation and the sigmas
+  // look healthy), yet its rotation and dip are far from the truth: what the check is for.
+  AlignmentOptions<double> off;
+  off.max_dip_unreferenced_rad = pi<double> / 2;
+  const auto unchecked = align<double>(cal, s.mag, s.up, off);
+  INFO("unchecked: " << unchecked.reason());
+  CHECK(unchecked.code != AlignmentCode::NearPole);
+  CHECK(unchecked.excitation > 0.05);
+  CHECK(unchecked.rotation_sigma_rad().maxCoeff() < deg_to_rad(1.0));
+  CHECK(rad_to_deg(rotation_error(unchecked.rotation, r_am).norm()) > 5.0);
+  CHECK(std::abs(unchecked.dip_rad - dip) > deg_to_rad(20.0));
+  // The expected dip refuses it too (DipImplausible), as the CLI does with --location.
+  AlignmentOptions<double> placed;
+  placed.expected_dip_rad = dip;
+  CHECK(align<double>(cal, s.mag, s.up, placed).code == AlignmentCode::DipImplausible);
+  // A second rotation axis determines the alignment: the same dip is then accepted (Ok), and the
+  // check does not fire at ordinary dips.
+  const auto rich = scene(1500, cal, r_am, dip, 0.005, 0.005, rng,
+                          [&](Eigen::Index) { return random_rotation(rng); });
+  const auto good = align<double>(cal, rich.mag, rich.up);
+  INFO("rich: " << good.reason());
+  CHECK(good.ok());
+  CHECK(rad_to_deg(rotation_error(good.rotation, r_am).norm()) < 0.5);
+  // The option's range: (0, pi/2].
+  for (const double bad : {0.0, -0.1, pi<double> / 2 + 1e-6, std::numeric_limits<double>::quiet_NaN()}) {
+    AlignmentOptions<double> o;
+    o.max_dip_unreferenced_rad = bad;
+    const auto q = align<double>(cal, rich.mag, rich.up, o);
+    CHECK(q.code == AlignmentCode::InvalidOption);
+    CHECK(std::string(q.reason()).find("max_dip_unreferenced_rad") != std::string::npos);
+  }
 }
 
 TEST_CASE("a dip far from the one expected at the place is refused", "[alignment]") {

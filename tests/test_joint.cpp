@@ -296,8 +296,9 @@ TEST_CASE("the guards fall back to the sequential estimate and say which fired",
       const double a = 2.0 * pi<double> * double(k % 500) / 500.0;
       return Eigen::Matrix3d(tilt * rotation_about(Eigen::Vector3d::UnitZ(), a));
     });
-    // With noise, align() alone slides along the blind valley to a minimum near the pole (dip
-    // about 89 deg, Ok); the expected dip refuses it, as the CLI does with --location.
+    // With noise, align() slides along the blind valley to a minimum near the pole (dip about
+    // 89 deg), refused as near_pole without an expected dip; with it, as dip_implausible (the
+    // CLI with --location).
     AlignmentOptions<double> ao;
     ao.expected_dip_rad = dip;
     p.seq = align<double>(p.fit.calibration, s.mag, s.up, ao);

@@ -118,6 +118,15 @@ struct AlignmentOptions {
   /// default): not checked.
   Scalar expected_dip_rad = std::numeric_limits<Scalar>::quiet_NaN();
   Scalar max_dip_error_rad = deg_to_rad(Scalar(5));
+  /// Steepest |dip| accepted when no expected dip is given (rad, in (0, pi/2]); a steeper one is
+  /// refused (Degenerate, code NearPole). Rotations about one body axis only leave a valley of
+  /// rotations traded against the dip (see the file comment); with noise the cost falls along it
+  /// towards the vertical (the residual's noise scales with cos I) and ends near the pole, where
+  /// the magnetic east of each sample is mostly noise, so the excitation and the covariance look
+  /// healthy and the rotation is wrong. A dip that steep is rare on Earth (for a dipole,
+  /// tan I = 2 tan(magnetic latitude): |I| > 85 deg only within about 10 deg of the dip pole);
+  /// there, give expected_dip_rad. pi/2 turns the check off.
+  Scalar max_dip_unreferenced_rad = deg_to_rad(Scalar(85));
 };
 
 /// The largest Gauss-Newton step from the estimate, in its own standard deviations, that an Ok
@@ -139,6 +148,7 @@ enum class AlignmentCode : std::uint8_t {
   NumericalFailure,    ///< the information could not be factored on finite input
   Uncertain,           ///< value = {largest angle sigma, its maximum} (rad); weakest = its direction
   DipImplausible,      ///< value = {dip, expected dip, largest difference} (rad)
+  NearPole,            ///< value = {dip, max_dip_unreferenced_rad} (rad); no expected dip given
 };
 
 constexpr const char* to_string(AlignmentCode c) noexcept {
@@ -154,6 +164,7 @@ constexpr const char* to_string(AlignmentCode c) noexcept {
     case AlignmentCode::NumericalFailure: return "numerical_failure";
     case AlignmentCode::Uncertain: return "uncertain";
     case AlignmentCode::DipImplausible: return "dip_implausible";
+    case AlignmentCode::NearPole: return "near_pole";
   }
   return "unknown";
 }
@@ -246,8 +257,8 @@ struct AlignmentResult {
             "gravity", "static_accel_tolerance", "static_rate_max", "anchor_gain", "max_carry_s",
             "max_iterations", "cost_tolerance", "step_tolerance", "initial_damping",
             "initial_rotation", "max_delay_s", "min_excitation", "max_angle_sigma_rad",
-            "expected_dip_rad", "max_dip_error_rad"};
-        const char* name = (c >= 0 && c < 15) ? names[c] : "an option";
+            "expected_dip_rad", "max_dip_error_rad", "max_dip_unreferenced_rad"};
+        const char* name = (c >= 0 && c < 16) ? names[c] : "an option";
         print_to(out, size, "alignment option %s out of range (got %.3g)", name, double(v[0]));
         return;
       }
@@ -298,6 +309,13 @@ struct AlignmentResult {
                  "%.2f): a wrong minimum, e.g. few attitudes near the pole, or the wrong place",
                  double(v[0]) * 57.29577951308232, std::abs(double(v[0] - v[1])) * 57.29577951308232,
                  double(v[1]) * 57.29577951308232, double(v[2]) * 57.29577951308232);
+        return;
+      case AlignmentCode::NearPole:
+        print_to(out, size,
+                 "the alignment's dip %.2f deg is steeper than %.2f with no expected dip to check: "
+                 "near the vertical a spin about one axis fits a wrong rotation; give the expected "
+                 "dip (--location) or rotate about a second axis",
+                 double(v[0]) * 57.29577951308232, double(v[1]) * 57.29577951308232);
         return;
     }
     print_to(out, size, "unknown reason");
@@ -421,6 +439,10 @@ int check_alignment_options(const AlignmentOptions<Scalar>& o, Scalar& value) no
     return 13;
   if (bad(fin(o.max_dip_error_rad) && o.max_dip_error_rad > Scalar(0), o.max_dip_error_rad))
     return 14;
+  if (bad(fin(o.max_dip_unreferenced_rad) && o.max_dip_unreferenced_rad > Scalar(0) &&
+              o.max_dip_unreferenced_rad <= pi<Scalar> / Scalar(2),
+          o.max_dip_unreferenced_rad))
+    return 15;
   return -1;
 }
 
@@ -947,6 +969,12 @@ AlignmentResult<Scalar> align(const Calibration<Scalar, 3>& calibration,
     out.values[1] = options.expected_dip_rad;
     out.values[2] = options.max_dip_error_rad;
     out.set(Status::Degenerate, AlignmentCode::DipImplausible);
+    return out;
+  }
+  if (std::isnan(options.expected_dip_rad) && !(std::abs(dip) <= options.max_dip_unreferenced_rad)) {
+    out.values[0] = dip;
+    out.values[1] = options.max_dip_unreferenced_rad;
+    out.set(Status::Degenerate, AlignmentCode::NearPole);
     return out;
   }
   // Ok only at the minimum: the Gauss-Newton step left (above) within kAlignmentConvergedSigma.
