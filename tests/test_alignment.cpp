@@ -499,11 +499,11 @@ TEST_CASE("bad input to the alignment never crashes and never gives NaN", "[alig
     const auto r = align<double>(cal, p.mag, p.up, o);
     INFO(r.reason());
     CHECK(finite(r));
-    CHECK(r.code != AlignmentCode::NearPole);
     // Each sample then gives v_k = -u_k, a full direction pair, so the rotation is determined
     // (Wahba's problem), though to second order only: dr/dphi = v x u vanishes at the solution,
-    // and the iteration creeps. When it says Ok, the rotation must be right.
-    if (r.ok()) CHECK(rad_to_deg(rotation_error(r.rotation, r_am).norm()) < 0.5);
+    // and the iteration creeps (NotConverged, with the exact rotation). Not refused either way.
+    CHECK((r.status == Status::Ok || r.status == Status::NotConverged));
+    CHECK(rad_to_deg(rotation_error(r.rotation, r_am).norm()) < 0.5);
     INFO("error " << rad_to_deg(rotation_error(r.rotation, r_am).norm()) << " deg, dip "
                   << rad_to_deg(r.dip_rad) << " deg");
     CHECK(std::abs(rad_to_deg(r.dip_rad) - 90.0) < 0.5);
@@ -555,7 +555,7 @@ TEST_CASE("a steep dip with no expected dip is refused: a spin about one axis sl
   CHECK(r.status == Status::Degenerate);
   CHECK(r.code == AlignmentCode::NearPole);
   CHECK(std::abs(rad_to_deg(r.dip_rad)) > 85.0);
-  CHECK(std::string(r.reason()).find("steeper than 85.00") != std::string::npos);
+  CHECK(std::string(r.reason()).find("steeper than 85.00 deg") != std::string::npos);
   CHECK(r.rotation.allFinite());
   CHECK(r.covariance.allFinite());
   // With the check off, every other test passes this estimate (the excitation and the sigmas
@@ -564,7 +564,7 @@ TEST_CASE("a steep dip with no expected dip is refused: a spin about one axis sl
   off.max_dip_unreferenced_rad = pi<double> / 2;
   const auto unchecked = align<double>(cal, s.mag, s.up, off);
   INFO("unchecked: " << unchecked.reason());
-  CHECK(unchecked.code != AlignmentCode::NearPole);
+  CHECK(unchecked.ok());
   CHECK(unchecked.excitation > 0.05);
   CHECK(unchecked.rotation_sigma_rad().maxCoeff() < deg_to_rad(1.0));
   CHECK(rad_to_deg(rotation_error(unchecked.rotation, r_am).norm()) > 5.0);

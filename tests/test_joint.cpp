@@ -297,8 +297,8 @@ TEST_CASE("the guards fall back to the sequential estimate and say which fired",
       return Eigen::Matrix3d(tilt * rotation_about(Eigen::Vector3d::UnitZ(), a));
     });
     // With noise, align() slides along the blind valley to a minimum near the pole (dip about
-    // 89 deg), refused as near_pole without an expected dip; with it, as dip_implausible (the
-    // CLI with --location).
+    // 89 deg): refused as near_pole without an expected dip (test_alignment), and here, with the
+    // expected dip, as dip_implausible (the CLI with --location).
     AlignmentOptions<double> ao;
     ao.expected_dip_rad = dip;
     p.seq = align<double>(p.fit.calibration, s.mag, s.up, ao);

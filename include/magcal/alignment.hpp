@@ -170,8 +170,9 @@ constexpr const char* to_string(AlignmentCode c) noexcept {
 }
 
 /// The alignment's estimate, its uncertainty and its account of itself. Numbers are meaningful
-/// only when ok() (NotConverged keeps the best estimate found; Degenerate keeps the estimate but
-/// its covariance is not known).
+/// only when ok() (NotConverged keeps the best estimate found; Degenerate keeps the estimate,
+/// with its covariance for codes Uncertain, DipImplausible and NearPole, without it for
+/// Degenerate; covariance_known says which).
 template <typename Scalar>
 struct AlignmentResult {
   using Vector3 = Eigen::Matrix<Scalar, 3, 1>;
@@ -312,9 +313,9 @@ struct AlignmentResult {
         return;
       case AlignmentCode::NearPole:
         print_to(out, size,
-                 "the alignment's dip %.2f deg is steeper than %.2f with no expected dip to check: "
-                 "near the vertical a spin about one axis fits a wrong rotation; give the expected "
-                 "dip (--location) or rotate about a second axis",
+                 "the alignment's dip %.2f deg is steeper than %.2f deg with no expected dip to "
+                 "check: near the vertical a spin about one axis fits a wrong rotation; give "
+                 "expected_dip_rad (CLI: --location) or rotate about a second axis",
                  double(v[0]) * 57.29577951308232, double(v[1]) * 57.29577951308232);
         return;
     }
@@ -725,7 +726,8 @@ StaticSelection<Scalar> track_gravity(const detail::View3X<Scalar>& accel,
 /// `time`: N times in seconds, needed only for the delay (the delay's gravity is interpolated
 /// along `up`'s columns at t_k - delay). Returns the estimate with its covariance and a status:
 /// Ok; InvalidOption (an option, or sizes that do not agree, code says which); TooFewSamples;
-/// Degenerate (the attitudes do not determine it; the estimate is kept, without covariance);
+/// Degenerate (the attitudes do not determine it, or the estimate is uncertain or implausible;
+/// the estimate is kept, with its covariance where it was formed: covariance_known);
 /// NotConverged; NonFiniteInput (the calibration). Never NaN. Does not allocate.
 template <typename Scalar>
 AlignmentResult<Scalar> align(const Calibration<Scalar, 3>& calibration,
