@@ -5,7 +5,8 @@
 //
 // Every number is compared relative to the size of its kind (the field for offsets, residuals
 // and first-step states; 1 for the correction and the coverage). On x86-64 without FMA, the
-// machine the golden file was recorded on, the results must be the same to the bit. Elsewhere
+// machine the golden file was recorded on, the results must be the same to the bit, but for the
+// float residuals (below: kFloatResidual). Elsewhere
 // the comparison is skipped, with a message: the inputs are drawn with libm-dependent
 // distributions (std::normal_distribution rejects draws, so a different last bit of log or cos
 // shifts the whole stream), and measured under qemu-aarch64 they are other samples altogether
@@ -45,20 +46,30 @@ constexpr double kStreamFloat = 3e-4;
 // scale; the other batch cases are unchanged arithmetic and still bit for bit.
 constexpr double kEstimatedDouble = 1e-14;
 constexpr double kEstimatedFloat = 1e-5;
+// The float residuals (RMS and largest) take the square root of each |W (h - b)|^2 in SIMD
+// packets, and Eigen's float square root under EIGEN_FAST_MATH (its default) is the rsqrtps
+// approximation (the processor's own table, specified only to 1.5 x 2^-12) refined by one Newton
+// step, so its last bits depend on the processor: the golden
+// file came from an Intel Xeon; on an AMD EPYC (Zen 1, 2026-12-18) the same inputs and the same
+// binary gave residuals 1.3e-9 to 7.6e-9 of the field apart (about one float ulp of the residual),
+// every other float value equal to the bit. Double uses sqrtpd, correctly rounded: bit for bit.
+constexpr double kFloatResidual = 1e-7;
 
 struct Record {
   std::string name;
   std::vector<double> values;  // status, samples, rejected, field_estimated, then the numbers
   std::vector<double> scales;  // the size each value is compared relative to
+  std::vector<bool> residual;  // a residual (RMS or largest): kFloatResidual in float
 };
 
 template <typename Scalar, int Dim>
 Record record(const std::string& name, const FitResult<Scalar, Dim>& r, double field) {
   Record rec;
   rec.name = name;
-  auto put = [&](double v, double scale) {
+  auto put = [&](double v, double scale, bool residual = false) {
     rec.values.push_back(v);
     rec.scales.push_back(scale);
+    rec.residual.push_back(residual);
   };
   put(double(static_cast<int>(r.status)), 0);
   put(double(r.samples), 0);
@@ -70,8 +81,8 @@ Record record(const std::string& name, const FitResult<Scalar, Dim>& r, double f
   for (int i = 0; i < Dim; ++i)
     for (int k = 0; k < Dim; ++k) put(double(r.calibration.correction()(i, k)), 1.0);
   put(double(r.field_strength), field);
-  put(double(r.residual_rms), field);
-  put(double(r.residual_max), field);
+  put(double(r.residual_rms), field, true);
+  put(double(r.residual_max), field, true);
   put(r.residual_max_known ? 1.0 : 0.0, 0);
   // First-step states: b_x, k_i, k_i b_i (data's unit or unitless) and k_0 (unit squared).
   for (int i = 0; i < 2 * Dim; ++i) {
@@ -200,7 +211,7 @@ TEST_CASE("axis fits equal the outputs recorded before the model became a type",
   }
   REQUIRE(golden.size() == now.size());
   double worst_double = 0, worst_float = 0, worst_stream_double = 0, worst_stream_float = 0;
-  double worst_est_double = 0, worst_est_float = 0;
+  double worst_est_double = 0, worst_est_float = 0, worst_float_residual = 0;
   for (const auto& r : now) {
     INFO(r.name);
     REQUIRE(golden.count(r.name) == 1);
@@ -219,16 +230,21 @@ TEST_CASE("axis fits equal the outputs recorded before the model became a type",
         continue;
       }
       const double rel = std::abs(r.values[i] - g[i]) / r.scales[i];
-      double& worst = streaming   ? (is_float ? worst_stream_float : worst_stream_double)
-                      : estimated ? (is_float ? worst_est_float : worst_est_double)
-                                  : (is_float ? worst_float : worst_double);
+      const bool float_residual = is_float && !streaming && !estimated && r.residual[i];
+      const double allowed = float_residual ? kFloatResidual : tol;
+      double& worst = streaming      ? (is_float ? worst_stream_float : worst_stream_double)
+                      : estimated    ? (is_float ? worst_est_float : worst_est_double)
+                      : float_residual ? worst_float_residual
+                                       : (is_float ? worst_float : worst_double);
       worst = std::max(worst, rel);
-      CHECK(rel <= tol);
+      CHECK(rel <= allowed);
     }
   }
   std::printf("axis regression: %zu cases; largest relative difference: batch double %.3g, float "
-              "%.3g (required: bit for bit); batch with the field estimated double %.3g (<= %.0e), "
-              "float %.3g (<= %.0e); streaming double %.3g (<= %.0e), float %.3g (<= %.0e)\n",
-              now.size(), worst_double, worst_float, worst_est_double, kEstimatedDouble, worst_est_float,
-              kEstimatedFloat, worst_stream_double, kStreamDouble, worst_stream_float, kStreamFloat);
+              "%.3g (required: bit for bit), float residuals %.3g (<= %.0e); batch with the field "
+              "estimated double %.3g (<= %.0e), float %.3g (<= %.0e); streaming double %.3g "
+              "(<= %.0e), float %.3g (<= %.0e)\n",
+              now.size(), worst_double, worst_float, worst_float_residual, kFloatResidual,
+              worst_est_double, kEstimatedDouble, worst_est_float, kEstimatedFloat,
+              worst_stream_double, kStreamDouble, worst_stream_float, kStreamFloat);
 }
