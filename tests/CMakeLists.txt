@@ -8,6 +8,11 @@ else()
   find_package(Catch2 2 REQUIRED CONFIG)
   add_library(magcal_test_main STATIC catch_main.cpp)
   target_link_libraries(magcal_test_main PUBLIC Catch2::Catch2)
+  # The test framework's own code, not magcal's: -O1 (the last -O wins) builds it in 2/3 of
+  # -O3's time (gcc 12: 21 s against 32) and runs the assertions as fast as the tests need.
+  if(CMAKE_CXX_COMPILER_ID MATCHES "GNU|Clang")
+    target_compile_options(magcal_test_main PRIVATE -O1)
+  endif()
 endif()
 target_include_directories(magcal_test_main INTERFACE ${CMAKE_CURRENT_SOURCE_DIR})
 
@@ -49,17 +54,23 @@ option(MAGCAL_TEST_CHOICE_ALIGNMENT "Build tests/test_auto.cpp and tests/test_al
 if(MAGCAL_TEST_CHOICE_ALIGNMENT)
   magcal_add_test(test_auto SOURCES test_auto.cpp)
 endif()
-# Eigen's allocation guard over the hot paths. Heap use of fixed-size Eigen code is decided at
-# compile time by the sizes, not the processor: the sanitize and cross presets leave it to the
-# Release build (MAGCAL_TEST_NO_MALLOC=OFF; docs/reliability.md).
-option(MAGCAL_TEST_NO_MALLOC "Build tests/test_no_malloc.cpp" ON)
+# No heap in the hot paths: the test counts every allocation through glibc's replaceable
+# malloc family (tests/test_no_malloc.cpp), so it builds only against glibc. Heap use of
+# fixed-size Eigen code is decided at compile time by the sizes, not the processor: the sanitize
+# (whose ASan owns malloc) and cross presets leave it to the Release build
+# (MAGCAL_TEST_NO_MALLOC=OFF; docs/reliability.md).
+option(MAGCAL_TEST_NO_MALLOC "Build tests/test_no_malloc.cpp (glibc)" ON)
 if(MAGCAL_TEST_NO_MALLOC)
-  magcal_add_test(test_no_malloc SOURCES test_no_malloc.cpp OWN_INSTANCES)
-  # At -O1 (the last -O wins): whether Eigen allocates is decided by the types, and an optimiser
-  # removes temporaries rather than adds them, so -O1 is the stricter check; it is also the
-  # largest test translation unit (about 240 s at -O3).
-  if(CMAKE_CXX_COMPILER_ID MATCHES "GNU|Clang")
-    target_compile_options(test_no_malloc PRIVATE -O1)
+  include(CheckCXXSourceCompiles)
+  check_cxx_source_compiles("#include <cstdlib>
+#ifndef __GLIBC__
+#error not glibc
+#endif
+int main() { return 0; }" MAGCAL_HAVE_GLIBC)
+  if(MAGCAL_HAVE_GLIBC)
+    magcal_add_test(test_no_malloc SOURCES test_no_malloc.cpp)
+  else()
+    message(STATUS "magcal: tests/test_no_malloc.cpp needs glibc's replaceable malloc; not built")
   endif()
 endif()
 # Every header in two translation units: a missing `inline` is a multiple-definition error at
@@ -82,8 +93,10 @@ endif()
 # (nothing runs it or links it), and what it checks is the compiler's front end (a throw, a
 # try or a typeid is an error under these flags at any optimisation level), so it is compiled
 # without optimisation: the same instantiations are optimised, with -Werror, in instances/.
-# The sanitize and cross presets, which only change code generation, leave it to the test
-# preset (MAGCAL_BUILD_COMPILE_CHECKS=OFF).
+# CI builds it once, in the sanitize preset (clang, -Werror), whose front end takes a quarter of
+# gcc's time on this code; the test and cross presets leave it out
+# (MAGCAL_BUILD_COMPILE_CHECKS=OFF; docs/reliability.md, "CI time, eighth pass"). A plain build
+# has it on.
 if(MAGCAL_BUILD_COMPILE_CHECKS)
   add_library(magcal_noexcept_check OBJECT noexcept_check.cpp)
   target_link_libraries(magcal_noexcept_check PRIVATE magcal::magcal magcal_warnings)

@@ -1,32 +1,123 @@
 // The hot paths touch no heap: add() and solve() of the accumulator, a repeated batch fit on
-// a reserved workspace, the refinement (plain and robust) and the automatic choice. Eigen's run-time guard is on in this file, and is shown to be on: an
-// allocation inside the guarded region trips it (eigen_assert is routed to an exception here).
-#include <stdexcept>
-
-struct eigen_assert_failure : std::runtime_error {
-  using std::runtime_error::runtime_error;
-};
-#define EIGEN_RUNTIME_NO_MALLOC
-#define MAGCAL_TEST_OWN_INSTANTIATIONS
-#define eigen_assert(x) \
-  do { if (!(x)) throw eigen_assert_failure(#x); } while (false)
-
+// a reserved workspace, the refinement (plain and robust) and the automatic choice.
+//
+// How: this program replaces glibc's allocation entry points (malloc, calloc, realloc,
+// aligned_alloc, posix_memalign, memalign; glibc lets a program define them, "Replacing malloc"
+// in its manual) with ones that count the calls made while a guard is up and forward to glibc's
+// own allocator (__libc_malloc & co.). So the check sees every heap allocation of the process --
+// Eigen's, std::vector's, operator new's -- made by the code users link: the shared instances,
+// compiled -O3 like theirs (until 2026-12-18 this file compiled its own copy of the library
+// under Eigen's EIGEN_RUNTIME_NO_MALLOC guard, the longest translation unit of the build). The
+// counter is shown to work first: an Eigen vector, a std::vector and an over-aligned operator
+// new (both from libstdc++.so, through the replaced entry points), each made under the guard, are counted. glibc only (tests/CMakeLists.txt).
 #include "catch.hpp"
 #include "test_support.hpp"
+
+#include <atomic>
+#include <cerrno>
+#include <cstddef>
+#include <cstdlib>
+#include <new>
+#include <type_traits>
+#include <vector>
+
+extern "C" {
+void* __libc_malloc(std::size_t);
+void* __libc_calloc(std::size_t, std::size_t);
+void* __libc_realloc(void*, std::size_t);
+void* __libc_memalign(std::size_t, std::size_t);
+}
+
+namespace {
+std::atomic<bool> g_counting{false};
+std::atomic<long> g_allocations{0};
+void* volatile g_sink = nullptr;
+inline void count() {
+  if (g_counting.load(std::memory_order_relaxed)) g_allocations.fetch_add(1, std::memory_order_relaxed);
+}
+}  // namespace
+
+extern "C" {
+void* malloc(std::size_t n) noexcept {
+  count();
+  return __libc_malloc(n);
+}
+void* calloc(std::size_t k, std::size_t n) noexcept {
+  count();
+  return __libc_calloc(k, n);
+}
+void* realloc(void* p, std::size_t n) noexcept {
+  count();
+  return __libc_realloc(p, n);
+}
+void* memalign(std::size_t alignment, std::size_t n) noexcept {
+  count();
+  return __libc_memalign(alignment, n);
+}
+void* aligned_alloc(std::size_t alignment, std::size_t n) noexcept {
+  count();
+  return __libc_memalign(alignment, n);
+}
+int posix_memalign(void** out, std::size_t alignment, std::size_t n) noexcept {
+  count();
+  if (alignment < sizeof(void*) || (alignment & (alignment - 1)) != 0) return EINVAL;
+  void* p = __libc_memalign(alignment, n);
+  if (p == nullptr) return ENOMEM;
+  *out = p;
+  return 0;
+}
+}
 
 using namespace magcal;
 
 namespace {
+/// Counts the allocations made while it lives; guards do not nest.
 struct NoMalloc {
-  NoMalloc() { Eigen::internal::set_is_malloc_allowed(false); }
-  ~NoMalloc() { Eigen::internal::set_is_malloc_allowed(true); }
+  NoMalloc() {
+    g_allocations.store(0);
+    g_counting.store(true);
+  }
+  ~NoMalloc() { g_counting.store(false); }
+  static long count() { return g_allocations.load(); }
 };
 }  // namespace
 
-TEST_CASE("the guard is really on", "[no_malloc]") {
-  NoMalloc guard;
-  CHECK_FALSE(Eigen::internal::is_malloc_allowed());
-  CHECK_THROWS_AS(Eigen::VectorXd(100), eigen_assert_failure);
+TEST_CASE("the counter sees allocations: Eigen's, std::vector's, an aligned operator new's",
+          "[no_malloc]") {
+  double sum = 0;
+  std::size_t size = 0;
+  long eigen = 0, standard = 0, aligned = 0;
+  {
+    NoMalloc guard;
+    Eigen::VectorXd v = Eigen::VectorXd::Ones(100);
+    g_sink = v.data();  // the allocation escapes: the optimiser may not elide it
+    sum = v.sum();
+    eigen = NoMalloc::count();
+  }
+  {
+    NoMalloc guard;
+    std::vector<int> w(1000, 1);
+    g_sink = w.data();
+    size = w.size();
+    standard = NoMalloc::count();
+  }
+  // Over-aligned operator new (libstdc++'s, through aligned_alloc or posix_memalign).
+  {
+    NoMalloc guard;
+    auto* p = new (std::align_val_t(64)) double[8];
+    g_sink = p;
+    p[0] = 1.0;
+    sum += p[0];
+    ::operator delete[](p, std::align_val_t(64));
+    aligned = NoMalloc::count();
+  }
+  CHECK(sum == 101.0);
+  CHECK(size == 1000u);
+  CHECK(eigen >= 1);
+  CHECK(standard >= 1);
+  CHECK(aligned >= 1);
+  // Outside a guard nothing is counted.
+  CHECK_FALSE(g_counting.load());
 }
 
 TEMPLATE_TEST_CASE("accumulator add(), block add() and solve() do not allocate", "[no_malloc]", magcal::test::F2,
@@ -58,6 +149,7 @@ TEMPLATE_TEST_CASE("accumulator add(), block add() and solve() do not allocate",
     block.merge(block_other);
     rb = block.solve(opt);
   }
+  CHECK(NoMalloc::count() == 0);
   INFO(r.reason());
   CHECK(r.ok());
   INFO(rb.reason());
@@ -84,14 +176,15 @@ TEMPLATE_TEST_CASE("a batch fit does not allocate, whatever the number of sample
     NoMalloc guard;
     r = solver.fit(h);
   }
+  CHECK(NoMalloc::count() == 0);
   CHECK(r.ok());
   CHECK(r.calibration.hard_iron() == warm.calibration.hard_iron());
 }
 
-// Double only: this file builds its own instances, and the float ones (run once, passing) cost
-// minutes of CI compile time; the refinement's code path is the same template in both.
+// The automatic choice in double only: its float instances are the Python module's
+// (instances/), and compiling them here would cost minutes of CI time for the same template.
 TEMPLATE_TEST_CASE("the refinement and the automatic choice do not allocate", "[no_malloc]",
-                   magcal::test::D3) {
+                   magcal::test::F3, magcal::test::D3) {
   using Scalar = typename TestType::Scalar;
   constexpr int Dim = TestType::Dim;
   auto rng = magcal::test::seeded(9200 + sizeof(Scalar), "refine no malloc");
@@ -120,14 +213,18 @@ TEMPLATE_TEST_CASE("the refinement and the automatic choice do not allocate", "[
     rob = refined_fit<model::Full>(h, opt, robust);
     plain2 = refine<model::Full>(h, start, again);
     rob2 = refined_fit<model::Full>(h, opt, robust_again);
-    chosen = auto_fit<Scalar, Dim>(h, ao);
+    if constexpr (std::is_same_v<Scalar, double>) chosen = auto_fit<Scalar, Dim>(h, ao);
   }
-  INFO(plain.reason() << " / " << rob.reason() << " / " << chosen.reason());
+  CHECK(NoMalloc::count() == 0);
+  INFO(plain.reason() << " / " << rob.reason());
   CHECK(plain.ok());
   CHECK(rob.ok());
   CHECK(plain2.refinement.starts == 2);
   CHECK(rob2.refinement.starts == 2);
   CHECK(rob.refinement.start_reweightings > 0);
-  CHECK(chosen.ok());
-  CHECK(chosen.chosen == Model::Full);
+  if constexpr (std::is_same_v<Scalar, double>) {
+    INFO(chosen.reason());
+    CHECK(chosen.ok());
+    CHECK(chosen.chosen == Model::Full);
+  }
 }

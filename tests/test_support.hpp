@@ -12,8 +12,8 @@
 // The heavy templates (every model's TwoStep and TwoStepAccumulator, auto_fit, diagnose, crlb,
 // ekf_fit; float and double, 2-D and 3-D) are instantiated once, in the magcal_instances library
 // (instances/instances.inc), rather than in every test file: Eigen's fixed-size algebra takes
-// several seconds to compile per instantiation. Tests that need their own copies (the no-malloc
-// test builds them with Eigen's allocation guard) define MAGCAL_TEST_OWN_INSTANTIATIONS.
+// several seconds to compile per instantiation. A test that wants its own copies defines
+// MAGCAL_TEST_OWN_INSTANTIATIONS (and is added with OWN_INSTANCES, tests/CMakeLists.txt).
 #ifndef MAGCAL_TEST_OWN_INSTANTIATIONS
 #include "magcal_instances.hpp"
 #endif

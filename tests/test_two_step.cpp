@@ -212,3 +212,48 @@ TEST_CASE("Calibration applies W (h - b) and reports A = W^-1", "[calibration]")
   CHECK((calf.hard_iron().cast<double>() - b).norm() < 1e-5);
   CHECK(std::string(to_string(cal.model())) == "axis");
 }
+
+// sim::cap_directions rotates its cap onto the pole with sim::detail::rotation_from_z, written
+// out so that no translation unit instantiates Eigen's FromTwoVectors (its opposite-vector branch
+// costs a 2x3 JacobiSVD's compile time in every test). Bit for bit Eigen's rotation wherever the
+// pole is not opposite +z (the golden outputs of test_axis_regression hang on those bits), and a
+// proper rotation taking +z onto the pole everywhere, -z and poles a hair from it included.
+TEST_CASE("the simulation's cap rotation equals Eigen's FromTwoVectors", "[sim]") {
+  auto rng = magcal::test::seeded(4100, "cap rotation");
+  std::normal_distribution<double> g(0.0, 1.0);
+  std::vector<Eigen::Vector3d> poles;
+  for (int k = 0; k < 200; ++k) poles.emplace_back(g(rng), g(rng), g(rng));
+  for (int i = 0; i < 3; ++i)
+    for (double s : {1.0, -1.0, 2.5, -0.25}) poles.push_back(s * Eigen::Vector3d::Unit(i));
+  poles.emplace_back(1e-13, 0.0, -1.0);
+  poles.emplace_back(0.0, -3e-9, -2.0);
+  poles.emplace_back(2e-6, 1e-6, -1.0);  // c = -1 + 2.5e-12: just outside the opposite branch
+  int eigen_equal = 0, opposite = 0;
+  for (const auto& p : poles) {
+    INFO("pole " << p.transpose());
+    const Eigen::Matrix3d r = sim::detail::rotation_from_z(p);
+    // Near -z outside the opposite branch the half-angle formula loses digits as eps / (1 + c)
+    // (Eigen's too: 5e-7 at 1 + c = 2.5e-12); elsewhere a rotation to rounding.
+    const double tol = 1e-14 + 1e-16 / std::max(1e-12, 1.0 + p.normalized().z());
+    CHECK((r.transpose() * r - Eigen::Matrix3d::Identity()).norm() < tol);
+    CHECK(r.determinant() == Approx(1.0).margin(tol));
+    CHECK((r.col(2) - p.normalized()).norm() < tol + 1e-6);  // sqrt(1e-12) at the opposite pole
+    const Eigen::Matrix3d e =
+        Eigen::Quaterniond::FromTwoVectors(Eigen::Vector3d::UnitZ(), p).toRotationMatrix();
+    const bool is_opposite = p.normalized().z() < -1.0 + 1e-12;
+    if (is_opposite) {
+      ++opposite;
+      // Eigen's axis (from an SVD) and ours may differ in sign: the same half turn to 1e-6.
+      CHECK((r - e).norm() < 1e-5);
+    } else {
+      CHECK(r == e);
+      ++eigen_equal;
+    }
+  }
+  CHECK(opposite == 4);
+  CHECK(eigen_equal == int(poles.size()) - 4);
+  // Exactly on -z both are the half turn about -x, to the bit.
+  CHECK(sim::detail::rotation_from_z(-Eigen::Vector3d::UnitZ()) ==
+        Eigen::Quaterniond::FromTwoVectors(Eigen::Vector3d::UnitZ(), -Eigen::Vector3d::UnitZ())
+            .toRotationMatrix());
+}

@@ -24,6 +24,39 @@
 
 namespace magcal::sim {
 
+namespace detail {
+/// The shortest-arc rotation taking +z onto the direction of `pole`: the quaternion
+/// (w, v) = (s / 2, (z x p) / s), s = sqrt(2 (1 + c)), c = z . p, the same arithmetic, operation
+/// for operation, as Eigen's Quaternion::FromTwoVectors(UnitZ(), pole), so the same bits. Written
+/// out because that function's branch for opposite vectors instantiates a 2x3 JacobiSVD in every
+/// translation unit that includes this header, 5 to 6 s of compile time each (clang 14 and gcc
+/// 12, docs/reliability.md "CI time, eighth pass"). Opposite vectors (c within 1e-12 of -1,
+/// Eigen's threshold): the half turn about the unit vector along z x p (Eigen's choice up to
+/// sign), about -x when p is exactly on -z (Eigen's choice there).
+inline Eigen::Matrix3d rotation_from_z(const Eigen::Vector3d& pole) {
+  const Eigen::Vector3d v0 = Eigen::Vector3d::UnitZ();
+  const Eigen::Vector3d v1 = pole.normalized();
+  double c = v1.dot(v0);
+  Eigen::Quaterniond q;
+  if (c < -1.0 + 1e-12) {
+    c = std::max(c, -1.0);
+    Eigen::Vector3d axis = v0.cross(v1);
+    const double n = axis.norm();
+    axis = n > 0.0 ? Eigen::Vector3d(axis / n) : Eigen::Vector3d(-1.0, 0.0, 0.0);
+    const double w2 = (1.0 + c) * 0.5;
+    q.w() = std::sqrt(w2);
+    q.vec() = axis * std::sqrt(1.0 - w2);
+  } else {
+    const Eigen::Vector3d axis = v0.cross(v1);
+    const double s = std::sqrt((1.0 + c) * 2.0);
+    const double invs = 1.0 / s;
+    q.vec() = axis * invs;
+    q.w() = s * 0.5;
+  }
+  return q.toRotationMatrix();
+}
+}  // namespace detail
+
 /// Unit vectors uniform by area on the cap of half-angle cap_deg (degrees, in (0, 180]) about
 /// +z, then rotated so that +z maps onto `pole` (need not be unit). One column per direction.
 inline Eigen::Matrix<double, 3, Eigen::Dynamic> cap_directions(
@@ -31,8 +64,7 @@ inline Eigen::Matrix<double, 3, Eigen::Dynamic> cap_directions(
     const Eigen::Vector3d& pole = Eigen::Vector3d::UnitZ()) {
   std::uniform_real_distribution<double> uni(0.0, 1.0);
   const double cmin = std::cos(deg_to_rad(cap_deg));
-  const Eigen::Quaterniond q = Eigen::Quaterniond::FromTwoVectors(Eigen::Vector3d::UnitZ(), pole);
-  const Eigen::Matrix3d rot = q.toRotationMatrix();
+  const Eigen::Matrix3d rot = detail::rotation_from_z(pole);
   Eigen::Matrix<double, 3, Eigen::Dynamic> u(3, n);
   for (Eigen::Index k = 0; k < n; ++k) {
     const double c = 1.0 - uni(rng) * (1.0 - cmin);  // cos(polar angle), uniform => uniform area
