@@ -233,8 +233,9 @@ TEST_CASE("the simulation's cap rotation equals Eigen's FromTwoVectors", "[sim]"
     INFO("pole " << p.transpose());
     const Eigen::Matrix3d r = sim::detail::rotation_from_z(p);
     // Near -z outside the opposite branch the half-angle formula loses digits as eps / (1 + c)
-    // (Eigen's too: 5e-7 at 1 + c = 2.5e-12); elsewhere a rotation to rounding.
-    const double tol = 1e-14 + 1e-16 / std::max(1e-12, 1.0 + p.normalized().z());
+    // (Eigen's too: 5e-7 at 1 + c = 2.5e-12); elsewhere a rotation to rounding (with FMA, as on
+    // aarch64, a few eps more: 1.3e-14 at 1 + c = 0.04).
+    const double tol = 1e-13 + 1e-15 / std::max(1e-12, 1.0 + p.normalized().z());
     CHECK((r.transpose() * r - Eigen::Matrix3d::Identity()).norm() < tol);
     CHECK(r.determinant() == Approx(1.0).margin(tol));
     CHECK((r.col(2) - p.normalized()).norm() < tol + 1e-6);  // sqrt(1e-12) at the opposite pole
