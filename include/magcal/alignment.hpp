@@ -301,22 +301,22 @@ struct AlignmentResult {
         print_to(out, size,
                  "the alignment is determined only to %.3g deg (1-sigma, about body axis %.2f "
                  "%.2f %.2f) > %.3g deg: too few or too alike attitudes, or a near-vertical field",
-                 double(v[0]) * 57.29577951308232, double(weakest(0)), double(weakest(1)),
-                 double(weakest(2)), double(v[1]) * 57.29577951308232);
+                 rad_to_deg(double(v[0])), double(weakest(0)), double(weakest(1)),
+                 double(weakest(2)), rad_to_deg(double(v[1])));
         return;
       case AlignmentCode::DipImplausible:
         print_to(out, size,
                  "the alignment's dip %.2f deg is %.2f deg from the %.2f deg expected (more than "
                  "%.2f): a wrong minimum, e.g. few attitudes near the pole, or the wrong place",
-                 double(v[0]) * 57.29577951308232, std::abs(double(v[0] - v[1])) * 57.29577951308232,
-                 double(v[1]) * 57.29577951308232, double(v[2]) * 57.29577951308232);
+                 rad_to_deg(double(v[0])), rad_to_deg(std::abs(double(v[0] - v[1]))),
+                 rad_to_deg(double(v[1])), rad_to_deg(double(v[2])));
         return;
       case AlignmentCode::NearPole:
         print_to(out, size,
                  "the alignment's dip %.2f deg is steeper than %.2f deg with no expected dip to "
                  "check: near the vertical a spin about one axis fits a wrong rotation; give "
                  "expected_dip_rad (CLI: --location) or rotate about a second axis",
-                 double(v[0]) * 57.29577951308232, double(v[1]) * 57.29577951308232);
+                 rad_to_deg(double(v[0])), rad_to_deg(double(v[1])));
         return;
     }
     print_to(out, size, "unknown reason");
