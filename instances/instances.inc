@@ -1,7 +1,8 @@
 // The list of magcal's explicit instantiations shared by the tests, the CLI and the benchmark
 // (see magcal_instances.hpp). Included with MAGCAL_S (float or double), MAGCAL_D (2 or 3),
 // MAGCAL_I_COMMON and MAGCAL_I_EXTRAS (which blocks: the extras always for double, for float
-// only in the Python module's magcal_instances_float_extras) and MAGCAL_INSTANCE (`template` in
+// only in the Python module's magcal_instances_float_extras; MAGCAL_I_JOINT, the joint
+// refinement, for double 3-D only) and MAGCAL_INSTANCE (`template` in
 // instantiate_*.cpp, `extern template` in magcal_instances.hpp) defined. A template that tests
 // use in a heavy combination joins with one line here (every scalar and dimension) or in the
 // extras.
@@ -92,6 +93,13 @@ MAGCAL_INSTANCE magcal::AlignmentResult<MAGCAL_S> magcal::align_with_imu<MAGCAL_
     const magcal::Calibration<MAGCAL_S, 3>&, const magcal::detail::View3X<MAGCAL_S>&,
     const magcal::detail::View3X<MAGCAL_S>&, const magcal::detail::View3X<MAGCAL_S>&,
     const magcal::detail::ViewX<MAGCAL_S>&, const magcal::AlignmentOptions<MAGCAL_S>&);
+#if MAGCAL_I_JOINT
+// The joint refinement (double only, the full model): test_joint and test_broad.
+MAGCAL_INSTANCE magcal::JointResult<MAGCAL_S> magcal::joint_refine<MAGCAL_S, magcal::model::Full>(
+    const magcal::FitResult<MAGCAL_S, 3, magcal::model::Full>&, const magcal::AlignmentResult<MAGCAL_S>&,
+    const magcal::detail::View3X<MAGCAL_S>&, const magcal::detail::View3X<MAGCAL_S>&,
+    const magcal::JointOptions<MAGCAL_S>&, const magcal::detail::ViewX<MAGCAL_S>&);
+#endif
 #endif
 #endif  // MAGCAL_I_EXTRAS
 

@@ -34,6 +34,7 @@
 #undef MAGCAL_S
 #define MAGCAL_S double
 #define MAGCAL_I_EXTRAS 1
+#define MAGCAL_I_JOINT 1
 #define MAGCAL_D 2
 #include "instances.inc"
 #undef MAGCAL_D
@@ -41,6 +42,7 @@
 #include "instances.inc"
 #undef MAGCAL_D
 #undef MAGCAL_I_EXTRAS
+#undef MAGCAL_I_JOINT
 #undef MAGCAL_I_COMMON
 #undef MAGCAL_S
 #undef MAGCAL_INSTANCE
