@@ -52,7 +52,10 @@ fuzz_one() {
 }
 
 step_fuzz() {
-  cmake -S fuzz -B build/fuzz -G Ninja -DCMAKE_CXX_COMPILER=clang++ -DCMAKE_BUILD_TYPE=RelWithDebInfo
+  # -O1 -g1, as the sanitize preset: the instrumented targets build in about 60 % of -O2 -g's
+  # time, and the run is a fixed number of inputs (docs/reliability.md, "CI time, eighth pass").
+  cmake -S fuzz -B build/fuzz -G Ninja -DCMAKE_CXX_COMPILER=clang++ -DCMAKE_BUILD_TYPE=RelWithDebInfo \
+    "-DCMAKE_CXX_FLAGS_RELWITHDEBINFO=-O1 -g1 -DNDEBUG"
   cmake --build build/fuzz -j2
   targets="fuzz_csv fuzz_two_step fuzz_accumulator fuzz_ekf"
   # The targets run side by side (each is one process, one thread; a fixed seed and run count,

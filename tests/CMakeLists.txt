@@ -13,6 +13,11 @@ else()
   if(CMAKE_CXX_COMPILER_ID MATCHES "GNU|Clang")
     target_compile_options(magcal_test_main PRIVATE -O1)
   endif()
+  # Nor is it sanitized in the sanitize preset (its instrumented build took longer than most
+  # tests'; magcal's code, in the tests and the instances, keeps the sanitizers).
+  if(CMAKE_CXX_COMPILER_ID MATCHES "Clang" AND CMAKE_CXX_FLAGS MATCHES "-fsanitize=")
+    target_compile_options(magcal_test_main PRIVATE -fno-sanitize=all)
+  endif()
 endif()
 target_include_directories(magcal_test_main INTERFACE ${CMAKE_CURRENT_SOURCE_DIR})
 
