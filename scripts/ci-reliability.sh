@@ -52,8 +52,9 @@ fuzz_one() {
 }
 
 step_fuzz() {
-  # -O1 -g1, as the sanitize preset: the instrumented targets build in about 60 % of -O2 -g's
-  # time, and the run is a fixed number of inputs (docs/reliability.md, "CI time, eighth pass").
+  # -O1 -g1, as the sanitize preset: the instrumented targets build in 80 % of -O2 -g's time
+  # (188 s against 236 on 2 cores), and the run is a fixed number of inputs
+  # (docs/reliability.md, "CI time, eighth pass").
   cmake -S fuzz -B build/fuzz -G Ninja -DCMAKE_CXX_COMPILER=clang++ -DCMAKE_BUILD_TYPE=RelWithDebInfo \
     "-DCMAKE_CXX_FLAGS_RELWITHDEBINFO=-O1 -g1 -DNDEBUG"
   cmake --build build/fuzz -j2
