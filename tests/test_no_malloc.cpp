@@ -9,7 +9,8 @@
 // compiled -O3 like theirs (until 2026-12-18 this file compiled its own copy of the library
 // under Eigen's EIGEN_RUNTIME_NO_MALLOC guard, the longest translation unit of the build). The
 // counter is shown to work first: an Eigen vector, a std::vector and an over-aligned operator
-// new (both from libstdc++.so, through the replaced entry points), each made under the guard, are counted. glibc only (tests/CMakeLists.txt).
+// new (the last two from libstdc++.so, through the replaced entry points), each made under the
+// guard, are counted. glibc only (tests/CMakeLists.txt).
 #include "catch.hpp"
 #include "test_support.hpp"
 
@@ -32,34 +33,35 @@ namespace {
 std::atomic<bool> g_counting{false};
 std::atomic<long> g_allocations{0};
 void* volatile g_sink = nullptr;
-inline void count() {
-  if (g_counting.load(std::memory_order_relaxed)) g_allocations.fetch_add(1, std::memory_order_relaxed);
+inline void note_allocation() {
+  if (g_counting.load(std::memory_order_relaxed))
+    g_allocations.fetch_add(1, std::memory_order_relaxed);
 }
 }  // namespace
 
 extern "C" {
 void* malloc(std::size_t n) noexcept {
-  count();
+  note_allocation();
   return __libc_malloc(n);
 }
 void* calloc(std::size_t k, std::size_t n) noexcept {
-  count();
+  note_allocation();
   return __libc_calloc(k, n);
 }
 void* realloc(void* p, std::size_t n) noexcept {
-  count();
+  note_allocation();
   return __libc_realloc(p, n);
 }
 void* memalign(std::size_t alignment, std::size_t n) noexcept {
-  count();
+  note_allocation();
   return __libc_memalign(alignment, n);
 }
 void* aligned_alloc(std::size_t alignment, std::size_t n) noexcept {
-  count();
+  note_allocation();
   return __libc_memalign(alignment, n);
 }
 int posix_memalign(void** out, std::size_t alignment, std::size_t n) noexcept {
-  count();
+  note_allocation();
   if (alignment < sizeof(void*) || (alignment & (alignment - 1)) != 0) return EINVAL;
   void* p = __libc_memalign(alignment, n);
   if (p == nullptr) return ENOMEM;
