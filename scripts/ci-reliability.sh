@@ -37,6 +37,20 @@ now() { date +%s; }
 note() { summary="$summary$1
 "; }
 
+fuzz_one() {
+  t="$1"
+  work="build/fuzz/work/$t"
+  rm -rf "$work" && mkdir -p "$work"
+  # New inputs go to the work directory; the committed corpus is only read.
+  if "build/fuzz/$t" -runs="$fuzz_runs" -max_total_time="$fuzz_seconds" -seed=1 -print_final_stats=1 -timeout=10 \
+      -rss_limit_mb=2048 -artifact_prefix="build/fuzz/$t-" "$work" "fuzz/corpus/$t" \
+      >"build/fuzz/$t.log" 2>&1; then
+    echo ok >"build/fuzz/$t.status"
+  else
+    echo failed >"build/fuzz/$t.status"
+  fi
+}
+
 step_fuzz() {
   # -O1 -g1, as the sanitize preset: the instrumented targets build in 80 % of -O2 -g's time
   # (188 s against 236 on 2 cores), and the run is a fixed number of inputs
@@ -44,21 +58,29 @@ step_fuzz() {
   cmake -S fuzz -B build/fuzz -G Ninja -DCMAKE_CXX_COMPILER=clang++ -DCMAKE_BUILD_TYPE=RelWithDebInfo \
     "-DCMAKE_CXX_FLAGS_RELWITHDEBINFO=-O1 -g1 -DNDEBUG"
   cmake --build build/fuzz -j2
-  for t in fuzz_csv fuzz_two_step fuzz_accumulator fuzz_ekf; do
-    work="build/fuzz/work/$t"
-    rm -rf "$work" && mkdir -p "$work"
-    # New inputs go to the work directory; the committed corpus is only read.
-    if ! "build/fuzz/$t" -runs="$fuzz_runs" -max_total_time="$fuzz_seconds" -seed=1 -print_final_stats=1 -timeout=10 \
-        -rss_limit_mb=2048 -artifact_prefix="build/fuzz/$t-" "$work" "fuzz/corpus/$t" \
-        >"build/fuzz/$t.log" 2>&1; then
+  targets="fuzz_csv fuzz_two_step fuzz_accumulator fuzz_ekf"
+  # The targets run side by side (each is one process, one thread; a fixed seed and run count,
+  # so the same inputs as one after another), then report in a fixed order.
+  pids=""
+  for t in $targets; do
+    rm -f "build/fuzz/$t.status"
+    fuzz_one "$t" &
+    pids="$pids $!"
+  done
+  for p in $pids; do wait "$p" || true; done
+  failed=0
+  for t in $targets; do
+    if [ "$(cat "build/fuzz/$t.status" 2>/dev/null)" != ok ]; then
       tail -n 60 "build/fuzz/$t.log"
       echo "ci-reliability: $t found a failure (reproducer: build/fuzz/$t-*)" >&2
-      return 1
+      failed=1
+      continue
     fi
     execs=$(sed -n 's/^stat::number_of_executed_units: *//p' "build/fuzz/$t.log")
-    corpus=$(ls "$work" | wc -l)
+    corpus=$(ls "build/fuzz/work/$t" | wc -l)
     note "  $t: ${execs:-?} executions (seed 1), no failure ($corpus new corpus entries)"
   done
+  return "$failed"
 }
 
 step_sanitize() {
