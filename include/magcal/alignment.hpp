@@ -48,6 +48,7 @@
 #include "magcal/assert.hpp"
 #include "magcal/calibration.hpp"
 #include "magcal/constants.hpp"
+#include "magcal/detail/small_dense.hpp"
 #include "magcal/heading.hpp"
 #include "magcal/reason.hpp"
 #include "magcal/refine.hpp"
@@ -842,7 +843,7 @@ AlignmentResult<Scalar> align(const Calibration<Scalar, 3>& calibration,
       Info a = ev.h;
       const Scalar floor = eps * ev.h.diagonal().maxCoeff();
       for (int p = 0; p < P; ++p) a(p, p) += mu * std::max(ev.h(p, p), floor);
-      Eigen::LDLT<Info> ldlt(a);
+      const detail::SmallLdlt<Scalar> ldlt(a);
       const Row step = -ldlt.solve(ev.g);
       if (ldlt.info() != Eigen::Success || !step.allFinite()) {
         mu *= Scalar(10);
@@ -909,15 +910,17 @@ AlignmentResult<Scalar> align(const Calibration<Scalar, 3>& calibration,
   }
   const Row dinv = d.cwiseSqrt().cwiseInverse();
   const Info scaled = dinv.asDiagonal() * ev.h * dinv.asDiagonal();
-  Eigen::SelfAdjointEigenSolver<Info> es(scaled);
+  const detail::SmallSymmetricEigen<Scalar> es(scaled, true);
   if (es.info() != Eigen::Success) {
     out.set(Status::NumericalFailure, AlignmentCode::NumericalFailure);
     return out;
   }
-  const Row lambda = es.eigenvalues();  // ascending
+  constexpr int kP = Info::RowsAtCompileTime;
+  const Row lambda = es.template eigenvalues<kP>();  // ascending
+  const Info vectors = es.template eigenvectors<kP>();
   out.excitation = lambda(4) > Scalar(0) ? std::sqrt(std::max(Scalar(0), lambda(0)) / lambda(4))
                                          : Scalar(0);
-  Row weak = dinv.asDiagonal() * es.eigenvectors().col(0);
+  Row weak = dinv.asDiagonal() * vectors.col(0);
   if (weak.norm() > Scalar(0)) weak.normalize();
   const int big = [&] {
     int i = 0;
@@ -933,7 +936,7 @@ AlignmentResult<Scalar> align(const Calibration<Scalar, 3>& calibration,
     return out;
   }
   const Scalar variance = ev.cost / dof;
-  Info inv = es.eigenvectors() * lambda.cwiseInverse().asDiagonal() * es.eigenvectors().transpose();
+  Info inv = vectors * lambda.cwiseInverse().asDiagonal() * vectors.transpose();
   Info cov = variance * (dinv.asDiagonal() * inv * dinv.asDiagonal());
   if (!with_delay) {
     cov.row(4).setZero();

@@ -45,6 +45,7 @@
 // uncertainty, to first order.
 #pragma once
 
+#include "magcal/detail/small_dense.hpp"
 #include "magcal/diagnostics.hpp"
 #include "magcal/fit_result.hpp"
 #include "magcal/refine.hpp"
@@ -201,7 +202,7 @@ ModelTest<Scalar> f_test(const FitResult<Scalar, Dim, Rich>& rich,
   t.level = alpha / std::sqrt(t.inflation);
   t.critical = chi2_critical<Scalar>(q, t.level) / Scalar(q);
   const Eigen::Matrix<Scalar, Dim, Dim> cb = rich.covariance.template topLeftCorner<Dim, Dim>();
-  const Eigen::LDLT<Eigen::Matrix<Scalar, Dim, Dim>> ldlt(cb);
+  const detail::SmallLdlt<Scalar> ldlt(cb);
   if (ldlt.info() != Eigen::Success || !ldlt.isPositive()) return t;
   const Eigen::Matrix<Scalar, Dim, 1> d =
       simple.calibration.hard_iron() - rich.calibration.hard_iron();

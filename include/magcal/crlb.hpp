@@ -66,6 +66,7 @@
 
 #include "magcal/assert.hpp"
 #include "magcal/calibration.hpp"
+#include "magcal/detail/small_dense.hpp"
 #include "magcal/models/tags.hpp"
 #include "magcal/status.hpp"
 
@@ -250,8 +251,8 @@ class CramerRao {
     }
     const ParamVector dinv = d.cwiseSqrt().cwiseInverse();
     const ParamMatrix scaled = dinv.asDiagonal() * info_ * dinv.asDiagonal();
-    Eigen::LDLT<ParamMatrix> ldlt(scaled);
-    const auto pivots = ldlt.vectorD();
+    const detail::SmallLdlt<Scalar> ldlt(scaled);
+    const ParamVector pivots = ldlt.template vectorD<Params>();
     // Singular to working precision: the information is a sum of N rounded rank-one terms, whose
     // rounding grows like sqrt(N) eps for varied directions, so a pivot below Params sqrt(N) eps
     // of the largest is not resolved. Measured on exactly singular sets (Full: directions on a

@@ -27,6 +27,7 @@
 #include "magcal/calibration.hpp"
 #include "magcal/constants.hpp"
 #include "magcal/crlb.hpp"
+#include "magcal/detail/small_dense.hpp"
 #include "magcal/fit_result.hpp"
 
 #include <Eigen/Core>
@@ -207,8 +208,7 @@ Diagnostics<Scalar, Dim> diagnose(const FitResult<Scalar, Dim, Model>& r,
       const Eigen::Matrix<Scalar, p, 1> s = info.diagonal().cwiseSqrt().cwiseInverse();
       const Eigen::Matrix<Scalar, p, p> unit = s.asDiagonal() * info * s.asDiagonal();
       const Eigen::Matrix<Scalar, p, 1> ev =
-          Eigen::SelfAdjointEigenSolver<Eigen::Matrix<Scalar, p, p>>(unit, Eigen::EigenvaluesOnly)
-              .eigenvalues();
+          detail::SmallSymmetricEigen<Scalar>(unit, false).template eigenvalues<p>();
       d.information_condition =
           ev(0) > Scalar(0) ? ev(p - 1) / ev(0) : std::numeric_limits<Scalar>::infinity();
       Eigen::SelfAdjointEigenSolver<Matrix> eb(cr.covariance.template topLeftCorner<Dim, Dim>());

@@ -40,6 +40,7 @@
 #include "magcal/alignment.hpp"
 #include "magcal/calibration.hpp"
 #include "magcal/constants.hpp"
+#include "magcal/detail/small_dense.hpp"
 #include "magcal/fit_result.hpp"
 #include "magcal/refine_summary.hpp"
 #include "magcal/status.hpp"
@@ -355,10 +356,9 @@ struct JointProblem {
     const Eigen::Matrix<Scalar, 4, 1> d = h.diagonal();
     if (!(d.minCoeff() > Scalar(0)) || !d.allFinite()) return Scalar(0);
     const Eigen::Matrix<Scalar, 4, 1> s = d.cwiseSqrt().cwiseInverse();
-    Eigen::SelfAdjointEigenSolver<M4> es(s.asDiagonal() * h * s.asDiagonal(),
-                                         Eigen::EigenvaluesOnly);
+    const detail::SmallSymmetricEigen<Scalar> es(s.asDiagonal() * h * s.asDiagonal(), false);
     if (es.info() != Eigen::Success) return Scalar(0);
-    const auto l = es.eigenvalues();
+    const Eigen::Matrix<Scalar, 4, 1> l = es.template eigenvalues<4>();
     return l(3) > Scalar(0) ? std::sqrt(std::max(Scalar(0), l(0)) / l(3)) : Scalar(0);
   }
 };
@@ -529,7 +529,7 @@ JointResult<Scalar> joint_refine(const FitResult<Scalar, 3, FitModel>& fit,
       Info a = ev.h;
       const Scalar floor = eps * ev.h.diagonal().maxCoeff();
       for (int p = 0; p < P; ++p) a(p, p) += mu * std::max(ev.h(p, p), floor);
-      Eigen::LDLT<Info> ldlt(a);
+      const detail::SmallLdlt<Scalar> ldlt(a);
       const Row step = -ldlt.solve(ev.g);
       if (ldlt.info() != Eigen::Success || !step.allFinite()) {
         mu *= Scalar(10);
@@ -613,7 +613,7 @@ JointResult<Scalar> joint_refine(const FitResult<Scalar, 3, FitModel>& fit,
   const Scalar dof = Scalar(ev.used_m + ev.used_d - P);
   if (d.minCoeff() > Scalar(0) && d.allFinite() && dof > Scalar(0)) {
     const Row dinv = d.cwiseSqrt().cwiseInverse();
-    Eigen::LDLT<Info> ldlt(dinv.asDiagonal() * ev.h * dinv.asDiagonal());
+    const detail::SmallLdlt<Scalar> ldlt(dinv.asDiagonal() * ev.h * dinv.asDiagonal());
     if (ldlt.info() == Eigen::Success && ldlt.isPositive()) {
       Info cov = (ev.cost / dof) *
                  (dinv.asDiagonal() * ldlt.solve(Info::Identity()) * dinv.asDiagonal());

@@ -67,6 +67,7 @@
 #pragma once
 
 #include "magcal/detail/parameters.hpp"
+#include "magcal/detail/small_dense.hpp"
 #include "magcal/fit_result.hpp"
 #include "magcal/normal_equations.hpp"
 #include "magcal/options.hpp"
@@ -546,7 +547,7 @@ FitResult<Scalar, Dim, Model> refine_once(const typename SamplesView<Scalar, Dim
       PMatrix a = ev.h;
       const Scalar floor = eps * ev.h.diagonal().maxCoeff();
       for (int p = 0; p < P; ++p) a(p, p) += mu * std::max(ev.h(p, p), floor);
-      Eigen::LDLT<PMatrix> ldlt(a);
+      const detail::SmallLdlt<Scalar> ldlt(a);
       const Theta step = -ldlt.solve(ev.g);
       if (ldlt.info() != Eigen::Success || !step.allFinite()) {
         mu *= Scalar(10);
@@ -614,8 +615,8 @@ FitResult<Scalar, Dim, Model> refine_once(const typename SamplesView<Scalar, Dim
   if (!singular) {
     const Theta dinv = d.cwiseSqrt().cwiseInverse();
     const PMatrix scaled = dinv.asDiagonal() * ev.h0 * dinv.asDiagonal();
-    Eigen::LDLT<PMatrix> ldlt(scaled);
-    const auto piv = ldlt.vectorD();
+    const detail::SmallLdlt<Scalar> ldlt(scaled);
+    const Eigen::Matrix<Scalar, P, 1> piv = ldlt.template vectorD<P>();
     pivot_ratio = piv.maxCoeff() > Scalar(0) ? piv.minCoeff() / piv.maxCoeff() : Scalar(0);
     const Scalar resolvable = Scalar(P) * eps * std::sqrt(Scalar(ev.used));
     singular = ldlt.info() != Eigen::Success || !(pivot_ratio > resolvable);

@@ -26,6 +26,7 @@
 #pragma once
 
 #include "magcal/constants.hpp"
+#include "magcal/detail/small_dense.hpp"
 #include "magcal/status.hpp"
 
 #include <Eigen/Cholesky>
@@ -139,17 +140,18 @@ SwingFit<typename Derived1::Scalar> fit_swing(const Eigen::MatrixBase<Derived1>&
     return out;
   }
   const M5 as = d.cwiseInverse().asDiagonal() * a * d.cwiseInverse().asDiagonal();
-  const Eigen::SelfAdjointEigenSolver<M5> eig(as, Eigen::EigenvaluesOnly);
+  const detail::SmallSymmetricEigen<Scalar> eig(as, false);
   if (eig.info() != Eigen::Success) {
     out.status = Status::NumericalFailure;
     return out;
   }
-  if (!(eig.eigenvalues()(0) > Scalar(1e-6) * eig.eigenvalues()(4))) {
+  const V5 lambda = eig.template eigenvalues<5>();
+  if (!(lambda(0) > Scalar(1e-6) * lambda(4))) {
     out.status = Status::Degenerate;
     return out;
   }
   const V5 x = d.cwiseInverse().asDiagonal() *
-               as.ldlt().solve(d.cwiseInverse().asDiagonal() * y);
+               detail::SmallLdlt<Scalar>(as).solve(d.cwiseInverse().asDiagonal() * y);
   if (!x.allFinite()) {
     out.status = Status::NumericalFailure;
     return out;
