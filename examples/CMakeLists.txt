@@ -1,6 +1,11 @@
 # The demo calibration (simulated data).
 add_executable(magcal_demo demo.cpp)
 target_link_libraries(magcal_demo PRIVATE magcal::magcal magcal_warnings)
+# Against the shared explicit instantiations, as the examples below (its source stays a user's).
+if(TARGET magcal_instances AND CMAKE_CXX_COMPILER_ID MATCHES "GNU|Clang")
+  target_link_libraries(magcal_demo PRIVATE magcal_instances)
+  target_compile_options(magcal_demo PRIVATE -include magcal_instances.hpp)
+endif()
 
 # The examples (README "Examples"): small complete programs to copy, each built and run by the
 # test suite on the data it simulates (each checks its result against its own truth).

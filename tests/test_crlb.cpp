@@ -25,6 +25,16 @@
 
 namespace {
 
+// magcal::crlb() with the directions (double, from sim::) cast to the scalar first: the values
+// its add_all() casts them to, so the same bound, and for float the instantiation compiled once
+// in instances/ (directions of the bound's own scalar) instead of one more in this file.
+template <typename Model = magcal::model::Axis, typename S, int D, typename Derived>
+magcal::CrlbResult<S, D, Model> crlb_of(const magcal::Calibration<S, D>& truth, S field, S sigma,
+                                        const Eigen::MatrixBase<Derived>& u) {
+  const Eigen::Matrix<S, D, Eigen::Dynamic> us = u.template cast<S>();
+  return magcal::crlb<Model>(truth, field, sigma, us);
+}
+
 template <typename Scalar>
 double rel_tol() {
   return std::is_same<Scalar, float>::value ? 1e-3 : 1e-6;
@@ -45,7 +55,7 @@ TEMPLATE_TEST_CASE("CRLB: hard iron only equals sum u u' / sigma^2, ~ 3 sigma^2 
   const double sigma = 0.01, field = 0.5;
   const auto u = magcal::sim::cap_directions(n, 180.0, rng);
   const magcal::Calibration<TestType, 3> identity;
-  const auto res = magcal::crlb(identity, TestType(field), TestType(sigma), u);
+  const auto res = crlb_of(identity, TestType(field), TestType(sigma), u);
   REQUIRE(res.ok());
   // Exact: the b block of the information is sum u u' / sigma^2.
   const Eigen::Matrix3d sum_uu = u * u.transpose();
@@ -76,7 +86,7 @@ TEST_CASE("CRLB: all parameters, identity truth, uniform sphere and circle", "[c
   const double vb = sigma * sigma / n, vs = sigma * sigma / (n * field * field);
   SECTION("sphere") {
     const auto u = magcal::sim::cap_directions(n, 180.0, rng);
-    const auto res = magcal::crlb(magcal::Calibration3d(), field, sigma, u);
+    const auto res = crlb_of(magcal::Calibration3d(), field, sigma, u);
     REQUIRE(res.ok());
     for (int i = 0; i < 3; ++i) {
       CHECK(std::abs(res.covariance(i, i) / (3 * vb) - 1) <= 0.03);
@@ -87,7 +97,7 @@ TEST_CASE("CRLB: all parameters, identity truth, uniform sphere and circle", "[c
   }
   SECTION("circle") {
     const auto u = magcal::sim::arc_directions(n, 360.0, rng);
-    const auto res = magcal::crlb(magcal::Calibration2d(), field, sigma, u);
+    const auto res = crlb_of(magcal::Calibration2d(), field, sigma, u);
     REQUIRE(res.ok());
     for (int i = 0; i < 2; ++i) {
       CHECK(std::abs(res.covariance(i, i) / (2 * vb) - 1) <= 0.03);
@@ -132,7 +142,7 @@ TEST_CASE("CRLB: Monte Carlo, an efficient estimator on full coverage reaches th
   SECTION("3-D sphere") {
     const auto truth = magcal::sim::random_axis_truth<3>(0.5 * field, 0.9, 1.1, rng);
     const auto u = magcal::sim::cap_directions(n, 180.0, rng);
-    const auto bound = magcal::crlb(truth, field, sigma, u);
+    const auto bound = crlb_of(truth, field, sigma, u);
     REQUIRE(bound.ok());
     Eigen::Matrix<double, 6, 1> sum2 = Eigen::Matrix<double, 6, 1>::Zero();
     for (int t = 0; t < trials; ++t) {
@@ -156,7 +166,7 @@ TEST_CASE("CRLB: Monte Carlo, an efficient estimator on full coverage reaches th
   SECTION("2-D circle") {
     const auto truth = magcal::sim::random_axis_truth<2>(0.5 * field, 0.9, 1.1, rng);
     const auto u = magcal::sim::arc_directions(n, 360.0, rng);
-    const auto bound = magcal::crlb(truth, field, sigma, u);
+    const auto bound = crlb_of(truth, field, sigma, u);
     REQUIRE(bound.ok());
     Eigen::Vector4d sum2 = Eigen::Vector4d::Zero();
     for (int t = 0; t < trials; ++t) {
@@ -184,7 +194,7 @@ TEST_CASE("CRLB: a narrower cap gives a larger bound", "[crlb]") {
   double last = 0;
   for (double cap : {180.0, 90.0, 45.0}) {
     const auto u = magcal::sim::cap_directions(1000, cap, rng);
-    const auto b = magcal::crlb(truth, 0.5, 0.0025, u);
+    const auto b = crlb_of(truth, 0.5, 0.0025, u);
     REQUIRE(b.ok());
     CHECK(b.hard_iron_trace() > last);
     last = b.hard_iron_trace();
@@ -289,7 +299,7 @@ TEMPLATE_TEST_CASE("CRLB Full: A = I, uniform sphere, the hand-derived bound", "
   const double sigma = 0.01, field = 0.5;
   const double vb = sigma * sigma / n, vs = sigma * sigma / (n * field * field);
   const auto u = magcal::sim::cap_directions(n, 180.0, rng);
-  const auto res = magcal::crlb<magcal::model::Full>(magcal::Calibration<TestType, 3>(),
+  const auto res = crlb_of<magcal::model::Full>(magcal::Calibration<TestType, 3>(),
                                                     TestType(field), TestType(sigma), u);
   REQUIRE(res.ok());
   STATIC_REQUIRE(decltype(res)::Params == 9);
@@ -351,7 +361,7 @@ TEMPLATE_TEST_CASE("CRLB Full: A = I, full circle, the hand-derived bound", "[cr
   const double sigma = 0.01, field = 0.5;
   const double vb = sigma * sigma / n, vs = sigma * sigma / (n * field * field);
   const auto u = magcal::sim::arc_directions(n, 360.0, rng);
-  const auto res = magcal::crlb<magcal::model::Full>(magcal::Calibration<TestType, 2>(),
+  const auto res = crlb_of<magcal::model::Full>(magcal::Calibration<TestType, 2>(),
                                                     TestType(field), TestType(sigma), u);
   REQUIRE(res.ok());
   STATIC_REQUIRE(decltype(res)::Params == 5);
@@ -390,7 +400,7 @@ TEMPLATE_TEST_CASE("CRLB Sphere: A = I, uniform sphere and circle, the hand-deri
   const double vb = sigma * sigma / n, vs = sigma * sigma / (n * field * field);
   SECTION("3-D") {
     const auto u = magcal::sim::cap_directions(n, 180.0, rng);
-    const auto res = magcal::crlb<magcal::model::Sphere>(magcal::Calibration<TestType, 3>(),
+    const auto res = crlb_of<magcal::model::Sphere>(magcal::Calibration<TestType, 3>(),
                                                         TestType(field), TestType(sigma), u);
     REQUIRE(res.ok());
     STATIC_REQUIRE(decltype(res)::Params == 4);
@@ -414,7 +424,7 @@ TEMPLATE_TEST_CASE("CRLB Sphere: A = I, uniform sphere and circle, the hand-deri
   }
   SECTION("2-D") {
     const auto u = magcal::sim::arc_directions(n, 360.0, rng);
-    const auto res = magcal::crlb<magcal::model::Sphere>(magcal::Calibration<TestType, 2>(),
+    const auto res = crlb_of<magcal::model::Sphere>(magcal::Calibration<TestType, 2>(),
                                                         TestType(field), TestType(sigma), u);
     REQUIRE(res.ok());
     STATIC_REQUIRE(decltype(res)::Params == 3);
@@ -442,9 +452,9 @@ TEMPLATE_TEST_CASE("CRLB: the models nest, Sphere <= Axis <= Full on the shared 
   const double tol = 10 * rel_tol<TestType>();
   auto check = [&](const auto& truth, const auto& u, const char* what) {
     constexpr int D = std::decay_t<decltype(truth)>::Dim;
-    const auto full = magcal::crlb<magcal::model::Full>(truth, field, sigma, u);
-    const auto axis = magcal::crlb(truth, field, sigma, u);
-    const auto sphere = magcal::crlb<magcal::model::Sphere>(truth, field, sigma, u);
+    const auto full = crlb_of<magcal::model::Full>(truth, field, sigma, u);
+    const auto axis = crlb_of(truth, field, sigma, u);
+    const auto sphere = crlb_of<magcal::model::Sphere>(truth, field, sigma, u);
     REQUIRE(full.ok());
     REQUIRE(axis.ok());
     REQUIRE(sphere.ok());
@@ -503,14 +513,14 @@ TEMPLATE_TEST_CASE("CRLB Full: rotating directions and truth together leaves the
     const Eigen::Matrix<double, 3, Eigen::Dynamic> qu = q * u;
     const auto truth = full_truth<TestType, 3>(b, a);
     const auto rotated = full_truth<TestType, 3>(q * b, Eigen::Matrix3d(q * a * q.transpose()));
-    const auto r0 = magcal::crlb<magcal::model::Full>(truth, field, sigma, u);
-    const auto r1 = magcal::crlb<magcal::model::Full>(rotated, field, sigma, qu);
+    const auto r0 = crlb_of<magcal::model::Full>(truth, field, sigma, u);
+    const auto r1 = crlb_of<magcal::model::Full>(rotated, field, sigma, qu);
     REQUIRE(r0.ok());
     REQUIRE(r1.ok());
     const Eigen::Matrix3d c0 = r0.covariance.template topLeftCorner<3, 3>().template cast<double>();
     const Eigen::Matrix3d c1 = r1.covariance.template topLeftCorner<3, 3>().template cast<double>();
-    const auto a0 = magcal::crlb(truth, field, sigma, u);
-    const auto a1 = magcal::crlb(rotated, field, sigma, qu);
+    const auto a0 = crlb_of(truth, field, sigma, u);
+    const auto a1 = crlb_of(rotated, field, sigma, qu);
     std::printf("  3-D: b trace rotated/original %.8f (full), %.4f (axis, not invariant)\n",
                 double(r1.hard_iron_trace() / r0.hard_iron_trace()),
                 double(a1.hard_iron_trace() / a0.hard_iron_trace()));
@@ -525,8 +535,8 @@ TEMPLATE_TEST_CASE("CRLB Full: rotating directions and truth together leaves the
     const Eigen::Matrix<double, 2, Eigen::Dynamic> qu = q * u;
     const auto truth = full_truth<TestType, 2>(b, a);
     const auto rotated = full_truth<TestType, 2>(q * b, Eigen::Matrix2d(q * a * q.transpose()));
-    const auto r0 = magcal::crlb<magcal::model::Full>(truth, field, sigma, u);
-    const auto r1 = magcal::crlb<magcal::model::Full>(rotated, field, sigma, qu);
+    const auto r0 = crlb_of<magcal::model::Full>(truth, field, sigma, u);
+    const auto r1 = crlb_of<magcal::model::Full>(rotated, field, sigma, qu);
     REQUIRE(r0.ok());
     REQUIRE(r1.ok());
     std::printf("  2-D: b trace rotated/original %.8f (full)\n",
@@ -547,11 +557,11 @@ TEMPLATE_TEST_CASE("CRLB Full: identifiable on a 90-degree cap, Degenerate on pl
   const TestType field(0.5), sigma(TestType(0.0025));
   const Eigen::Matrix3d a = random_symmetric_distortion<3>(0.1, rng);
   const auto truth = full_truth<TestType, 3>(Eigen::Vector3d(0.05, -0.1, 0.02), a);
-  const auto sphere = magcal::crlb<magcal::model::Full>(truth, field, sigma,
+  const auto sphere = crlb_of<magcal::model::Full>(truth, field, sigma,
                                                         magcal::sim::cap_directions(n, 180.0, rng));
   REQUIRE(sphere.ok());
   for (const Eigen::Vector3d& pole : {Eigen::Vector3d(0, 0, 1), Eigen::Vector3d(1, -2, 0.5)}) {
-    const auto cap = magcal::crlb<magcal::model::Full>(
+    const auto cap = crlb_of<magcal::model::Full>(
         truth, field, sigma, magcal::sim::cap_directions(n, 90.0, rng, pole));
     REQUIRE(cap.ok());
     CHECK(cap.distortion_sd().allFinite());
@@ -576,15 +586,15 @@ TEMPLATE_TEST_CASE("CRLB Full: identifiable on a 90-degree cap, Degenerate on pl
   };
   using magcal::model::Full;
   const magcal::Calibration<TestType, 3> identity;
-  CHECK(magcal::crlb<Full>(truth, field, sigma, circle({0.3, -0.5, 1.0}, 0.0)).status ==
+  CHECK(crlb_of<Full>(truth, field, sigma, circle({0.3, -0.5, 1.0}, 0.0)).status ==
         magcal::Status::Degenerate);  // tilted great circle
-  CHECK(magcal::crlb<Full>(truth, field, sigma, circle({-1.0, 0.2, 0.4}, 0.5)).status ==
+  CHECK(crlb_of<Full>(truth, field, sigma, circle({-1.0, 0.2, 0.4}, 0.5)).status ==
         magcal::Status::Degenerate);  // small circle, 60 degrees from its pole
-  CHECK(magcal::crlb<Full>(identity, field, sigma, circle({0, 0, 1}, 0.0)).status ==
+  CHECK(crlb_of<Full>(identity, field, sigma, circle({0, 0, 1}, 0.0)).status ==
         magcal::Status::Degenerate);  // level circle, A = I
   // Fewer samples than the 9 parameters.
   const auto eight = magcal::sim::cap_directions(8, 180.0, rng);
-  CHECK(magcal::crlb<Full>(truth, field, sigma, eight).status == magcal::Status::TooFewSamples);
+  CHECK(crlb_of<Full>(truth, field, sigma, eight).status == magcal::Status::TooFewSamples);
 }
 
 namespace {
