@@ -26,15 +26,31 @@ target_include_directories(magcal_test_main INTERFACE ${CMAKE_CURRENT_SOURCE_DIR
 add_library(magcal_test_instances INTERFACE)
 target_link_libraries(magcal_test_instances INTERFACE magcal_instances)
 
-# magcal_add_test(<name> SOURCES <files...> [LIBS <targets...>] [ARGS <args...>] [OWN_INSTANCES])
+# In a sanitized build (the sanitize preset: -fsanitize= in CMAKE_CXX_FLAGS) a test's own
+# translation unit compiles at -O0, which ASan and UBSan instrument no less (every access is
+# kept): the sanitized test sources build in half the time (681 -> 326 s of job time, clang 14),
+# while the code they test, the shared instances (instances/), keeps the preset's -O1. The tests
+# that run long at -O0 (test_broad 33 -> 321 s, test_alignment 141 s, test_refine 44 s,
+# test_tilt 28 s, test_joint 22 s) pass SANITIZE_OPTIMISED and keep -O1 (docs/reliability.md,
+# "CI time, ninth pass").
+set(MAGCAL_SANITIZED_BUILD OFF)
+if(CMAKE_CXX_FLAGS MATCHES "-fsanitize=" AND CMAKE_CXX_COMPILER_ID MATCHES "GNU|Clang")
+  set(MAGCAL_SANITIZED_BUILD ON)
+endif()
+
+# magcal_add_test(<name> SOURCES <files...> [LIBS <targets...>] [ARGS <args...>] [OWN_INSTANCES]
+#                 [SANITIZE_OPTIMISED])
 # One executable and one CTest test per call.
 function(magcal_add_test name)
-  cmake_parse_arguments(T "OWN_INSTANCES" "" "SOURCES;LIBS;ARGS" ${ARGN})
+  cmake_parse_arguments(T "OWN_INSTANCES;SANITIZE_OPTIMISED" "" "SOURCES;LIBS;ARGS" ${ARGN})
   set(T_NAME ${name})
   add_executable(${T_NAME} ${T_SOURCES})
   target_link_libraries(${T_NAME} PRIVATE magcal::magcal magcal_test_main magcal_warnings ${T_LIBS})
   if(NOT T_OWN_INSTANCES)
     target_link_libraries(${T_NAME} PRIVATE magcal_test_instances)
+  endif()
+  if(MAGCAL_SANITIZED_BUILD AND NOT T_SANITIZE_OPTIMISED)
+    target_compile_options(${T_NAME} PRIVATE -O0)  # after the build type's -O1: the last wins
   endif()
   add_test(NAME ${T_NAME} COMMAND ${T_NAME} ${T_ARGS})
 endfunction()
@@ -86,12 +102,12 @@ if(MAGCAL_TEST_HEADERS)
   magcal_add_test(test_headers SOURCES test_headers_a.cpp test_headers_b.cpp)
 endif()
 magcal_add_test(test_heading SOURCES test_heading.cpp)
-magcal_add_test(test_refine SOURCES test_refine.cpp)
+magcal_add_test(test_refine SOURCES test_refine.cpp SANITIZE_OPTIMISED)
 magcal_add_test(test_segments SOURCES test_segments.cpp)
 if(MAGCAL_TEST_CHOICE_ALIGNMENT)
-  magcal_add_test(test_alignment SOURCES test_alignment.cpp)
-  magcal_add_test(test_tilt SOURCES test_tilt.cpp)
-  magcal_add_test(test_joint SOURCES test_joint.cpp)
+  magcal_add_test(test_alignment SOURCES test_alignment.cpp SANITIZE_OPTIMISED)
+  magcal_add_test(test_tilt SOURCES test_tilt.cpp SANITIZE_OPTIMISED)
+  magcal_add_test(test_joint SOURCES test_joint.cpp SANITIZE_OPTIMISED)
 endif()
 
 # The core headers compile with exceptions and RTTI off (embedded profile). A compile-only check

@@ -12,6 +12,6 @@ endif()
 # Real recordings from ../shared/data (present in CI, absent on a user's machine: the test then
 # says so and passes). Reads them with the CLI's CSV reader.
 if(TARGET magcal_cli_core)
-  magcal_add_test(test_broad SOURCES test_broad.cpp LIBS magcal_cli_core)
+  magcal_add_test(test_broad SOURCES test_broad.cpp LIBS magcal_cli_core SANITIZE_OPTIMISED)
   target_compile_definitions(test_broad PRIVATE MAGCAL_SHARED_DATA_DIR="${PROJECT_SOURCE_DIR}/../shared/data")
 endif()

@@ -61,8 +61,15 @@ TEST_CASE("float: 10^6 samples of a 48,500 nT field keep the offset within 25 nT
   const double field = 48500.0;
   auto rng = magcal::test::seeded(6000, "float 1e6 samples");
   const auto truth = sim::random_axis_truth<3>(2.0 * field, 0.8, 1.2, rng);
-  const Eigen::Index n = 1000000;
-  const auto hd = sim::readings<double, 3>(truth, field, 0.005 * field, sim::cap_directions(n, 180.0, rng), rng);
+  // 10^6 samples: 10^5 simulated readings streamed ten times. What is tested is the rounding of
+  // 10^6 float additions into sums of the same size, which repeats do not make easier; drawing
+  // 10^6 distinct readings took 36 s of the test's 38 under qemu-aarch64 (libm and the normal
+  // draws emulated; the accumulation itself under 1 s), 0.2 s natively.
+  const Eigen::Index distinct = 100000, repeats = 10, n = distinct * repeats;
+  const auto hd = sim::readings<double, 3>(truth, field, 0.005 * field,
+                                           sim::cap_directions(distinct, 180.0, rng), rng)
+                      .replicate(1, repeats)
+                      .eval();
   const Eigen::Matrix<float, 3, Eigen::Dynamic> hf = hd.cast<float>();
   TwoStepAccumulator3d accd;
   TwoStepAccumulator3f accf;
