@@ -167,7 +167,8 @@ TEMPLATE_TEST_CASE("from the two-step on partial coverage, the refinement conver
   CHECK(z2 / count > 0.4);
 }
 
-TEMPLATE_TEST_CASE("the reported sigmas match the Monte Carlo spread within 20 %", "[refine]",
+TEMPLATE_TEST_CASE("the reported sigmas match the Monte Carlo spread within 20 %",
+                   "[refine][montecarlo]",
                    (MD<model::Axis, 3>), (MD<model::Full, 3>), (MD<model::Full, 2>)) {
   using M = typename TestType::Model;
   constexpr int Dim = TestType::Dim;
