@@ -43,6 +43,13 @@ endif()
 # Optional parts with their own dependencies.
 include(cmake/MagcalGeomag.cmake OPTIONAL)
 
+# A sanitized build (the sanitize preset: -fsanitize= in CMAKE_CXX_FLAGS): the tests' and the
+# CLI commands' own translation units compile at -O0 there (tests/CMakeLists.txt, apps/).
+set(MAGCAL_SANITIZED_BUILD OFF)
+if(CMAKE_CXX_FLAGS MATCHES "-fsanitize=" AND CMAKE_CXX_COMPILER_ID MATCHES "GNU|Clang")
+  set(MAGCAL_SANITIZED_BUILD ON)
+endif()
+
 # The heavy templates compiled once for the tests, the CLI and the benchmark
 # (instances/magcal_instances.hpp).
 if(MAGCAL_BUILD_TESTS OR MAGCAL_BUILD_APPS OR MAGCAL_BUILD_BENCH)

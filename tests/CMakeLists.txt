@@ -32,11 +32,7 @@ target_link_libraries(magcal_test_instances INTERFACE magcal_instances)
 # while the code they test, the shared instances (instances/), keeps the preset's -O1. The tests
 # that run long at -O0 (test_broad 33 -> 321 s, test_alignment 141 s, test_refine 44 s,
 # test_tilt 28 s, test_joint 22 s) pass SANITIZE_OPTIMISED and keep -O1 (docs/reliability.md,
-# "CI time, ninth pass").
-set(MAGCAL_SANITIZED_BUILD OFF)
-if(CMAKE_CXX_FLAGS MATCHES "-fsanitize=" AND CMAKE_CXX_COMPILER_ID MATCHES "GNU|Clang")
-  set(MAGCAL_SANITIZED_BUILD ON)
-endif()
+# "CI time, ninth pass"). MAGCAL_SANITIZED_BUILD: the top-level CMakeLists.txt.
 
 # magcal_add_test(<name> SOURCES <files...> [LIBS <targets...>] [ARGS <args...>] [OWN_INSTANCES]
 #                 [SANITIZE_OPTIMISED])
@@ -111,11 +107,12 @@ if(MAGCAL_TEST_HEADING)
   magcal_add_test(test_heading SOURCES test_heading.cpp)
 endif()
 if(MAGCAL_TEST_REFINE)
+  set(_magcal_refine_args "")
   if(CMAKE_CROSSCOMPILING_EMULATOR)
-    magcal_add_test(test_refine SOURCES test_refine.cpp SANITIZE_OPTIMISED ARGS "~[montecarlo]")
-  else()
-    magcal_add_test(test_refine SOURCES test_refine.cpp SANITIZE_OPTIMISED)
+    set(_magcal_refine_args "~[montecarlo]")
   endif()
+  magcal_add_test(test_refine SOURCES test_refine.cpp SANITIZE_OPTIMISED ARGS ${_magcal_refine_args})
+  unset(_magcal_refine_args)
 endif()
 magcal_add_test(test_segments SOURCES test_segments.cpp)
 if(MAGCAL_TEST_CHOICE_ALIGNMENT)

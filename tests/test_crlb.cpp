@@ -300,7 +300,7 @@ TEMPLATE_TEST_CASE("CRLB Full: A = I, uniform sphere, the hand-derived bound", "
   const double vb = sigma * sigma / n, vs = sigma * sigma / (n * field * field);
   const auto u = magcal::sim::cap_directions(n, 180.0, rng);
   const auto res = crlb_of<magcal::model::Full>(magcal::Calibration<TestType, 3>(),
-                                                    TestType(field), TestType(sigma), u);
+                                              TestType(field), TestType(sigma), u);
   REQUIRE(res.ok());
   STATIC_REQUIRE(decltype(res)::Params == 9);
   const Eigen::MatrixXd info = res.information.template cast<double>();
@@ -362,7 +362,7 @@ TEMPLATE_TEST_CASE("CRLB Full: A = I, full circle, the hand-derived bound", "[cr
   const double vb = sigma * sigma / n, vs = sigma * sigma / (n * field * field);
   const auto u = magcal::sim::arc_directions(n, 360.0, rng);
   const auto res = crlb_of<magcal::model::Full>(magcal::Calibration<TestType, 2>(),
-                                                    TestType(field), TestType(sigma), u);
+                                              TestType(field), TestType(sigma), u);
   REQUIRE(res.ok());
   STATIC_REQUIRE(decltype(res)::Params == 5);
   CHECK(rel_diff(res.information.template cast<double>(),
@@ -401,7 +401,7 @@ TEMPLATE_TEST_CASE("CRLB Sphere: A = I, uniform sphere and circle, the hand-deri
   SECTION("3-D") {
     const auto u = magcal::sim::cap_directions(n, 180.0, rng);
     const auto res = crlb_of<magcal::model::Sphere>(magcal::Calibration<TestType, 3>(),
-                                                        TestType(field), TestType(sigma), u);
+                                                  TestType(field), TestType(sigma), u);
     REQUIRE(res.ok());
     STATIC_REQUIRE(decltype(res)::Params == 4);
     const Eigen::MatrixXd info = res.information.template cast<double>();
@@ -425,7 +425,7 @@ TEMPLATE_TEST_CASE("CRLB Sphere: A = I, uniform sphere and circle, the hand-deri
   SECTION("2-D") {
     const auto u = magcal::sim::arc_directions(n, 360.0, rng);
     const auto res = crlb_of<magcal::model::Sphere>(magcal::Calibration<TestType, 2>(),
-                                                        TestType(field), TestType(sigma), u);
+                                                  TestType(field), TestType(sigma), u);
     REQUIRE(res.ok());
     STATIC_REQUIRE(decltype(res)::Params == 3);
     CHECK(rel_diff(res.information.template cast<double>(),
