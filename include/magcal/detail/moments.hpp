@@ -20,6 +20,9 @@
 // moment (L = the SIMD width: sample k goes to lane k mod L), adds the lanes into the
 // partial sum after every chunk of 32 L samples and folds as above: each lane sums at most 32
 // samples, the partial sum at most 256 / (32 L) + 1 chunk sums, so its rounding is no worse.
+// With more moments than registers hold lane sums for (3-D axis and full), the chunk's basis is
+// stored first and the moments summed a group at a time (kOnePass): the same sums, in the same
+// order.
 #pragma once
 
 #include <Eigen/Core>
@@ -255,6 +258,15 @@ class MomentSums {
   static constexpr int L = Eigen::internal::packet_traits<Scalar>::size;
   /// Samples per chunk of the block path: each lane sums 32 of them.
   static constexpr int Chunk = 32 * L;
+  /// The block path sums up to kOnePass moments in one pass over a chunk, their lane sums in
+  /// registers; more (the axis model's 25 and the full model's 35 in 3-D) spill to the stack
+  /// every packet, so the chunk's basis is stored and the moments summed kGroup at a time
+  /// (measured on a Zen 1, g++ 12 -O3, no -march, ns per sample: full 3-D double 7.6 -> 6.0,
+  /// float 3.9 -> 3.3; axis 3-D double 5.0 -> 4.9; one pass stays faster for 9-15 moments: the
+  /// sphere's 2-D double went 1.4 -> 2.0 grouped). The lane sums of every moment see the same
+  /// products in the same order either way: the same bits.
+  static constexpr int kOnePass = 16;
+  static constexpr int kGroup = 12;
   /// Width of add()'s packets over the partial sums: Eigen's SIMD width, capped at 16 bytes
   /// (so that the object's size and alignment, at most 16, do not change with -mavx or
   /// -march=native; malloc's 16 bytes suffice); 1 without SIMD or without GCC/Clang vectors.
@@ -340,15 +352,24 @@ class MomentSums {
   /// on c, with weights w[0 .. n - 1] (null: weight 1). n <= Chunk, a multiple of L. No checks.
   template <typename H>
   static Sums chunk_sums(const H& h, Eigen::Index first, int n, const Vector& c, const Scalar* w) noexcept {
-    using Lane = Eigen::Array<Scalar, L, 1>;
-    std::array<Lane, M> acc;
-    for (auto& a : acc) a.setZero();
     // The chunk, centred and transposed (one contiguous row per axis), written before it is
     // read: building the lanes from scalar stores just before the vector loads would stall on
     // store forwarding.
     Eigen::Array<Scalar, Chunk, Dim> xt;
     for (int k = 0; k < n; ++k)
       for (int d = 0; d < Dim; ++d) xt(k, d) = h(d, first + k) - c(d);
+    if constexpr (M > kOnePass) return grouped_chunk_sums(xt, n, w);
+    else return one_pass_chunk_sums(xt, n, w);
+  }
+
+ private:
+  // The block path for up to kOnePass moments: one pass over the chunk, the basis formed in
+  // registers and every moment's lane sums beside it.
+  template <typename X>
+  static Sums one_pass_chunk_sums(const X& xt, int n, const Scalar* w) noexcept {
+    using Lane = Eigen::Array<Scalar, L, 1>;
+    std::array<Lane, M> acc;
+    for (auto& a : acc) a.setZero();
     for (int g = 0; g < n; g += L) {
       std::array<Lane, Dim> x;
       for (int d = 0; d < Dim; ++d) x[std::size_t(d)] = xt.col(d).template segment<L>(g);
@@ -369,7 +390,6 @@ class MomentSums {
     return s;
   }
 
- private:
   // One sample, in scalars throughout: the basis from its description (an Eigen packet
   // operation reading a vector just written element by element would stall on store
   // forwarding), w z_a formed once per term, the moments unrolled.
@@ -468,6 +488,62 @@ class MomentSums {
     constexpr int a = Layout::plan.a[std::size_t(m)], b = Layout::plan.b[std::size_t(m)];
     if constexpr (b == K - 1) return wz[std::size_t(a)];
     else return (wz[std::size_t(a)] * z[std::size_t(b)]).eval();
+  }
+
+  // The block path for many moments (see kOnePass): the basis of every sample of the chunk,
+  // one contiguous row per term, then the moments kGroup at a time, each group one pass over
+  // those rows.
+  template <typename X>
+  static Sums grouped_chunk_sums(const X& xt, int n, const Scalar* w) noexcept {
+    using Lane = Eigen::Array<Scalar, L, 1>;
+    Eigen::Array<Scalar, Chunk, K> zt;
+    for (int g = 0; g < n; g += L) {
+      std::array<Lane, Dim> x;
+      for (int d = 0; d < Dim; ++d) x[std::size_t(d)] = xt.col(d).template segment<L>(g);
+      std::array<Lane, K> z;
+      basis_lanes(x, z, std::make_integer_sequence<int, K>());
+      for (int a = 0; a < K; ++a) zt.col(a).template segment<L>(g) = z[std::size_t(a)];
+    }
+    Sums s;
+    moment_groups(zt, n, w, s, std::make_integer_sequence<int, (M + kGroup - 1) / kGroup>());
+    return s;
+  }
+
+  template <typename Z, int... q>
+  static void moment_groups(const Z& zt, int n, const Scalar* w, Sums& s, std::integer_sequence<int, q...>) noexcept {
+    (moment_group<q * kGroup>(zt, n, w, s,
+                              std::make_integer_sequence<int, (M - q * kGroup < kGroup ? M - q * kGroup : kGroup)>()),
+     ...);
+  }
+
+  template <int m0, typename Z, int... j>
+  static void moment_group(const Z& zt, int n, const Scalar* w, Sums& s, std::integer_sequence<int, j...>) noexcept {
+    using Lane = Eigen::Array<Scalar, L, 1>;
+    std::array<Lane, sizeof...(j)> acc;
+    for (auto& a : acc) a.setZero();
+    if (w) {
+      for (int g = 0; g < n; g += L) {
+        const Lane wl = Eigen::Map<const Lane>(w + g);
+        ((acc[std::size_t(j)] += stored_moment<m0 + j>(zt, &wl, g)), ...);
+      }
+    } else {
+      for (int g = 0; g < n; g += L) ((acc[std::size_t(j)] += stored_moment<m0 + j>(zt, nullptr, g)), ...);
+    }
+    ((s[std::size_t(m0 + j)] = acc[std::size_t(j)].sum()), ...);
+  }
+
+  // Moment m of the L samples at g from the stored basis rows, as lane_moment() forms it: w z_a
+  // (w alone for the constant), times z_b unless b is the constant.
+  template <int m, typename Z>
+  static Eigen::Array<Scalar, L, 1> stored_moment(const Z& zt, const Eigen::Array<Scalar, L, 1>* wl, int g) noexcept {
+    using Lane = Eigen::Array<Scalar, L, 1>;
+    constexpr int a = Layout::plan.a[std::size_t(m)], b = Layout::plan.b[std::size_t(m)];
+    Lane wza;
+    if (!wl) wza = zt.col(a).template segment<L>(g);
+    else if constexpr (a == K - 1) wza = *wl;
+    else wza = *wl * zt.col(a).template segment<L>(g);
+    if constexpr (b == K - 1) return wza;
+    else return wza * zt.col(b).template segment<L>(g);
   }
 
   void fold() noexcept {
