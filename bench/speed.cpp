@@ -10,7 +10,7 @@
 // Per fit: the batch two-step (QR) on 10^3, 10^5, 10^6 samples (axis) and 10^5 (full), and the
 // accumulator's solve().
 // Each figure is the smallest over repetitions of Google Benchmark's per-iteration CPU time (see
-// Collector).
+// Collector), the repetitions of all benchmarks run in random interleaved order.
 #include "bench.hpp"
 
 #include "magcal/ekf.hpp"
@@ -263,7 +263,12 @@ void bm_solve(benchmark::State& state, std::shared_ptr<Eigen::Matrix<Scalar, Dim
 /// Collects the smallest CPU time per iteration over the repetitions, in ns. CPU time, not real
 /// time: on a shared machine real time also counts the time the process waits for a core (seen
 /// at 6x the CPU time with 3 compilers on 2 cores); on an idle one the two agree. The smallest,
-/// not the median: interference only ever adds time.
+/// not the median: interference only ever adds time. The repetitions of all the benchmarks run
+/// interleaved in random order (Google Benchmark's --benchmark_enable_random_interleaving):
+/// run back to back, a benchmark's repetitions could all fall in one busy spell of a shared
+/// machine (on a 2-core VM, add() of the axis model in 2-D double printed 8.1 ns in a run
+/// where it takes 4.6, while the hand loop beside it was not slowed), and the ratios the
+/// targets compare would measure the neighbours.
 class Collector : public benchmark::BenchmarkReporter {
  public:
   explicit Collector(int repetitions) : repetitions_(repetitions) {}
@@ -365,12 +370,14 @@ nlohmann::json run_speed(const Settings& s, bool& ok) {
   const int reps = s.mode == Mode::Smoke ? 1 : (s.mode == Mode::Full ? 7 : 5);
   const char* min_time = s.mode == Mode::Smoke ? "0.002" : (s.mode == Mode::Full ? "0.5" : "0.08");
   std::vector<std::string> args{"magcal_bench", std::string("--benchmark_min_time=") + min_time,
-                                "--benchmark_repetitions=" + std::to_string(reps)};
+                                "--benchmark_repetitions=" + std::to_string(reps),
+                                "--benchmark_enable_random_interleaving=true"};
   std::vector<char*> argv;
   for (auto& a : args) argv.push_back(a.data());
   int argc = static_cast<int>(argv.size());
   benchmark::Initialize(&argc, argv.data());
-  std::printf("\n== Speed (Google Benchmark %s, min time %s s, CPU time, smallest of %d repetitions) ==\n",
+  std::printf("\n== Speed (Google Benchmark %s, min time %s s, CPU time, smallest of %d repetitions, "
+              "interleaved) ==\n",
               "1.7", min_time, reps);
   std::fflush(stdout);
   Collector col(reps);
