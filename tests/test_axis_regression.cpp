@@ -5,8 +5,9 @@
 //
 // Every number is compared relative to the size of its kind (the field for offsets, residuals
 // and first-step states; 1 for the correction and the coverage). On x86-64 without FMA, the
-// machine the golden file was recorded on, the results must be the same to the bit, but for the
-// float residuals (below: kFloatResidual). Elsewhere
+// machine the golden file was recorded on, statuses and counts must be equal and every number
+// within the tolerances below (the two-step's arithmetic has been reordered twice since the
+// recording, each time measured and documented here). Elsewhere
 // the comparison is skipped, with a message: the inputs are drawn with libm-dependent
 // distributions (std::normal_distribution rejects draws, so a different last bit of log or cos
 // shifts the whole stream), and measured under qemu-aarch64 they are other samples altogether
@@ -40,26 +41,24 @@ constexpr bool kExact = false;
 // it): rounding the same sums differently moves a float result by about its own rounding error.
 constexpr double kStreamDouble = 1e-12;
 constexpr double kStreamFloat = 3e-4;
-// The batch fits with the field estimated: step two's root prod(a_i) = 1 is taken with sqrt and
-// cbrt since issue 11 (detail/roots.hpp; std::pow linked powf into a bare-metal image), which
-// rounds differently. Measured when it changed: 8.1e-16 (double) and 8.7e-7 (float) of the
-// scale; the other batch cases are unchanged arithmetic and still bit for bit.
-constexpr double kEstimatedDouble = 1e-14;
-constexpr double kEstimatedFloat = 1e-5;
-// The float residuals (RMS and largest) take the square root of each |W (h - b)|^2 in SIMD
-// packets, and Eigen's float square root under EIGEN_FAST_MATH (its default) is the rsqrtps
-// approximation (the processor's own table, specified only to 1.5 x 2^-12) refined by one Newton
-// step, so its last bits depend on the processor: the golden
-// file came from an Intel Xeon; on an AMD EPYC (Zen 1, 2026-12-18) the same inputs and the same
-// binary gave residuals 1.3e-9 to 7.6e-9 of the field apart (about one float ulp of the residual),
-// every other float value equal to the bit. Double uses sqrtpd, correctly rounded: bit for bit.
-constexpr double kFloatResidual = 1e-7;
+// The batch fits: since issue 11's second pass the QR applies each reflector to a block of 128
+// rows with the dot products formed in SIMD lanes side by side (two_step.hpp), a different
+// rounding of the same factorisation, and step two's root prod(a_i) = 1 is taken with sqrt and
+// cbrt (detail/roots.hpp; std::pow linked powf into a bare-metal image). Measured when the QR
+// changed (x86-64, g++ 12): 1.3e-14 of the scale in double, 1.2e-5 in float (with the field
+// estimated; 3.0e-6 with it known, 4.8e-7 for the float residuals); the tolerances are about 8x
+// those. Before, the batch cases with the field known matched to the bit. The float residuals
+// also depend on the processor: Eigen's float square root (EIGEN_FAST_MATH) is rsqrtps refined by
+// one Newton step, and rsqrtps is specified only to 1.5 x 2^-12 (an AMD EPYC Zen 1 and the
+// Intel Xeon of the recording differed by 1.3e-9 to 7.6e-9 of the field, 2026-12-18).
+constexpr double kBatchDouble = 1e-13;
+constexpr double kBatchFloat = 1e-4;
 
 struct Record {
   std::string name;
   std::vector<double> values;  // status, samples, rejected, field_estimated, then the numbers
   std::vector<double> scales;  // the size each value is compared relative to
-  std::vector<bool> residual;  // a residual (RMS or largest): kFloatResidual in float
+  std::vector<bool> residual;  // a residual (RMS or largest): its largest difference is printed apart
 };
 
 template <typename Scalar, int Dim>
@@ -220,9 +219,7 @@ TEST_CASE("axis fits equal the outputs recorded before the model became a type",
     const bool is_float = r.name.rfind("float", 0) == 0;
     const bool streaming = r.name.find(" stream") != std::string::npos;
     const bool estimated = !streaming && r.name.find(" estimated") != std::string::npos;
-    const double tol = streaming   ? (is_float ? kStreamFloat : kStreamDouble)
-                       : estimated ? (is_float ? kEstimatedFloat : kEstimatedDouble)
-                                   : 0.0;
+    const double tol = streaming ? (is_float ? kStreamFloat : kStreamDouble) : (is_float ? kBatchFloat : kBatchDouble);
     for (std::size_t i = 0; i < g.size(); ++i) {
       INFO("value " << i << ": now " << r.values[i] << ", recorded " << g[i]);
       if (r.scales[i] == 0) {
@@ -231,7 +228,7 @@ TEST_CASE("axis fits equal the outputs recorded before the model became a type",
       }
       const double rel = std::abs(r.values[i] - g[i]) / r.scales[i];
       const bool float_residual = is_float && !streaming && !estimated && r.residual[i];
-      const double allowed = float_residual ? kFloatResidual : tol;
+      const double allowed = tol;
       double& worst = streaming      ? (is_float ? worst_stream_float : worst_stream_double)
                       : estimated    ? (is_float ? worst_est_float : worst_est_double)
                       : float_residual ? worst_float_residual
@@ -241,10 +238,9 @@ TEST_CASE("axis fits equal the outputs recorded before the model became a type",
     }
   }
   std::printf("axis regression: %zu cases; largest relative difference: batch double %.3g, float "
-              "%.3g (required: bit for bit), float residuals %.3g (<= %.0e); batch with the field "
-              "estimated double %.3g (<= %.0e), float %.3g (<= %.0e); streaming double %.3g "
-              "(<= %.0e), float %.3g (<= %.0e)\n",
-              now.size(), worst_double, worst_float, worst_float_residual, kFloatResidual,
-              worst_est_double, kEstimatedDouble, worst_est_float, kEstimatedFloat,
-              worst_stream_double, kStreamDouble, worst_stream_float, kStreamFloat);
+              "%.3g, float residuals %.3g; with the field estimated double %.3g, float %.3g (batch "
+              "<= %.0e double, %.0e float); streaming double %.3g (<= %.0e), float %.3g (<= %.0e)\n",
+              now.size(), worst_double, worst_float, worst_float_residual, worst_est_double,
+              worst_est_float, kBatchDouble, kBatchFloat, worst_stream_double, kStreamDouble,
+              worst_stream_float, kStreamFloat);
 }

@@ -31,6 +31,7 @@
 #include <Eigen/Cholesky>
 
 #include <algorithm>
+#include <array>
 #include <cmath>
 #include <cstdint>
 #include <limits>
@@ -38,8 +39,9 @@
 
 namespace magcal {
 
-/// The batch two-step estimator of `Model`. It holds a small fixed-size workspace (a few kB)
-/// and allocates nothing, whatever the number of samples.
+/// The batch two-step estimator of `Model`. It holds a fixed-size workspace (128 rows of the
+/// regression: 3.6 to 11 kB, `magcal_sizes` prints them) and allocates nothing, whatever the
+/// number of samples.
 template <typename Scalar_, int Dim_, typename Model_ = model::Axis>
 class TwoStep {
   static_assert(Dim_ == 2 || Dim_ == 3, "magcal: Dim must be 2 or 3");
@@ -63,7 +65,9 @@ class TwoStep {
 
  private:
   static constexpr int C = Algebra::C;   // columns of the augmented regression [Phi | y]
-  static constexpr int kBlock = 32;      // rows reduced per QR step
+  static constexpr int kBlock = 128;     // rows reduced per QR step
+  static constexpr int L = Eigen::internal::packet_traits<Scalar>::size;  // SIMD lanes
+  static_assert(kBlock % L == 0, "magcal: the QR block must be whole SIMD packets");
   Eigen::Matrix<Scalar, C, C> r_;        // upper triangular factor of [Phi | y] so far
   Eigen::Matrix<Scalar, kBlock, C> block_;  // the next rows, column-major
 
@@ -74,24 +78,54 @@ class TwoStep {
   /// those rows alone: about 2 C^2 flops per row of data. As stable as the unstructured Householder
   /// QR (same reflectors, same formulas as Eigen's makeHouseholder; tests/test_two_step.cpp
   /// compares the factor with Eigen::HouseholderQR of the whole regression).
-  void householder_reduce() noexcept {
-    for (int j = 0; j < C; ++j) {
+  void householder_reduce() noexcept { reduce_column<0>(); }
+
+  /// The reflector of column j, applied to the columns right of it in two passes over the
+  /// block: one forms the dot products of column j with each of them and with itself, in SIMD
+  /// lanes side by side, and one subtracts the multiples of column j. (A dot product and an
+  /// update per column, one column at a time, read column j twice per column and wait on each
+  /// reduction: 2.4 -> 1.8 ms for 10^5 rows of the axis model in 3-D double with 128-row
+  /// blocks, 4.1 -> 2.7 for the full model, against 32-row blocks the old way.) The blocks are
+  /// 128 rows: the reflector's square root, divisions and horizontal sums wait on each other,
+  /// once per column per block (32 rows: 2.2 and 3.4 ms).
+  template <int j>
+  void reduce_column() noexcept {
+    if constexpr (j < C) {
+      using Lane = Eigen::Array<Scalar, L, 1>;
+      constexpr int W = C - 1 - j;  // columns right of j
       auto x = block_.col(j);
-      const Scalar x0 = r_(j, j);
-      const Scalar tail = x.squaredNorm();
-      if (tail <= std::numeric_limits<Scalar>::min()) continue;  // nothing to annihilate
-      Scalar beta = std::sqrt(x0 * x0 + tail);
-      if (x0 >= Scalar(0)) beta = -beta;
-      // H = I - tau v v^T with v = [1; x / (x0 - beta)] maps [x0; x] to [beta; 0].
-      const Scalar inv = Scalar(1) / (x0 - beta);
-      const Scalar tau = (beta - x0) / beta;
-      for (int k = j + 1; k < C; ++k) {
-        auto col = block_.col(k);
-        const Scalar t = tau * (r_(j, k) + inv * x.dot(col));
-        r_(j, k) -= t;
-        col -= (t * inv) * x;
+      std::array<Lane, W + 1> acc;  // x . col(j + 1 + k) for k < W, then x . x
+      for (auto& v : acc) v.setZero();
+      for (int p = 0; p < kBlock; p += L) {
+        const Lane xp = x.array().template segment<L>(p);
+        for (int k = 0; k < W; ++k)
+          acc[std::size_t(k)] += xp * block_.col(j + 1 + k).array().template segment<L>(p);
+        acc[std::size_t(W)] += xp * xp;
       }
-      r_(j, j) = beta;
+      const Scalar x0 = r_(j, j);
+      const Scalar tail = acc[std::size_t(W)].sum();
+      if (tail > std::numeric_limits<Scalar>::min()) {  // else nothing to annihilate
+        Scalar beta = std::sqrt(x0 * x0 + tail);
+        if (x0 >= Scalar(0)) beta = -beta;
+        // H = I - tau v v^T with v = [1; x / (x0 - beta)] maps [x0; x] to [beta; 0].
+        const Scalar inv = Scalar(1) / (x0 - beta);
+        const Scalar tau = (beta - x0) / beta;
+        if constexpr (W > 0) {
+          std::array<Scalar, W> step;
+          for (int k = 0; k < W; ++k) {
+            const Scalar t = tau * (r_(j, j + 1 + k) + inv * acc[std::size_t(k)].sum());
+            r_(j, j + 1 + k) -= t;
+            step[std::size_t(k)] = t * inv;
+          }
+          for (int p = 0; p < kBlock; p += L) {
+            const Lane xp = x.array().template segment<L>(p);
+            for (int k = 0; k < W; ++k)
+              block_.col(j + 1 + k).array().template segment<L>(p) -= step[std::size_t(k)] * xp;
+          }
+        }
+        r_(j, j) = beta;
+      }
+      reduce_column<j + 1>();
     }
   }
 };
