@@ -54,7 +54,7 @@ endfunction()
 magcal_add_test(test_two_step SOURCES test_two_step.cpp)
 magcal_add_test(test_accumulator SOURCES test_accumulator.cpp)
 magcal_add_test(test_degenerate SOURCES test_degenerate.cpp)
-# Bit for bit against golden outputs recorded on x86-64 without FMA: it skips anywhere else, so
+# Against golden outputs recorded on x86-64 without FMA (to 1e-13 of the scale in double): it skips anywhere else, so
 # a cross build for another processor does not build it (it could not fail there). The sanitize
 # preset leaves it out too: its paths are test_two_step's and test_accumulator's, sanitized there.
 option(MAGCAL_TEST_AXIS_REGRESSION "Build tests/test_axis_regression.cpp (x86-64 only)" ON)

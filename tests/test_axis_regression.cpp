@@ -35,7 +35,7 @@ constexpr bool kExact = false;
 #endif
 
 // The streaming cases since the accumulator sums distinct moments (issue 11): the same sums in
-// another rounding, so they are compared to a tolerance; the batch cases still bit for bit.
+// another rounding, so they are compared to a tolerance (the batch cases too, below).
 // Double: 1e-12 of each value's scale (measured 8.6e-14). Float: 3e-4 of the scale, 5x the
 // largest difference measured when the moments came in (6.1e-5, x86-64, g++ 12; the test prints
 // it): rounding the same sums differently moves a float result by about its own rounding error.
@@ -46,8 +46,8 @@ constexpr double kStreamFloat = 3e-4;
 // rounding of the same factorisation, and step two's root prod(a_i) = 1 is taken with sqrt and
 // cbrt (detail/roots.hpp; std::pow linked powf into a bare-metal image). Measured when the QR
 // changed (x86-64, g++ 12): 1.3e-14 of the scale in double, 1.2e-5 in float (with the field
-// estimated; 3.0e-6 with it known, 4.8e-7 for the float residuals); the tolerances are about 8x
-// those. Before, the batch cases with the field known matched to the bit. The float residuals
+// estimated; 3.0e-6 with it known, 4.8e-7 for the float residuals); one tolerance per scalar,
+// about 8x the largest of those (the estimated-field cases set it). Before, the batch cases with the field known matched to the bit. The float residuals
 // also depend on the processor: Eigen's float square root (EIGEN_FAST_MATH) is rsqrtps refined by
 // one Newton step, and rsqrtps is specified only to 1.5 x 2^-12 (an AMD EPYC Zen 1 and the
 // Intel Xeon of the recording differed by 1.3e-9 to 7.6e-9 of the field, 2026-12-18).

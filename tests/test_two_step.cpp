@@ -177,8 +177,10 @@ void check_against_eigen_qr(Eigen::Index n, std::uint64_t seed) {
 
 TEST_CASE("the blocked QR solves eq. 14 as Eigen::HouseholderQR of the whole regression does",
           "[two_step]") {
-  // Sizes below one block, at a block boundary, one past it, and many blocks with a partial last.
-  for (const Eigen::Index n : {Eigen::Index(9), Eigen::Index(32), Eigen::Index(33), Eigen::Index(1001)}) {
+  // Sizes below one block (128 rows), one short of it, at it, one past it, and many blocks with a
+  // partial last.
+  for (const Eigen::Index n : {Eigen::Index(9), Eigen::Index(127), Eigen::Index(128), Eigen::Index(129),
+                               Eigen::Index(1001)}) {
     check_against_eigen_qr<2>(n, 4200 + std::uint64_t(n));
     check_against_eigen_qr<3>(n, 4300 + std::uint64_t(n));
   }

@@ -40,7 +40,7 @@
 namespace magcal {
 
 /// The batch two-step estimator of `Model`. It holds a fixed-size workspace (128 rows of the
-/// regression: 3.6 to 11 kB, `magcal_sizes` prints them) and allocates nothing, whatever the
+/// regression: 2 to 11 kB, `magcal_sizes` prints them) and allocates nothing, whatever the
 /// number of samples.
 template <typename Scalar_, int Dim_, typename Model_ = model::Axis>
 class TwoStep {
@@ -104,7 +104,7 @@ class TwoStep {
       }
       const Scalar x0 = r_(j, j);
       const Scalar tail = acc[std::size_t(W)].sum();
-      if (tail > std::numeric_limits<Scalar>::min()) {  // else nothing to annihilate
+      if (!(tail <= std::numeric_limits<Scalar>::min())) {  // else nothing to annihilate (NaN goes on)
         Scalar beta = std::sqrt(x0 * x0 + tail);
         if (x0 >= Scalar(0)) beta = -beta;
         // H = I - tau v v^T with v = [1; x / (x0 - beta)] maps [x0; x] to [beta; 0].

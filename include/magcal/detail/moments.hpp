@@ -22,7 +22,7 @@
 // samples, the partial sum at most 256 / (32 L) + 1 chunk sums, so its rounding is no worse.
 // With more moments than registers hold lane sums for (3-D axis and full), the chunk's basis is
 // stored first and the moments summed a group at a time (kOnePass): the same sums, in the same
-// order.
+// order (the same bits where the compiler does not contract multiply-adds into FMA).
 #pragma once
 
 #include <Eigen/Core>
@@ -264,7 +264,8 @@ class MomentSums {
   /// (measured on a Zen 1, g++ 12 -O3, no -march, ns per sample: full 3-D double 7.6 -> 6.0,
   /// float 3.9 -> 3.3; axis 3-D double 5.0 -> 4.9; one pass stays faster for 9-15 moments: the
   /// sphere's 2-D double went 1.4 -> 2.0 grouped). The lane sums of every moment see the same
-  /// products in the same order either way: the same bits.
+  /// products in the same order either way: the same bits without FMA contraction (with it, as
+  /// under -march=native, the compiler may fuse the two paths differently: 2.5e-15 of the sums).
   static constexpr int kOnePass = 16;
   static constexpr int kGroup = 12;
   /// Width of add()'s packets over the partial sums: Eigen's SIMD width, capped at 16 bytes
