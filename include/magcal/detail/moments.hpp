@@ -372,16 +372,9 @@ class MomentSums {
     std::array<Lane, M> acc;
     for (auto& a : acc) a.setZero();
     for (int g = 0; g < n; g += L) {
-      std::array<Lane, Dim> x;
-      for (int d = 0; d < Dim; ++d) x[std::size_t(d)] = xt.col(d).template segment<L>(g);
-      std::array<Lane, K> z;
-      basis_lanes(x, z, std::make_integer_sequence<int, K>());
+      const std::array<Lane, K> z = chunk_basis(xt, g);
       if (w) {
-        const Lane wl = Eigen::Map<const Lane>(w + g);
-        std::array<Lane, K> wz;
-        for (int a = 0; a < K; ++a) wz[std::size_t(a)] = wl * z[std::size_t(a)];
-        wz[std::size_t(K - 1)] = wl;
-        accumulate_lanes(acc, wz, z, std::make_integer_sequence<int, M>());
+        accumulate_lanes(acc, weighted_lanes(w + g, z), z, std::make_integer_sequence<int, M>());
       } else {
         accumulate_lanes(acc, z, z, std::make_integer_sequence<int, M>());
       }
@@ -456,6 +449,28 @@ class MomentSums {
 #endif
   }
 
+  // The basis of the L samples at g of the centred, transposed chunk xt.
+  template <typename X>
+  static std::array<Eigen::Array<Scalar, L, 1>, K> chunk_basis(const X& xt, int g) noexcept {
+    std::array<Eigen::Array<Scalar, L, 1>, Dim> x;
+    for (int d = 0; d < Dim; ++d) x[std::size_t(d)] = xt.col(d).template segment<L>(g);
+    std::array<Eigen::Array<Scalar, L, 1>, K> z;
+    basis_lanes(x, z, std::make_integer_sequence<int, K>());
+    return z;
+  }
+
+  // w z_a for every term of the basis z of L samples with weights w[0 .. L - 1] (w alone for the
+  // constant): what lane_moment() multiplies by z_b.
+  static std::array<Eigen::Array<Scalar, L, 1>, K> weighted_lanes(const Scalar* w,
+                                                                  const std::array<Eigen::Array<Scalar, L, 1>, K>& z) noexcept {
+    using Lane = Eigen::Array<Scalar, L, 1>;
+    const Lane wl = Eigen::Map<const Lane>(w);
+    std::array<Lane, K> wz;
+    for (int a = 0; a < K - 1; ++a) wz[std::size_t(a)] = wl * z[std::size_t(a)];
+    wz[std::size_t(K - 1)] = wl;
+    return wz;
+  }
+
   template <typename Lanes, typename Terms, int... a>
   static void basis_lanes(const Lanes& x, Terms& z, std::integer_sequence<int, a...>) noexcept {
     ((z[std::size_t(a)] = term_lanes<a>(x)), ...);
@@ -499,10 +514,7 @@ class MomentSums {
     using Lane = Eigen::Array<Scalar, L, 1>;
     Eigen::Array<Scalar, Chunk, K> zt;
     for (int g = 0; g < n; g += L) {
-      std::array<Lane, Dim> x;
-      for (int d = 0; d < Dim; ++d) x[std::size_t(d)] = xt.col(d).template segment<L>(g);
-      std::array<Lane, K> z;
-      basis_lanes(x, z, std::make_integer_sequence<int, K>());
+      const std::array<Lane, K> z = chunk_basis(xt, g);
       for (int a = 0; a < K; ++a) zt.col(a).template segment<L>(g) = z[std::size_t(a)];
     }
     Sums s;
@@ -524,28 +536,35 @@ class MomentSums {
     for (auto& a : acc) a.setZero();
     if (w) {
       for (int g = 0; g < n; g += L) {
+        const StoredTerms<Z> z{zt, g, nullptr};
         const Lane wl = Eigen::Map<const Lane>(w + g);
-        ((acc[std::size_t(j)] += stored_moment<m0 + j>(zt, &wl, g)), ...);
+        const StoredTerms<Z> wz{zt, g, &wl};
+        ((acc[std::size_t(j)] += lane_moment<m0 + j>(wz, z)), ...);
       }
     } else {
-      for (int g = 0; g < n; g += L) ((acc[std::size_t(j)] += stored_moment<m0 + j>(zt, nullptr, g)), ...);
+      for (int g = 0; g < n; g += L) {
+        const StoredTerms<Z> z{zt, g, nullptr};
+        ((acc[std::size_t(j)] += lane_moment<m0 + j>(z, z)), ...);
+      }
     }
     ((s[std::size_t(m0 + j)] = acc[std::size_t(j)].sum()), ...);
   }
 
-  // Moment m of the L samples at g from the stored basis rows, as lane_moment() forms it: w z_a
-  // (w alone for the constant), times z_b unless b is the constant.
-  template <int m, typename Z>
-  static Eigen::Array<Scalar, L, 1> stored_moment(const Z& zt, const Eigen::Array<Scalar, L, 1>* wl, int g) noexcept {
+  // The basis terms of the L samples at g, read from the stored rows only where lane_moment()
+  // asks for them; with weights `wl`, the products w z_a that weighted_lanes() forms (w alone
+  // for the constant).
+  template <typename Z>
+  struct StoredTerms {
     using Lane = Eigen::Array<Scalar, L, 1>;
-    constexpr int a = Layout::plan.a[std::size_t(m)], b = Layout::plan.b[std::size_t(m)];
-    Lane wza;
-    if (!wl) wza = zt.col(a).template segment<L>(g);
-    else if constexpr (a == K - 1) wza = *wl;
-    else wza = *wl * zt.col(a).template segment<L>(g);
-    if constexpr (b == K - 1) return wza;
-    else return wza * zt.col(b).template segment<L>(g);
-  }
+    const Z& zt;
+    int g;
+    const Lane* wl;
+    Lane operator[](std::size_t a) const noexcept {
+      if (!wl) return zt.col(Eigen::Index(a)).template segment<L>(g);
+      if (a == std::size_t(K - 1)) return *wl;
+      return *wl * zt.col(Eigen::Index(a)).template segment<L>(g);
+    }
+  };
 
   void fold() noexcept {
     for (int m = 0; m < M; ++m) {
