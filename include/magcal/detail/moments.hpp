@@ -20,9 +20,11 @@
 // moment (L = the SIMD width: sample k goes to lane k mod L), adds the lanes into the
 // partial sum after every chunk of 32 L samples and folds as above: each lane sums at most 32
 // samples, the partial sum at most 256 / (32 L) + 1 chunk sums, so its rounding is no worse.
-// With more moments than registers hold lane sums for (3-D axis and full), the chunk's basis is
-// stored first and the moments summed a group at a time (kOnePass): the same sums, in the same
-// order (the same bits where the compiler does not contract multiply-adds into FMA).
+// With more moments than registers hold lane sums for, the moments are summed in two passes
+// over the chunk (13-16 moments: 2-D axis and full, 3-D sphere; kTwoPass), or the chunk's basis
+// is stored first and the moments summed a group at a time (3-D axis and full; kOnePass): the
+// same sums, in the same order (the same bits where the compiler does not contract
+// multiply-adds into FMA).
 #pragma once
 
 #include <Eigen/Core>
@@ -266,8 +268,15 @@ class MomentSums {
   /// sphere's 2-D double went 1.4 -> 2.0 grouped). The lane sums of every moment see the same
   /// products in the same order either way: the same bits without FMA contraction (with it, as
   /// under -march=native, the compiler may fuse the two paths differently: 2.5e-15 of the sums).
+  /// From kTwoPass + 1 to kOnePass moments (axis 2-D 13, sphere 3-D 14, full 2-D 15) one pass
+  /// still keeps a few lane sums on the stack (a load-add-store chain every packet), so the
+  /// moments are summed in two passes over the chunk, each forming the basis again from the
+  /// chunk (cheaper than storing it; same ns/sample side by side: axis 2-D double 2.38 -> 1.77,
+  /// float 1.33 -> 1.06; full 2-D 2.43 -> 1.97, 1.36 -> 1.18; sphere 3-D 2.61 -> 2.25,
+  /// 1.59 -> 1.36); the same bits again.
   static constexpr int kOnePass = 16;
   static constexpr int kGroup = 12;
+  static constexpr int kTwoPass = 12;
   /// Width of add()'s packets over the partial sums: Eigen's SIMD width, capped at 16 bytes
   /// (so that the object's size and alignment, at most 16, do not change with -mavx or
   /// -march=native; malloc's 16 bytes suffice); 1 without SIMD or without GCC/Clang vectors.
@@ -360,27 +369,17 @@ class MomentSums {
     for (int k = 0; k < n; ++k)
       for (int d = 0; d < Dim; ++d) xt(k, d) = h(d, first + k) - c(d);
     if constexpr (M > kOnePass) return grouped_chunk_sums(xt, n, w);
+    else if constexpr (M > kTwoPass) return two_pass_chunk_sums(xt, n, w);
     else return one_pass_chunk_sums(xt, n, w);
   }
 
  private:
-  // The block path for up to kOnePass moments: one pass over the chunk, the basis formed in
+  // The block path for up to kTwoPass moments: one pass over the chunk, the basis formed in
   // registers and every moment's lane sums beside it.
   template <typename X>
   static Sums one_pass_chunk_sums(const X& xt, int n, const Scalar* w) noexcept {
-    using Lane = Eigen::Array<Scalar, L, 1>;
-    std::array<Lane, M> acc;
-    for (auto& a : acc) a.setZero();
-    for (int g = 0; g < n; g += L) {
-      const std::array<Lane, K> z = chunk_basis(xt, g);
-      if (w) {
-        accumulate_lanes(acc, weighted_lanes(w + g, z), z, std::make_integer_sequence<int, M>());
-      } else {
-        accumulate_lanes(acc, z, z, std::make_integer_sequence<int, M>());
-      }
-    }
     Sums s;
-    for (int m = 0; m < M; ++m) s[std::size_t(m)] = acc[std::size_t(m)].sum();
+    basis_pass<0>(xt, n, w, s, std::make_integer_sequence<int, M>());
     return s;
   }
 
@@ -494,11 +493,6 @@ class MomentSums {
     else return x[std::size_t(i)] * x[std::size_t(j)];
   }
 
-  template <typename Acc, typename Terms, int... m>
-  static void accumulate_lanes(Acc& acc, const Terms& wz, const Terms& z, std::integer_sequence<int, m...>) noexcept {
-    ((acc[std::size_t(m)] += lane_moment<m>(wz, z)), ...);
-  }
-
   template <int m, typename Terms>
   static auto lane_moment(const Terms& wz, const Terms& z) noexcept {
     constexpr int a = Layout::plan.a[std::size_t(m)], b = Layout::plan.b[std::size_t(m)];
@@ -544,6 +538,38 @@ class MomentSums {
     } else {
       for (int g = 0; g < n; g += L) {
         const StoredTerms<Z> z{zt, g, nullptr};
+        ((acc[std::size_t(j)] += lane_moment<m0 + j>(z, z)), ...);
+      }
+    }
+    ((s[std::size_t(m0 + j)] = acc[std::size_t(j)].sum()), ...);
+  }
+
+  // The block path for kTwoPass + 1 to kOnePass moments: two passes over the chunk, the first
+  // half of the moments and then the rest, each forming the basis in registers again.
+  template <typename X>
+  static Sums two_pass_chunk_sums(const X& xt, int n, const Scalar* w) noexcept {
+    constexpr int G = (M + 1) / 2;
+    Sums s;
+    basis_pass<0>(xt, n, w, s, std::make_integer_sequence<int, G>());
+    basis_pass<G>(xt, n, w, s, std::make_integer_sequence<int, M - G>());
+    return s;
+  }
+
+  // Moments m0 .. m0 + sizeof...(j) - 1 of the chunk, in one pass forming the basis.
+  template <int m0, typename X, int... j>
+  static void basis_pass(const X& xt, int n, const Scalar* w, Sums& s, std::integer_sequence<int, j...>) noexcept {
+    using Lane = Eigen::Array<Scalar, L, 1>;
+    std::array<Lane, sizeof...(j)> acc;
+    for (auto& a : acc) a.setZero();
+    if (w) {
+      for (int g = 0; g < n; g += L) {
+        const std::array<Lane, K> z = chunk_basis(xt, g);
+        const std::array<Lane, K> wz = weighted_lanes(w + g, z);
+        ((acc[std::size_t(j)] += lane_moment<m0 + j>(wz, z)), ...);
+      }
+    } else {
+      for (int g = 0; g < n; g += L) {
+        const std::array<Lane, K> z = chunk_basis(xt, g);
         ((acc[std::size_t(j)] += lane_moment<m0 + j>(z, z)), ...);
       }
     }
