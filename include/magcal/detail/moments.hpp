@@ -21,10 +21,10 @@
 // partial sum after every chunk of 32 L samples and folds as above: each lane sums at most 32
 // samples, the partial sum at most 256 / (32 L) + 1 chunk sums, so its rounding is no worse.
 // With more moments than registers hold lane sums for, the moments are summed in two passes
-// over the chunk (13-16 moments: 2-D axis and full, 3-D sphere; kTwoPass), or the chunk's basis
-// is stored first and the moments summed a group at a time (3-D axis and full; kOnePass): the
-// same sums, in the same order (the same bits where the compiler does not contract
-// multiply-adds into FMA).
+// over the chunk (13-16 moments: 2-D axis and full, 3-D sphere), or the chunk's basis is stored
+// first and the moments summed a group at a time (3-D axis and full; see kOnePass): the same
+// sums, in the same order (the same bits where the compiler does not contract multiply-adds
+// into FMA).
 #pragma once
 
 #include <Eigen/Core>
@@ -260,23 +260,25 @@ class MomentSums {
   static constexpr int L = Eigen::internal::packet_traits<Scalar>::size;
   /// Samples per chunk of the block path: each lane sums 32 of them.
   static constexpr int Chunk = 32 * L;
-  /// The block path sums up to kOnePass moments in one pass over a chunk, their lane sums in
-  /// registers; more (the axis model's 25 and the full model's 35 in 3-D) spill to the stack
-  /// every packet, so the chunk's basis is stored and the moments summed kGroup at a time
-  /// (measured on a Zen 1, g++ 12 -O3, no -march, ns per sample: full 3-D double 7.6 -> 6.0,
-  /// float 3.9 -> 3.3; axis 3-D double 5.0 -> 4.9; one pass stays faster for 9-15 moments: the
-  /// sphere's 2-D double went 1.4 -> 2.0 grouped). The lane sums of every moment see the same
-  /// products in the same order either way: the same bits without FMA contraction (with it, as
-  /// under -march=native, the compiler may fuse the two paths differently: 2.5e-15 of the sums).
-  /// From kTwoPass + 1 to kOnePass moments (axis 2-D 13, sphere 3-D 14, full 2-D 15) one pass
-  /// still keeps a few lane sums on the stack (a load-add-store chain every packet), so the
-  /// moments are summed in two passes over the chunk, each forming the basis again from the
-  /// chunk (cheaper than storing it; same ns/sample side by side: axis 2-D double 2.38 -> 1.77,
-  /// float 1.33 -> 1.06; full 2-D 2.43 -> 1.97, 1.36 -> 1.18; sphere 3-D 2.61 -> 2.25,
-  /// 1.59 -> 1.36); the same bits again.
-  static constexpr int kOnePass = 16;
+  /// How the block path sums a chunk's moments, by their number M (measured on a Zen 1, g++ 12
+  /// -O3, no -march, ns per sample, the builds side by side):
+  /// - up to kOnePass: in one pass, the basis formed in registers and every moment's lane sums
+  ///   beside it;
+  /// - up to kTwoPasses (axis 2-D 13, sphere 3-D 14, full 2-D 15): in two passes, each forming
+  ///   the basis again from the chunk; one pass kept some lane sums on the stack, a
+  ///   load-add-store chain every packet (axis 2-D double 2.37 -> 1.73, float 1.33 -> 1.07;
+  ///   full 2-D 2.43 -> 1.93, 1.36 -> 1.17; sphere 3-D 2.60 -> 2.24, 1.59 -> 1.39);
+  /// - more (axis 3-D 25, full 3-D 35): the chunk's basis stored, then the moments summed kGroup
+  ///   at a time, one pass over the stored rows each (one pass spilled its lane sums every
+  ///   packet: full 3-D double 7.6 -> 6.0, float 3.9 -> 3.3; axis 3-D double 5.0 -> 4.9; stored
+  ///   rows are slower for fewer moments: the sphere's 2-D double 1.4 -> 2.0, the axis 2-D
+  ///   double 2.4 -> 2.55).
+  /// Every moment's lane sums see the same products in the same order on each path: the same
+  /// bits without FMA contraction (with it, as under -march=native, the compiler may fuse the
+  /// paths differently: 2.5e-15 of the sums).
+  static constexpr int kOnePass = 12;
+  static constexpr int kTwoPasses = 16;
   static constexpr int kGroup = 12;
-  static constexpr int kTwoPass = 12;
   /// Width of add()'s packets over the partial sums: Eigen's SIMD width, capped at 16 bytes
   /// (so that the object's size and alignment, at most 16, do not change with -mavx or
   /// -march=native; malloc's 16 bytes suffice); 1 without SIMD or without GCC/Clang vectors.
@@ -368,13 +370,13 @@ class MomentSums {
     Eigen::Array<Scalar, Chunk, Dim> xt;
     for (int k = 0; k < n; ++k)
       for (int d = 0; d < Dim; ++d) xt(k, d) = h(d, first + k) - c(d);
-    if constexpr (M > kOnePass) return grouped_chunk_sums(xt, n, w);
-    else if constexpr (M > kTwoPass) return two_pass_chunk_sums(xt, n, w);
+    if constexpr (M > kTwoPasses) return grouped_chunk_sums(xt, n, w);
+    else if constexpr (M > kOnePass) return two_pass_chunk_sums(xt, n, w);
     else return one_pass_chunk_sums(xt, n, w);
   }
 
  private:
-  // The block path for up to kTwoPass moments: one pass over the chunk, the basis formed in
+  // The block path for up to kOnePass moments: one pass over the chunk, the basis formed in
   // registers and every moment's lane sums beside it.
   template <typename X>
   static Sums one_pass_chunk_sums(const X& xt, int n, const Scalar* w) noexcept {
@@ -500,7 +502,7 @@ class MomentSums {
     else return (wz[std::size_t(a)] * z[std::size_t(b)]).eval();
   }
 
-  // The block path for many moments (see kOnePass): the basis of every sample of the chunk,
+  // The block path for more than kTwoPasses moments: the basis of every sample of the chunk,
   // one contiguous row per term, then the moments kGroup at a time, each group one pass over
   // those rows.
   template <typename X>
@@ -544,7 +546,7 @@ class MomentSums {
     ((s[std::size_t(m0 + j)] = acc[std::size_t(j)].sum()), ...);
   }
 
-  // The block path for kTwoPass + 1 to kOnePass moments: two passes over the chunk, the first
+  // The block path for kOnePass + 1 to kTwoPasses moments: two passes over the chunk, the first
   // half of the moments and then the rest, each forming the basis in registers again.
   template <typename X>
   static Sums two_pass_chunk_sums(const X& xt, int n, const Scalar* w) noexcept {
