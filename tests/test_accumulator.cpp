@@ -7,6 +7,7 @@
 #include <limits>
 #include <string>
 #include <type_traits>
+#include <vector>
 
 using namespace magcal;
 
@@ -242,6 +243,90 @@ double gram_difference(const G& a, const G& b) {
   return worst;
 }
 }  // namespace
+
+TEST_CASE("a reading whose offset from the reference overflows is rejected, on every path",
+          "[accumulator]") {
+  const double big = std::numeric_limits<double>::max();
+  TwoStepAccumulator3d acc(Eigen::Vector3d(-0.75 * big, 0, 0));
+  const Eigen::Vector3d far(0.75 * big, 1, 2);  // finite, but far - reference overflows
+  CHECK_FALSE(acc.add(far));                    // weight 1: add()'s fast path
+  CHECK_FALSE(acc.add(far, 2.0));               // another weight: the general path
+  CHECK(acc.add(Eigen::Vector3d(-0.75 * big, 3, 4)));
+  Eigen::Matrix<double, 3, Eigen::Dynamic> block(3, 40);
+  for (Eigen::Index k = 0; k < block.cols(); ++k) block.col(k) = Eigen::Vector3d(-0.75 * big, double(k), 1.0);
+  block.col(17) = far;
+  CHECK(acc.add(block) == 39);  // the block path rejects the same column
+  CHECK(acc.count() == 40);
+  CHECK(acc.rejected() == 3);
+  CHECK(acc.gram().allFinite());
+  TwoStepAccumulator3f accf(Eigen::Vector3f(-3e38f, 0, 0));
+  CHECK_FALSE(accf.add(Eigen::Vector3f(3e38f, 0, 0)));
+  CHECK_FALSE(accf.add(Eigen::Vector3f(std::numeric_limits<float>::infinity(), 0, 0)));
+  CHECK(accf.rejected() == 2);
+  CHECK(accf.count() == 0);
+}
+
+TEMPLATE_TEST_CASE("weight-1 add()s counted, not summed, in the constant moment: forgetting "
+                   "switched on later, weights mixed in, merge, state and re-centring see them",
+                   "[accumulator]", magcal::test::D2, magcal::test::D3) {
+  constexpr int Dim = TestType::Dim;
+  using Acc = TwoStepAccumulator<double, Dim>;
+  using Alg = typename Acc::Algebra;
+  using Gram = Eigen::Matrix<double, Alg::K, Alg::K>;
+  auto rng = magcal::test::seeded(7150 + Dim, "constant moment counted");
+  std::normal_distribution<double> g(0.0, 1.0);
+  std::vector<Eigen::Matrix<double, Dim, 1>> h(1200);
+  for (auto& v : h)
+    for (int i = 0; i < Dim; ++i) v(i) = 0.4 + g(rng);
+  // Weights: 1 (the fast path) but every 7th 0.5 and every 11th 0 (the general path).
+  auto weight = [](std::size_t k) { return k % 11 == 5 ? 0.0 : (k % 7 == 3 ? 0.5 : 1.0); };
+  const double lambda = 0.999;
+  const std::size_t forget_from = 700;  // forgetting switched on after 700 samples
+  Acc acc;
+  Gram direct = Gram::Zero();
+  std::int64_t positive = 0;
+  for (std::size_t k = 0; k < h.size(); ++k) {
+    if (k == forget_from) acc.set_forgetting_factor(lambda);
+    if (k >= forget_from) direct *= lambda;
+    REQUIRE(acc.add(h[k], weight(k)));
+    const auto z = Alg::basis(h[k] - h[0]);
+    direct += weight(k) * z * z.transpose();
+    positive += weight(k) > 0 ? 1 : 0;
+    if (k == forget_from - 1) {
+      // Before forgetting: the constant entry is the sum of the weights, exactly.
+      double sum = 0;
+      for (std::size_t j = 0; j <= k; ++j) sum += weight(j);
+      CHECK(acc.gram()(Alg::K - 1, Alg::K - 1) == sum);
+      CHECK(acc.count() == positive);
+    }
+  }
+  CHECK(acc.count() == positive);
+  CHECK(gram_difference(direct, acc.gram()) < 1e-12);
+
+  // Without forgetting, re-centred by merge into an accumulator about another reference, and
+  // through state().
+  Acc a, b(h[0] + Eigen::Matrix<double, Dim, 1>::Constant(0.25));
+  for (std::size_t k = 0; k < 600; ++k) a.add(h[k], weight(k));
+  for (std::size_t k = 600; k < h.size(); ++k) b.add(h[k], weight(k));
+  Gram whole = Gram::Zero();
+  std::int64_t n = 0;
+  for (std::size_t k = 0; k < h.size(); ++k) {
+    const auto z = Alg::basis(h[k] - b.reference());
+    whole += weight(k) * z * z.transpose();
+    n += weight(k) > 0 ? 1 : 0;
+  }
+  Acc moved = b;
+  moved.merge(a);  // a's sums re-centred onto b's reference
+  CHECK(moved.count() == n);
+  CHECK(gram_difference(whole, moved.gram()) < 1e-12);
+  const Acc restored = Acc::from_state(moved.state());
+  CHECK(restored.count() == n);
+  CHECK(restored.gram() == moved.gram());
+  Acc twice = b;
+  twice.merge(b);  // the same reference: counts and sums add
+  CHECK(twice.count() == 2 * b.count());
+  CHECK(twice.gram()(Alg::K - 1, Alg::K - 1) == 2 * b.gram()(Alg::K - 1, Alg::K - 1));
+}
 
 TEST_CASE("distinct moments: axis 25 (3-D) and 13 (2-D), full 35 and 15, sphere 14 and 9",
           "[accumulator][moments]") {

@@ -41,6 +41,14 @@ constexpr bool kExact = false;
 // it): rounding the same sums differently moves a float result by about its own rounding error.
 constexpr double kStreamDouble = 1e-12;
 constexpr double kStreamFloat = 3e-4;
+// But a float stream's residual RMS: sqrt(g_PP - theta' rhs), a difference of sums of order
+// N R^4 that cancel to about N sigma^2 R^2, so in float it is rounding, not the data, at
+// 1e-4-1e-3 of the field: against the double stream of the same readings (2-D axis, 700
+// readings, noise 1e-3 of the field, 200 seeds) RMS 2.2e-4 and worst 9.7e-4 of the field before
+// add() counted the constant moment and alternated partial sums (2026-12-23), 1.4e-4 and 8.3e-4
+// after; one golden case moved by 4.9e-4. Compared to 2e-3 of the field (a factor of 2 of a
+// residual at this noise would still fail).
+constexpr double kStreamFloatResidual = 2e-3;
 // The batch fits: since issue 11's second pass the QR applies each reflector to a block of 128
 // rows with the dot products formed in SIMD lanes side by side (two_step.hpp), a different
 // rounding of the same factorisation, and step two's root prod(a_i) = 1 is taken with sqrt and
@@ -210,7 +218,7 @@ TEST_CASE("axis fits equal the outputs recorded before the model became a type",
   }
   REQUIRE(golden.size() == now.size());
   double worst_double = 0, worst_float = 0, worst_stream_double = 0, worst_stream_float = 0;
-  double worst_est_double = 0, worst_est_float = 0, worst_float_residual = 0;
+  double worst_est_double = 0, worst_est_float = 0, worst_float_residual = 0, worst_stream_float_residual = 0;
   for (const auto& r : now) {
     INFO(r.name);
     REQUIRE(golden.count(r.name) == 1);
@@ -228,8 +236,10 @@ TEST_CASE("axis fits equal the outputs recorded before the model became a type",
       }
       const double rel = std::abs(r.values[i] - g[i]) / r.scales[i];
       const bool float_residual = is_float && !streaming && !estimated && r.residual[i];
-      const double allowed = tol;
-      double& worst = streaming      ? (is_float ? worst_stream_float : worst_stream_double)
+      const bool stream_float_residual = is_float && streaming && r.residual[i];
+      const double allowed = stream_float_residual ? kStreamFloatResidual : tol;
+      double& worst = stream_float_residual ? worst_stream_float_residual
+                      : streaming      ? (is_float ? worst_stream_float : worst_stream_double)
                       : estimated    ? (is_float ? worst_est_float : worst_est_double)
                       : float_residual ? worst_float_residual
                                        : (is_float ? worst_float : worst_double);
@@ -239,8 +249,9 @@ TEST_CASE("axis fits equal the outputs recorded before the model became a type",
   }
   std::printf("axis regression: %zu cases; largest relative difference: batch double %.3g, float "
               "%.3g, float residuals %.3g; with the field estimated double %.3g, float %.3g (batch "
-              "<= %.0e double, %.0e float); streaming double %.3g (<= %.0e), float %.3g (<= %.0e)\n",
+              "<= %.0e double, %.0e float); streaming double %.3g (<= %.0e), float %.3g (<= %.0e), "
+              "float residuals %.3g (<= %.0e)\n",
               now.size(), worst_double, worst_float, worst_float_residual, worst_est_double,
               worst_est_float, kBatchDouble, kBatchFloat, worst_stream_double, kStreamDouble,
-              worst_stream_float, kStreamFloat);
+              worst_stream_float, kStreamFloat, worst_stream_float_residual, kStreamFloatResidual);
 }

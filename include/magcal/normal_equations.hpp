@@ -78,7 +78,9 @@ class TwoStepAccumulator {
   /// Centres on the first accepted sample.
   TwoStepAccumulator() = default;
   /// Centres on `reference` (sensor frame, data's unit), e.g. a prior hard-iron estimate.
-  explicit TwoStepAccumulator(const Vector& reference) : reference_(reference), has_reference_(true) {}
+  explicit TwoStepAccumulator(const Vector& reference) : reference_(reference), has_reference_(true) {
+    update_plain();
+  }
 
   /// Exponential forgetting for slowly drifting hard iron: before each add, everything so far
   /// is multiplied by `lambda` in (0, 1]; the memory is about 1 / (1 - lambda) samples.
@@ -86,31 +88,28 @@ class TwoStepAccumulator {
   void set_forgetting_factor(Scalar lambda) {
     MAGCAL_ENSURE(lambda > Scalar(0) && lambda <= Scalar(1), "forgetting factor must lie in (0, 1]");
     lambda_ = lambda;
+    update_plain();
   }
   Scalar forgetting_factor() const noexcept { return lambda_; }
 
   /// Adds one reading `h` (sensor frame, data's unit) with weight `weight` >= 0 (an inverse
-  /// variance, relative). Returns false, and counts the sample as rejected, when h or the weight
-  /// is not finite or the weight is negative.
+  /// variance, relative). Returns false, and counts the sample as rejected, when h, its offset
+  /// h - reference() or the weight is not finite, or the weight is negative.
   bool add(const Vector& h, Scalar weight = Scalar(1)) noexcept {
-    if (!(h.allFinite() && std::isfinite(weight) && weight >= Scalar(0))) {
+    // The common case (weight 1, a reference, no forgetting) tests one flag and the offset.
+    if (plain_ && weight == Scalar(1)) {
+      if (sums_.add_unit(h, reference_)) return true;
       ++rejected_;
       return false;
     }
-    if (!has_reference_) {
-      reference_ = h;
-      has_reference_ = true;
-    }
-    if (lambda_ != Scalar(1)) sums_.scale(lambda_);
-    sums_.add(h, reference_, weight);
-    if (weight > Scalar(0)) ++count_;
-    return true;
+    return add_general(h, weight);
   }
 
   /// Adds many readings, one per column of `h` (a Dim x N matrix; sensor frame, data's unit),
   /// with weight 1: the same sums as add() of each column in turn, to rounding, vectorised
   /// across the samples (several times faster; the benchmark has the figures). Columns that
-  /// add() would reject (not finite) are rejected and counted the same way. Returns the number
+  /// add() would reject (not finite, or an offset from the reference that overflows) are
+  /// rejected and counted the same way. Returns the number
   /// accepted. Pass a matrix or a block of whole columns: an argument that Eigen::Ref cannot
   /// view without a copy (another scalar type, a strided view) is copied to the heap first.
   /// A row count other than Dim is a compile error when it is fixed, a failed MAGCAL_ENSURE
@@ -154,7 +153,6 @@ class TwoStepAccumulator {
       moved.transform(Algebra::shift(other.reference_ - reference_));
       sums_.merge(moved);
     }
-    count_ += other.count_;
     rejected_ += other.rejected_;
   }
 
@@ -163,9 +161,9 @@ class TwoStepAccumulator {
   /// sample becomes the reference.
   void reset(bool keep_reference = true) noexcept {
     sums_.reset();
-    count_ = 0;
     rejected_ = 0;
     if (!keep_reference) has_reference_ = false;
+    update_plain();
   }
 
   /// Solves the model's first step from the normal equations and extracts the calibration (step
@@ -174,7 +172,7 @@ class TwoStepAccumulator {
 
   const Vector& reference() const noexcept { return reference_; }
   bool has_reference() const noexcept { return has_reference_; }
-  std::int64_t count() const noexcept { return count_; }
+  std::int64_t count() const noexcept { return sums_.count(); }
   std::int64_t rejected() const noexcept { return rejected_; }
   /// The Gram matrix of the model's basis about reference(); see the file comment.
   Eigen::Matrix<Scalar, K, K> gram() const noexcept { return sums_.gram(); }
@@ -193,29 +191,52 @@ class TwoStepAccumulator {
     std::int64_t rejected = 0;
   };
   State state() const noexcept {
-    return State{sums_.gram(), reference_, has_reference_, lambda_, count_, rejected_};
+    return State{sums_.gram(), reference_, has_reference_, lambda_, sums_.count(), rejected_};
   }
   /// Rebuilds an accumulator from state(). The forgetting factor must lie in (0, 1]
   /// (MAGCAL_ENSURE, as set_forgetting_factor()).
   static TwoStepAccumulator from_state(const State& s) {
     TwoStepAccumulator a;
     a.set_forgetting_factor(s.forgetting_factor);
-    a.sums_.assign(s.gram);
+    a.sums_.assign(s.gram, s.count);
     a.reference_ = s.reference;
     a.has_reference_ = s.has_reference;
-    a.count_ = s.count;
     a.rejected_ = s.rejected;
+    a.update_plain();
     return a;
   }
 
  private:
   Eigen::Index add_many(const Eigen::Ref<const Samples>& h, const Eigen::Ref<const Weights>* weights) noexcept;
 
+  // add() but the common case: checks the reading, adopts it as the reference if there is none,
+  // applies the forgetting factor and adds it with its weight.
+  bool add_general(const Vector& h, Scalar weight) noexcept {
+    if (!(h.allFinite() && std::isfinite(weight) && weight >= Scalar(0))) {
+      ++rejected_;
+      return false;
+    }
+    if (!has_reference_) {
+      reference_ = h;
+      has_reference_ = true;
+      update_plain();
+    }
+    if (!(h - reference_).allFinite()) {  // as add_unit() rejects it
+      ++rejected_;
+      return false;
+    }
+    if (lambda_ != Scalar(1)) sums_.scale(lambda_);
+    sums_.add(h, reference_, weight);
+    return true;
+  }
+
+  void update_plain() noexcept { plain_ = has_reference_ && lambda_ == Scalar(1); }
+
   Sums sums_;
   Vector reference_ = Vector::Zero();
   bool has_reference_ = false;
+  bool plain_ = false;  // has_reference_ and no forgetting: add() of weight 1 takes add_unit()
   Scalar lambda_ = Scalar(1);
-  std::int64_t count_ = 0;
   std::int64_t rejected_ = 0;
 };
 
@@ -225,18 +246,19 @@ auto TwoStepAccumulator<Scalar_, Dim_, Model_>::solve(const Options& options) co
     -> Result {
   using R = Reason<Scalar>;
   Result r;
-  r.samples = count_;
+  const std::int64_t count = sums_.count();
+  r.samples = count;
   r.rejected = rejected_;
   if (!detail::check_options(options, r)) return r;
-  if (count_ == 0) {
+  if (count == 0) {
     if (rejected_ > 0)
       r.set(Status::NonFiniteInput, R::make(ReasonCode::NoFiniteSamples).counts(rejected_));
     else
       r.set(Status::TooFewSamples, R::make(ReasonCode::NoSamples));
     return r;
   }
-  if (count_ < P) {
-    r.set(Status::TooFewSamples, R::make(ReasonCode::TooFewSamples).counts(count_, P));
+  if (count < P) {
+    r.set(Status::TooFewSamples, R::make(ReasonCode::TooFewSamples).counts(count, P));
     return r;
   }
   const Eigen::Matrix<Scalar, K, K> g = sums_.gram();
@@ -323,8 +345,7 @@ Eigen::Index TwoStepAccumulator<Scalar_, Dim_, Model_>::add_many(
       for (const Scalar v : s) usable = usable && std::isfinite(v);
     }
     if (usable) {
-      sums_.add_sums(s, c);
-      count_ += positive;
+      sums_.add_sums(s, c, positive);
       accepted += c;
     } else {
       for (Eigen::Index j = k; j < k + c; ++j) one(j);

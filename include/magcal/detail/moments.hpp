@@ -16,7 +16,8 @@
 //
 // Rounding. One sample at a time, each moment goes into a partial sum that is folded into the
 // total every kBlock = 256 samples (rounding grows with 256 + N / 256 rather than N), the scheme
-// the accumulator of the Gram entries used. The block add() keeps L lane sums per
+// the accumulator of the Gram entries used (add() of weight 1 may alternate between two banks
+// of partial sums, each then holding half; its constant moment is counted, exactly). The block add() keeps L lane sums per
 // moment (L = the SIMD width: sample k goes to lane k mod L), adds the lanes into the
 // partial sum after every chunk of 32 L samples and folds as above: each lane sums at most 32
 // samples, the partial sum at most 256 / (32 L) + 1 chunk sums, so its rounding is no worse.
@@ -24,7 +25,8 @@
 // over the chunk (13-16 moments: 2-D axis and full, 3-D sphere), or the chunk's basis is stored
 // first and the moments summed a group at a time (3-D axis and full; see kOnePass): the same
 // sums, in the same order (the same bits where the compiler does not contract multiply-adds
-// into FMA).
+// into FMA). In 2-D the moments are ordered in mirror pairs (x^4, y^4; ...; make_moment_plan),
+// so that add() forms a packet of partial sums as one product of packets.
 #pragma once
 
 #include <Eigen/Core>
@@ -114,6 +116,25 @@ constexpr bool same(const Polynomial& p, const Polynomial& q) {
   return true;
 }
 
+/// The polynomial with the variables x_0 and x_1 swapped (codes ascending again).
+constexpr Polynomial mirrored(const Polynomial& p) {
+  Polynomial q;
+  for (int k = 0; k < p.n; ++k) {
+    const int c = p.code[std::size_t(k)];
+    const int m = (c / 5) % 5 + 5 * (c % 5) + 25 * (c / 25);
+    int at = q.n;
+    while (at > 0 && q.code[std::size_t(at - 1)] > m) {
+      q.code[std::size_t(at)] = q.code[std::size_t(at - 1)];
+      q.coef[std::size_t(at)] = q.coef[std::size_t(at - 1)];
+      --at;
+    }
+    q.code[std::size_t(at)] = m;
+    q.coef[std::size_t(at)] = p.coef[std::size_t(k)];
+    ++q.n;
+  }
+  return q;
+}
+
 /// One entry of the map from moments to the Gram: G(row, col) (+)= coef * moment; `assign` marks
 /// the first term of an entry. Entries in packed upper-triangle order.
 struct GramTerm {
@@ -136,8 +157,13 @@ struct MomentPlan {
   std::array<GramTerm, 3 * Packed> map{};
 };
 
+/// `mirror_pairs` (2-D): each moment that swapping x_0 and x_1 maps onto another is followed by
+/// that mirror (x^4, y^4; x^3, y^3; ...), then the moments that are their own mirror, the constant
+/// last; otherwise (and the constant always last) in packed order of their first entry. In 2-D
+/// a packet of add()'s partial sums then holds a moment and its mirror, which the compiler forms
+/// as one product of packets of (x^2, y^2), (x, y) and shuffles of them (GCC's SLP vectoriser).
 template <int K>
-constexpr MomentPlan<K> make_moment_plan(const std::array<BasisTerm, K>& basis) {
+constexpr MomentPlan<K> make_moment_plan(const std::array<BasisTerm, K>& basis, bool mirror_pairs) {
   constexpr int Packed = K * (K + 1) / 2;
   MomentPlan<K> plan;
   // Single monomials that some entry is, with a coefficient of 1 (the moments a combination may
@@ -182,6 +208,37 @@ constexpr MomentPlan<K> make_moment_plan(const std::array<BasisTerm, K>& basis) 
       plan.b[std::size_t(plan.moments)] = j;
       ++plan.moments;
     }
+  if (mirror_pairs) {
+    std::array<Polynomial, Packed> poly{};
+    std::array<int, Packed> a{}, b{};
+    std::array<bool, Packed> placed{};
+    int n = 0;
+    auto place = [&](int m) {
+      poly[std::size_t(n)] = moment_poly[std::size_t(m)];
+      a[std::size_t(n)] = plan.a[std::size_t(m)];
+      b[std::size_t(n)] = plan.b[std::size_t(m)];
+      placed[std::size_t(m)] = true;
+      ++n;
+    };
+    for (int m = 0; m < plan.moments - 1; ++m) {  // the pairs (the constant, last, is its own)
+      if (placed[std::size_t(m)]) continue;
+      const Polynomial q = mirrored(moment_poly[std::size_t(m)]);
+      if (same(q, moment_poly[std::size_t(m)])) continue;
+      for (int r = m + 1; r < plan.moments; ++r)
+        if (!placed[std::size_t(r)] && same(q, moment_poly[std::size_t(r)])) {
+          place(m);
+          place(r);
+          break;
+        }
+    }
+    for (int m = 0; m < plan.moments; ++m)  // the rest in order: the constant stays last
+      if (!placed[std::size_t(m)]) place(m);
+    for (int m = 0; m < plan.moments; ++m) {
+      moment_poly[std::size_t(m)] = poly[std::size_t(m)];
+      plan.a[std::size_t(m)] = a[std::size_t(m)];
+      plan.b[std::size_t(m)] = b[std::size_t(m)];
+    }
+  }
   // The Gram map.
   for (int i = 0; i < K; ++i)
     for (int j = i; j < K; ++j) {
@@ -230,7 +287,13 @@ constexpr std::array<std::uint8_t, M> compact_pairs(const MomentPlan<K>& plan, b
 template <typename Alg>
 struct MomentLayout {
   static constexpr int K = Alg::K;
-  static constexpr MomentPlan<K> plan = make_moment_plan<K>(Alg::basis_terms);
+  // Mirror pairs (see make_moment_plan) in 2-D, but for the full model in float: its packets of
+  // four mirrored moments measured slower (add() 3.85 -> 4.14 ns per sample; Zen 1, g++ 12),
+  // where the 2-D sphere in float gained (3.20 -> 2.94) and every 2-D model in double gained or
+  // kept its time (full 4.33 -> 3.80, sphere 3.36 -> 3.16, axis 3.81 -> 3.77).
+  static constexpr bool kMirror =
+      Alg::Dim == 2 && (sizeof(typename Alg::Scalar) == 8 || make_moment_plan<K>(Alg::basis_terms, false).moments <= 9);
+  static constexpr MomentPlan<K> plan = make_moment_plan<K>(Alg::basis_terms, kMirror);
   static constexpr int M = plan.moments;
   static constexpr int T = plan.terms;
   static constexpr std::array<CompactGramTerm, T> map = compact_map<T, K>(plan);
@@ -242,6 +305,8 @@ struct MomentLayout {
     return -1;
   }();
   static_assert(kConst == K - 1, "magcal: the constant must be the basis' last term");
+  static_assert(plan.a[std::size_t(M - 1)] == K - 1 && plan.b[std::size_t(M - 1)] == K - 1,
+                "magcal: the constant moment (the entry (1, 1), last in packed order) is the last");
 };
 
 /// Weighted sums of a model's distinct moments about a fixed reference, summed in blocks (see
@@ -297,58 +362,95 @@ class MomentSums {
     total_.fill(Scalar(0));
     part_.fill(Scalar(0));
     in_part_ = 0;
+    units_ = 0;
+    weighted_ = 0;
   }
 
-  /// Adds the moments of the reading h centred on c, h - c, with weight w. No checks.
+  /// Samples of positive weight added so far.
+  std::int64_t count() const noexcept { return units_ + weighted_; }
+
+  /// Adds the moments of the reading h centred on c, x = h - c, with weight 1, when every
+  /// coordinate of x is finite; returns false, and adds nothing, otherwise (h not finite, or
+  /// h - c overflows). The fast path of add(): the constant moment (the sum of the weights,
+  /// here 1 each) is not summed but counted, and the same counter closes the blocks and picks
+  /// the bank (see Banks), so a call updates one counter, and one packet fewer where the
+  /// constant is a packet alone (every double model but the 3-D sphere; in float the axis
+  /// model and the 2-D sphere).
+  template <typename H>
+  bool add_unit(const H& h, const Vector& c) noexcept {
+    std::array<Scalar, Dim> x;
+    x[0] = h(0) - c(0);
+    Scalar t = x[0] - x[0];  // 0, or NaN when x[0] is not finite
+    for (int d = 1; d < Dim; ++d) {
+      x[std::size_t(d)] = h(d) - c(d);
+      t += x[std::size_t(d)] - x[std::size_t(d)];
+    }
+    if (!(t == Scalar(0))) return false;
+    Scalar* bank = part_.data();
+    if constexpr (Banks == 2) bank += std::size_t(units_ & 1) * Stride;
+    add_one<false>(x, Scalar(1), bank, std::make_integer_sequence<int, Groups>());
+    if ((++units_ & (kBlock - 1)) == 0) fold();
+    return true;
+  }
+
+  /// Adds the moments of the reading h centred on c, h - c, with weight w >= 0. No checks.
   template <typename H>
   void add(const H& h, const Vector& c, Scalar w) noexcept {
     std::array<Scalar, Dim> x;
     for (int d = 0; d < Dim; ++d) x[std::size_t(d)] = h(d) - c(d);
-    add_one(x, w, std::make_integer_sequence<int, Groups>());
+    add_one<true>(x, w, part_.data(), std::make_integer_sequence<int, Groups>());
+    if (w > Scalar(0)) ++weighted_;
     if (++in_part_ >= kBlock) fold();
   }
 
-  /// Adds sums formed elsewhere (a chunk of the block path) of `samples` samples.
-  void add_sums(const Sums& s, int samples) noexcept {
+  /// Adds sums formed elsewhere (a chunk of the block path) of `samples` samples, `positive`
+  /// of them of positive weight.
+  void add_sums(const Sums& s, int samples, std::int64_t positive) noexcept {
     for (int m = 0; m < M; ++m) part_[std::size_t(m)] += s[std::size_t(m)];
+    weighted_ += positive;
     in_part_ += samples;
     if (in_part_ >= kBlock) fold();
   }
 
-  /// Multiplies everything so far by `lambda` (exponential forgetting).
+  /// Multiplies everything so far by `lambda` (exponential forgetting); the counted constant
+  /// moment of add_unit()'s samples is moved into the sums first.
   void scale(Scalar lambda) noexcept {
-    for (int m = 0; m < M; ++m) {
-      total_[std::size_t(m)] *= lambda;
-      part_[std::size_t(m)] *= lambda;
-    }
+    settle_units();
+    for (int m = 0; m < M; ++m) total_[std::size_t(m)] *= lambda;
+    for (Scalar& v : part_) v *= lambda;
   }
 
   /// Adds another set of sums about the same reference.
   void merge(const MomentSums& other) noexcept {
     fold();
     for (int m = 0; m < M; ++m)
-      total_[std::size_t(m)] += other.total_[std::size_t(m)] + other.part_[std::size_t(m)];
+      total_[std::size_t(m)] += other.total_[std::size_t(m)] + other.part(m);
+    units_ += other.units_;
+    weighted_ += other.weighted_;
   }
 
   /// Replaces the sums by those of the Gram S G S' (a change of basis z' = S z, e.g. a new
-  /// reference): each moment is read from its representative entry.
+  /// reference): each moment is read from its representative entry. The count is kept.
   void transform(const Gram& s) noexcept {
     const Gram sg = s.lazyProduct(gram());  // coefficient-based: no blocked product on bare metal
-    assign(sg.lazyProduct(s.transpose()));
+    assign(sg.lazyProduct(s.transpose()), count());
   }
 
   /// Replaces the sums by those of the Gram `g` (as gram() returned it; each moment is read
-  /// from its representative entry of the upper triangle): restores saved sums.
-  void assign(const Gram& g) noexcept {
+  /// from its representative entry of the upper triangle) and the count by `count`: restores
+  /// saved sums.
+  void assign(const Gram& g, std::int64_t count) noexcept {
     reset();
     for (int m = 0; m < M; ++m)
       total_[std::size_t(m)] = g(Layout::first[std::size_t(m)], Layout::second[std::size_t(m)]);
+    weighted_ = count;
   }
 
   /// The Gram matrix sum w z z' assembled from the moments.
   Gram gram() const noexcept {
     Sums s;
-    for (int m = 0; m < M; ++m) s[std::size_t(m)] = total_[std::size_t(m)] + part_[std::size_t(m)];
+    for (int m = 0; m < M; ++m) s[std::size_t(m)] = total_[std::size_t(m)] + part(m);
+    s[std::size_t(M - 1)] += Scalar(units_);  // exact up to 2^53 (double), 2^24 (float) samples
     Gram g;
     for (int t = 0; t < Layout::T; ++t) {
       const CompactGramTerm& e = Layout::map[std::size_t(t)];
@@ -421,33 +523,40 @@ class MomentSums {
   // the same aligned address every sample: element stores that the compiler pairs differently
   // from its loads (its SLP vectoriser does) stall on store forwarding from one add() to the
   // next, about twice the arithmetic's time in 2-D.
-  template <int... g>
-  void add_one(const std::array<Scalar, Dim>& x, Scalar w, std::integer_sequence<int, g...>) noexcept {
+  template <bool Constant, int... g>
+  static void add_one(const std::array<Scalar, Dim>& x, Scalar w, Scalar* bank,
+                      std::integer_sequence<int, g...>) noexcept {
     std::array<Scalar, K> z, wz;
     basis_scalars(x, z, std::make_integer_sequence<int, K>());
     for (int a = 0; a < K - 1; ++a) wz[std::size_t(a)] = w * z[std::size_t(a)];
     wz[std::size_t(K - 1)] = w;
-    (add_group<g>(wz, z, std::make_integer_sequence<int, LA>()), ...);
+    (add_group<Constant, g>(wz, z, bank, std::make_integer_sequence<int, LA>()), ...);
   }
 
-  template <int m>
+  // Moment m of the sample, or 0 for the padding and, without `Constant`, for the constant
+  // moment (the last: the entry (1, 1) in packed order; add_unit() counts it instead).
+  template <bool Constant, int m>
   static Scalar moment_or_zero(const std::array<Scalar, K>& wz, const std::array<Scalar, K>& z) noexcept {
-    if constexpr (m < M) return moment<m>(wz, z);
+    if constexpr (m < M - 1 || (Constant && m == M - 1)) return moment<m>(wz, z);
     else return Scalar(0);
   }
 
-  template <int g, int... l>
-  void add_group(const std::array<Scalar, K>& wz, const std::array<Scalar, K>& z,
-                 std::integer_sequence<int, l...>) noexcept {
+  template <bool Constant, int g, int... l>
+  static void add_group(const std::array<Scalar, K>& wz, const std::array<Scalar, K>& z, Scalar* bank,
+                        std::integer_sequence<int, l...>) noexcept {
+    if constexpr (!Constant && g * LA >= M - 1) {
+      return;  // a packet of the constant moment alone: add_unit() counts it
+    } else {
 #if defined(__GNUC__)
-    // A GCC/Clang vector built from the scalars in registers (an Eigen packet filled element
-    // by element goes through memory and stalls on store forwarding itself).
-    typedef Scalar Packet __attribute__((vector_size(sizeof(Scalar) * LA), may_alias));
-    const Packet v = {moment_or_zero<g * LA + l>(wz, z)...};
-    *reinterpret_cast<Packet*>(part_.data() + g * LA) += v;
+      // A GCC/Clang vector built from the scalars in registers (an Eigen packet filled element
+      // by element goes through memory and stalls on store forwarding itself).
+      typedef Scalar Packet __attribute__((vector_size(sizeof(Scalar) * LA), may_alias));
+      const Packet v = {moment_or_zero<Constant, g * LA + l>(wz, z)...};
+      *reinterpret_cast<Packet*>(bank + g * LA) += v;
 #else
-    ((part_[std::size_t(g * LA + l)] += moment_or_zero<g * LA + l>(wz, z)), ...);
+      ((bank[g * LA + l] += moment_or_zero<Constant, g * LA + l>(wz, z)), ...);
 #endif
+    }
   }
 
   // The basis of the L samples at g of the centred, transposed chunk xt.
@@ -540,10 +649,10 @@ class MomentSums {
     } else {
       for (int g = 0; g < n; g += L) {
         const StoredTerms<Z> z{zt, g, nullptr};
-        ((acc[std::size_t(j)] += lane_moment<m0 + j>(z, z)), ...);
+        ((m0 + j == M - 1 ? void() : void(acc[std::size_t(j)] += lane_moment<m0 + j>(z, z))), ...);
       }
     }
-    ((s[std::size_t(m0 + j)] = acc[std::size_t(j)].sum()), ...);
+    ((s[std::size_t(m0 + j)] = m0 + j == M - 1 && !w ? Scalar(n) : acc[std::size_t(j)].sum()), ...);
   }
 
   // The block path for kOnePass + 1 to kTwoPasses moments: two passes over the chunk, the first
@@ -557,7 +666,10 @@ class MomentSums {
     return s;
   }
 
-  // Moments m0 .. m0 + sizeof...(j) - 1 of the chunk, in one pass forming the basis.
+  // Moments m0 .. m0 + sizeof...(j) - 1 of the chunk, in one pass forming the basis. Without
+  // weights the constant moment is the number of samples, n, exactly: no lane sum for it (with
+  // one, the 2-D sphere in float kept a lane sum on the stack in one build, 0.82 -> 1.38 ns per
+  // sample; the same bits either way).
   template <int m0, typename X, int... j>
   static void basis_pass(const X& xt, int n, const Scalar* w, Sums& s, std::integer_sequence<int, j...>) noexcept {
     using Lane = Eigen::Array<Scalar, L, 1>;
@@ -572,10 +684,10 @@ class MomentSums {
     } else {
       for (int g = 0; g < n; g += L) {
         const std::array<Lane, K> z = chunk_basis(xt, g);
-        ((acc[std::size_t(j)] += lane_moment<m0 + j>(z, z)), ...);
+        ((m0 + j == M - 1 ? void() : void(acc[std::size_t(j)] += lane_moment<m0 + j>(z, z))), ...);
       }
     }
-    ((s[std::size_t(m0 + j)] = acc[std::size_t(j)].sum()), ...);
+    ((s[std::size_t(m0 + j)] = m0 + j == M - 1 && !w ? Scalar(n) : acc[std::size_t(j)].sum()), ...);
   }
 
   // The basis terms of the L samples at g, read from the stored rows only where lane_moment()
@@ -594,20 +706,49 @@ class MomentSums {
     }
   };
 
+  // The counted constant moment of add_unit()'s samples into the sums.
+  void settle_units() noexcept {
+    part_[std::size_t(M - 1)] += Scalar(units_);
+    weighted_ += units_;
+    units_ = 0;
+  }
+
   void fold() noexcept {
     for (int m = 0; m < M; ++m) {
-      total_[std::size_t(m)] += part_[std::size_t(m)];
-      part_[std::size_t(m)] = Scalar(0);
+      total_[std::size_t(m)] += part(m);
     }
+    part_.fill(Scalar(0));
     in_part_ = 0;
   }
 
+  // Moment m's partial sum, over the banks.
+  Scalar part(int m) const noexcept {
+    Scalar v = part_[std::size_t(m)];
+    if constexpr (Banks == 2) v += part_[std::size_t(Stride + m)];
+    return v;
+  }
+
   static constexpr int Groups = (M + LA - 1) / LA;
+  static constexpr int Stride = Groups * LA;
+  // Packets add_unit() stores per sample (a packet of the constant moment alone is skipped).
+  static constexpr int UnitPackets = (M - 1 + LA - 1) / LA;
+  // Banks of partial sums that add_unit() alternates between, sample by sample: each packet's
+  // sum is a chain through memory from one add() to the next (a load forwarded from the last
+  // store, an add, a store: about 11 cycles on the Zen 1 measured), which binds when a sample
+  // has few packets; two banks give each chain two samples' time. Measured there (g++ 12, ns
+  // per sample, side by side, one bank -> two): 2-D sphere float 3.73 -> 3.13, double 3.74 ->
+  // 3.34, 2-D axis float 3.76 -> 3.54, 2-D full float 3.82 -> 3.85; a trial with two banks for
+  // every model lost where a sample has more packets or is 3-D (2-D axis double, 6 packets,
+  // 3.87 -> 4.10; 3-D sphere float 4.56 -> 4.75). Without SIMD (LA = 1, a bare-metal target:
+  // in order, no forwarding chain to hide) one bank.
+  static constexpr int Banks = LA > 1 && Dim == 2 && UnitPackets <= 4 ? 2 : 1;
   // Padded to whole packets of LA (the padding stays zero) and aligned to one; first, so that
-  // the alignment costs no padding before it.
-  alignas(sizeof(Scalar) * LA) std::array<Scalar, Groups * LA> part_;
+  // the alignment costs no padding before it. Bank b at b * Stride.
+  alignas(sizeof(Scalar) * LA) std::array<Scalar, Banks * Stride> part_;
   Sums total_;
-  int in_part_ = 0;
+  int in_part_ = 0;  // samples of add() and add_sums() in part_ (add_unit()'s close on units_)
+  std::int64_t units_ = 0;     // add_unit()'s samples, their constant moment not in the sums
+  std::int64_t weighted_ = 0;  // the other samples of positive weight
 };
 
 }  // namespace magcal::detail
