@@ -96,11 +96,14 @@ class TwoStepAccumulator {
   /// variance, relative). Returns false, and counts the sample as rejected, when h, its offset
   /// h - reference() or the weight is not finite, or the weight is negative.
   bool add(const Vector& h, Scalar weight = Scalar(1)) noexcept {
-    // The common case (weight 1, a reference, no forgetting) tests one flag and the offset.
-    if (plain_ && weight == Scalar(1)) {
-      if (sums_.add_unit(h, reference_)) return true;
-      ++rejected_;
-      return false;
+    // The common case (weight 1, a reference, no forgetting) tests one flag and the offset;
+    // with SIMD only (see Sums::kUnitPath).
+    if constexpr (Sums::kUnitPath) {
+      if (plain_ && weight == Scalar(1)) {
+        if (sums_.add_unit(h, reference_)) return true;
+        ++rejected_;
+        return false;
+      }
     }
     return add_general(h, weight);
   }
@@ -212,21 +215,25 @@ class TwoStepAccumulator {
   // add() but the common case: checks the reading, adopts it as the reference if there is none,
   // applies the forgetting factor and adds it with its weight.
   bool add_general(const Vector& h, Scalar weight) noexcept {
-    if (!(h.allFinite() && std::isfinite(weight) && weight >= Scalar(0))) {
+    // A reading is rejected when its offset from the reference is not finite (which a reading
+    // that is not finite never is), as add_unit() rejects it; the first is checked itself.
+    const bool adopt = !has_reference_;
+    if (!(std::isfinite(weight) && weight >= Scalar(0) && (!adopt || h.allFinite()))) {
       ++rejected_;
       return false;
     }
-    if (!has_reference_) {
+    if (adopt) {
       reference_ = h;
       has_reference_ = true;
       update_plain();
     }
-    if (!(h - reference_).allFinite()) {  // as add_unit() rejects it
+    std::array<Scalar, Dim> x;
+    if (!Sums::centred(h, reference_, x)) {
       ++rejected_;
       return false;
     }
     if (lambda_ != Scalar(1)) sums_.scale(lambda_);
-    sums_.add(h, reference_, weight);
+    sums_.add(x, weight);
     return true;
   }
 

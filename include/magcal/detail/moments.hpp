@@ -352,6 +352,13 @@ class MomentSums {
 #else
   static constexpr int LA = 1;
 #endif
+  /// Whether the accumulator's add() takes add_unit() for readings of weight 1: with SIMD only
+  /// (where it was measured). Without, add_unit() is never used, and the count of its readings
+  /// is never converted to Scalar: on a Cortex-M4F that conversion (int64 to float) linked
+  /// libgcc's software float helpers, and a second copy of the moments' code cost flash (the
+  /// axis image 12,196 -> 13,484 B, over its 12 KiB target), for no forwarding chain to hide on
+  /// an in-order core.
+  static constexpr bool kUnitPath = LA > 1;
   using Vector = Eigen::Matrix<Scalar, Dim, 1>;
   using Gram = Eigen::Matrix<Scalar, K, K>;
   using Sums = std::array<Scalar, M>;
@@ -378,14 +385,9 @@ class MomentSums {
   /// model and the 2-D sphere).
   template <typename H>
   bool add_unit(const H& h, const Vector& c) noexcept {
+    static_assert(kUnitPath, "magcal: add_unit() is the fast path of SIMD builds only");
     std::array<Scalar, Dim> x;
-    x[0] = h(0) - c(0);
-    Scalar t = x[0] - x[0];  // 0, or NaN when x[0] is not finite
-    for (int d = 1; d < Dim; ++d) {
-      x[std::size_t(d)] = h(d) - c(d);
-      t += x[std::size_t(d)] - x[std::size_t(d)];
-    }
-    if (!(t == Scalar(0))) return false;
+    if (!centred(h, c, x)) return false;
     Scalar* bank = part_.data();
     if constexpr (Banks == 2) bank += std::size_t(units_ & 1) * Stride;
     add_one<false>(x, Scalar(1), bank, std::make_integer_sequence<int, Groups>());
@@ -393,11 +395,21 @@ class MomentSums {
     return true;
   }
 
-  /// Adds the moments of the reading h centred on c, h - c, with weight w >= 0. No checks.
+  /// x = h - c; true when every coordinate of x is finite (false when h is not, or h - c
+  /// overflows).
   template <typename H>
-  void add(const H& h, const Vector& c, Scalar w) noexcept {
-    std::array<Scalar, Dim> x;
-    for (int d = 0; d < Dim; ++d) x[std::size_t(d)] = h(d) - c(d);
+  static bool centred(const H& h, const Vector& c, std::array<Scalar, Dim>& x) noexcept {
+    x[0] = h(0) - c(0);
+    Scalar t = x[0] - x[0];  // 0, or NaN when x[0] is not finite
+    for (int d = 1; d < Dim; ++d) {
+      x[std::size_t(d)] = h(d) - c(d);
+      t += x[std::size_t(d)] - x[std::size_t(d)];
+    }
+    return t == Scalar(0);
+  }
+
+  /// Adds the moments of the centred reading x (as centred() formed it) with weight w >= 0.
+  void add(const std::array<Scalar, Dim>& x, Scalar w) noexcept {
     add_one<true>(x, w, part_.data(), std::make_integer_sequence<int, Groups>());
     if (w > Scalar(0)) ++weighted_;
     if (++in_part_ >= kBlock) fold();
@@ -450,7 +462,7 @@ class MomentSums {
   Gram gram() const noexcept {
     Sums s;
     for (int m = 0; m < M; ++m) s[std::size_t(m)] = total_[std::size_t(m)] + part(m);
-    s[std::size_t(M - 1)] += Scalar(units_);  // exact up to 2^53 (double), 2^24 (float) samples
+    if constexpr (kUnitPath) s[std::size_t(M - 1)] += Scalar(units_);  // exact below 2^53 (double), 2^24 (float)
     Gram g;
     for (int t = 0; t < Layout::T; ++t) {
       const CompactGramTerm& e = Layout::map[std::size_t(t)];
@@ -708,9 +720,11 @@ class MomentSums {
 
   // The counted constant moment of add_unit()'s samples into the sums.
   void settle_units() noexcept {
-    part_[std::size_t(M - 1)] += Scalar(units_);
-    weighted_ += units_;
-    units_ = 0;
+    if constexpr (kUnitPath) {
+      part_[std::size_t(M - 1)] += Scalar(units_);
+      weighted_ += units_;
+      units_ = 0;
+    }
   }
 
   void fold() noexcept {
