@@ -215,8 +215,9 @@ class TwoStepAccumulator {
   // add() but the common case: checks the reading, adopts it as the reference if there is none,
   // applies the forgetting factor and adds it with its weight.
   bool add_general(const Vector& h, Scalar weight) noexcept {
-    // A reading is rejected when its offset from the reference is not finite (which a reading
-    // that is not finite never is), as add_unit() rejects it; the first is checked itself.
+    // A reading is rejected when its offset from the reference is not finite (so a reading that
+    // is not finite is too), as add_unit() rejects it; the first reading, which becomes the
+    // reference, is checked itself.
     const bool adopt = !has_reference_;
     if (!(std::isfinite(weight) && weight >= Scalar(0) && (!adopt || h.allFinite()))) {
       ++rejected_;

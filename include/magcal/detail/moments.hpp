@@ -25,8 +25,9 @@
 // over the chunk (13-16 moments: 2-D axis and full, 3-D sphere), or the chunk's basis is stored
 // first and the moments summed a group at a time (3-D axis and full; see kOnePass): the same
 // sums, in the same order (the same bits where the compiler does not contract multiply-adds
-// into FMA). In 2-D the moments are ordered in mirror pairs (x^4, y^4; ...; make_moment_plan),
-// so that add() forms a packet of partial sums as one product of packets.
+// into FMA). In 2-D (but for the full model in float: MomentLayout::kMirror) the moments are
+// ordered in mirror pairs (x^4, y^4; ...; make_moment_plan), so that add() forms a packet of
+// partial sums as one product of packets.
 #pragma once
 
 #include <Eigen/Core>
