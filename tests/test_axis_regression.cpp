@@ -36,10 +36,16 @@ constexpr bool kExact = false;
 
 // The streaming cases since the accumulator sums distinct moments (issue 11): the same sums in
 // another rounding, so they are compared to a tolerance (the batch cases too, below).
-// Double: 1e-12 of each value's scale (measured 8.6e-14). Float: 3e-4 of the scale, 5x the
+// Double: 5e-12 of each value's scale. Measured 8.6e-14 when the moments came in; the 2-D
+// span-120 cases with the field estimated are ill-conditioned, and there double's own error
+// (against the same sums in long double, k_0 relative to field^2, 300 seeds of that case) is
+// RMS 1.7e-12 and worst 2.0e-11 for add() before the 2-D double models alternated two banks
+// (2026-12-24), RMS 7.7e-13 and worst 6.5e-12 after; one golden case (stream-prior-weights)
+// moved from 8.2e-13 to 1.2e-12 of its scale with that, the golden itself 5e-13 from the
+// long-double value. Float: 3e-4 of the scale, 5x the
 // largest difference measured when the moments came in (6.1e-5, x86-64, g++ 12; the test prints
 // it): rounding the same sums differently moves a float result by about its own rounding error.
-constexpr double kStreamDouble = 1e-12;
+constexpr double kStreamDouble = 5e-12;
 constexpr double kStreamFloat = 3e-4;
 // But a float stream's residual RMS: sqrt(g_PP - theta' rhs), a difference of sums of order
 // N R^4 that cancel to about N sigma^2 R^2, so in float it is rounding, not the data, at

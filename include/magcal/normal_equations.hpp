@@ -346,18 +346,21 @@ Eigen::Index TwoStepAccumulator<Scalar_, Dim_, Model_>::add_many(
     }
     // A non-finite reading makes a non-finite sum: the chunk is then added one sample at a
     // time, which rejects exactly the samples add() rejects (and keeps an overflow of finite
-    // readings as add() would).
-    typename Sums::Sums s{};
+    // readings as add() would). The sums are formed in place and tested without a branch per
+    // sum (sum of v - v: 0, or NaN): a test that stopped at the first non-finite sum, and a
+    // zeroed array assigned from the chunk's, took 10% of the 3-D full model's block add().
     if (usable) {
-      s = Sums::chunk_sums(h, k, c, reference_, w);
-      for (const Scalar v : s) usable = usable && std::isfinite(v);
+      const typename Sums::Sums s = Sums::chunk_sums(h, k, c, reference_, w);
+      Scalar t(0);
+      for (const Scalar v : s) t += v - v;
+      usable = t == Scalar(0);
+      if (usable) {
+        sums_.add_sums(s, c, positive);
+        accepted += c;
+      }
     }
-    if (usable) {
-      sums_.add_sums(s, c, positive);
-      accepted += c;
-    } else {
+    if (!usable)
       for (Eigen::Index j = k; j < k + c; ++j) one(j);
-    }
     k += c;
   }
   for (; k < n; ++k) one(k);

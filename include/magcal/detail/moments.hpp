@@ -400,6 +400,20 @@ class MomentSums {
   /// overflows).
   template <typename H>
   static bool centred(const H& h, const Vector& c, std::array<Scalar, Dim>& x) noexcept {
+#if defined(__GNUC__)
+    if constexpr (Dim == 2 && LA == 2) {
+      // 2-D double in one packet: x and its test formed packed, which the compiler otherwise
+      // forms both packed and one coordinate at a time (2-D axis double 3.69 -> 3.33 ns, full
+      // 4.03 -> 3.57, with the rest of add_unit()).
+      typedef Scalar Pair __attribute__((vector_size(sizeof(Scalar) * 2)));
+      const Pair hv = {h(0), h(1)}, cv = {c(0), c(1)};
+      const Pair xv = hv - cv;
+      const Pair t = xv - xv;
+      x[0] = xv[0];
+      x[1] = xv[1];
+      return t[0] + t[1] == Scalar(0);
+    }
+#endif
     x[0] = h(0) - c(0);
     Scalar t = x[0] - x[0];  // 0, or NaN when x[0] is not finite
     for (int d = 1; d < Dim; ++d) {
@@ -479,15 +493,22 @@ class MomentSums {
   /// on c, with weights w[0 .. n - 1] (null: weight 1). n <= Chunk, a multiple of L. No checks.
   template <typename H>
   static Sums chunk_sums(const H& h, Eigen::Index first, int n, const Vector& c, const Scalar* w) noexcept {
-    // The chunk, centred and transposed (one contiguous row per axis), written before it is
-    // read: building the lanes from scalar stores just before the vector loads would stall on
-    // store forwarding.
-    Eigen::Array<Scalar, Chunk, Dim> xt;
-    for (int k = 0; k < n; ++k)
-      for (int d = 0; d < Dim; ++d) xt(k, d) = h(d, first + k) - c(d);
-    if constexpr (M > kTwoPasses) return grouped_chunk_sums(xt, n, w);
-    else if constexpr (M > kOnePass) return two_pass_chunk_sums(xt, n, w);
-    else return one_pass_chunk_sums(xt, n, w);
+    // The chunk, centred and transposed (one contiguous row per axis; on the grouped path the
+    // row of the coordinate's basis term), written before it is read: building the lanes from
+    // scalar stores just before the vector loads would stall on store forwarding.
+    if constexpr (M > kTwoPasses) {
+      static_assert(kCoordinatesAreTerms, "magcal: the block path's stored rows need every coordinate as a term");
+      Eigen::Array<Scalar, Chunk, K> zt;
+      for (int k = 0; k < n; ++k)
+        for (int d = 0; d < Dim; ++d) zt(k, kCoordinateTerm[std::size_t(d)]) = h(d, first + k) - c(d);
+      return grouped_chunk_sums(zt, n, w);
+    } else {
+      Eigen::Array<Scalar, Chunk, Dim> xt;
+      for (int k = 0; k < n; ++k)
+        for (int d = 0; d < Dim; ++d) xt(k, d) = h(d, first + k) - c(d);
+      if constexpr (M > kOnePass) return two_pass_chunk_sums(xt, n, w);
+      else return one_pass_chunk_sums(xt, n, w);
+    }
   }
 
  private:
@@ -525,13 +546,6 @@ class MomentSums {
     else return x[std::size_t(i)] * x[std::size_t(j)];
   }
 
-  template <int m>
-  static Scalar moment(const std::array<Scalar, K>& wz, const std::array<Scalar, K>& z) noexcept {
-    constexpr int a = Layout::plan.a[std::size_t(m)], b = Layout::plan.b[std::size_t(m)];
-    if constexpr (b == K - 1) return wz[std::size_t(a)];
-    else return wz[std::size_t(a)] * z[std::size_t(b)];
-  }
-
   // The partial sums are updated LA at a time, each group of LA one packet load and store at
   // the same aligned address every sample: element stores that the compiler pairs differently
   // from its loads (its SLP vectoriser does) stall on store forwarding from one add() to the
@@ -546,12 +560,35 @@ class MomentSums {
     (add_group<Constant, g>(wz, z, bank, std::make_integer_sequence<int, LA>()), ...);
   }
 
-  // Moment m of the sample, or 0 for the padding and, without `Constant`, for the constant
-  // moment (the last: the entry (1, 1) in packed order; add_unit() counts it instead).
+  // Whether slot m of the packets holds a moment of the sample: not the padding and, without
+  // `Constant`, not the constant moment (the last: the entry (1, 1) in packed order; add_unit()
+  // counts it instead).
+  template <bool Constant, int m>
+  static constexpr bool summed() noexcept { return m < M - 1 || (Constant && m == M - 1); }
+
+  // Slot m's moment is factor_a * factor_b: w z_a and z_b (1 where b is the constant term);
+  // 0 and 1 where the slot holds no moment.
+  template <bool Constant, int m>
+  static constexpr bool unit_factor() noexcept {
+    if constexpr (summed<Constant, m>()) return Layout::plan.b[std::size_t(m)] == K - 1;
+    else return true;
+  }
+  template <bool Constant, int m>
+  static Scalar factor_a(const std::array<Scalar, K>& wz) noexcept {
+    if constexpr (summed<Constant, m>()) return wz[std::size_t(Layout::plan.a[std::size_t(m)])];
+    else return Scalar(0);
+  }
+  template <bool Constant, int m>
+  static Scalar factor_b(const std::array<Scalar, K>& z) noexcept {
+    if constexpr (unit_factor<Constant, m>()) return Scalar(1);
+    else return z[std::size_t(Layout::plan.b[std::size_t(m)])];
+  }
+
+  // Moment m of the sample, or 0 where the slot holds none.
   template <bool Constant, int m>
   static Scalar moment_or_zero(const std::array<Scalar, K>& wz, const std::array<Scalar, K>& z) noexcept {
-    if constexpr (m < M - 1 || (Constant && m == M - 1)) return moment<m>(wz, z);
-    else return Scalar(0);
+    if constexpr (unit_factor<Constant, m>()) return factor_a<Constant, m>(wz);
+    else return factor_a<Constant, m>(wz) * factor_b<Constant, m>(z);
   }
 
   template <bool Constant, int g, int... l>
@@ -561,10 +598,20 @@ class MomentSums {
       return;  // a packet of the constant moment alone: add_unit() counts it
     } else {
 #if defined(__GNUC__)
-      // A GCC/Clang vector built from the scalars in registers (an Eigen packet filled element
-      // by element goes through memory and stalls on store forwarding itself).
+      // GCC/Clang vectors built from the scalars in registers (an Eigen packet filled element
+      // by element goes through memory and stalls on store forwarding itself). The packet of
+      // moments is the product of a packet of factors w z_a and one of factors z_b, where the
+      // compiler finds them among the vectors it has (in 2-D, (x^2, y^2) times (x, y) or its
+      // swap), rather than the packet of scalar products (the same products, so the same
+      // bits): 2-D axis double 3.75 -> 3.31 ns with the banks and centred() below, 3-D axis
+      // double 7.07 -> 6.35, 3-D full double 9.24 -> 8.00, the others within 2%.
       typedef Scalar Packet __attribute__((vector_size(sizeof(Scalar) * LA), may_alias));
-      const Packet v = {moment_or_zero<Constant, g * LA + l>(wz, z)...};
+      const Packet fa = {factor_a<Constant, g * LA + l>(wz)...};
+      Packet v = fa;
+      if constexpr (!(unit_factor<Constant, g * LA + l>() && ...)) {
+        const Packet fb = {factor_b<Constant, g * LA + l>(z)...};
+        v = fa * fb;
+      }
       *reinterpret_cast<Packet*>(bank + g * LA) += v;
 #else
       ((bank[g * LA + l] += moment_or_zero<Constant, g * LA + l>(wz, z)), ...);
@@ -626,18 +673,31 @@ class MomentSums {
 
   // The block path for more than kTwoPasses moments: the basis of every sample of the chunk,
   // one contiguous row per term, then the moments kGroup at a time, each group one pass over
-  // those rows.
-  template <typename X>
-  static Sums grouped_chunk_sums(const X& xt, int n, const Scalar* w) noexcept {
+  // those rows. chunk_sums() wrote the centred coordinates into their terms' rows; the other
+  // terms but the constant, which lane_moment() never reads, are formed from them. Storing
+  // every term instead (the coordinates copied from a chunk of their own, the constant's row
+  // of ones) cost, ns per sample: 3-D axis double 4.18 (now 3.52), float 2.40 (2.02), 3-D full
+  // double 5.79 (5.12), float 3.20 (2.86).
+  template <typename Z>
+  static Sums grouped_chunk_sums(Z& zt, int n, const Scalar* w) noexcept {
     using Lane = Eigen::Array<Scalar, L, 1>;
-    Eigen::Array<Scalar, Chunk, K> zt;
     for (int g = 0; g < n; g += L) {
-      const std::array<Lane, K> z = chunk_basis(xt, g);
-      for (int a = 0; a < K; ++a) zt.col(a).template segment<L>(g) = z[std::size_t(a)];
+      std::array<Lane, Dim> x;
+      for (int d = 0; d < Dim; ++d) x[std::size_t(d)] = zt.col(kCoordinateTerm[std::size_t(d)]).template segment<L>(g);
+      std::array<Lane, K> z;
+      basis_lanes(x, z, std::make_integer_sequence<int, K>());
+      for (int a = 0; a < K - 1; ++a)
+        if (!is_coordinate_term(a)) zt.col(a).template segment<L>(g) = z[std::size_t(a)];
     }
     Sums s;
     moment_groups(zt, n, w, s, std::make_integer_sequence<int, (M + kGroup - 1) / kGroup>());
     return s;
+  }
+
+  static constexpr bool is_coordinate_term(int a) noexcept {
+    for (int d = 0; d < Dim; ++d)
+      if (kCoordinateTerm[std::size_t(d)] == a) return true;
+    return false;
   }
 
   template <typename Z, int... q>
@@ -719,6 +779,24 @@ class MomentSums {
     }
   };
 
+  // For each coordinate d, the basis term that is x_d alone (-1: none).
+  static constexpr std::array<int, Dim> kCoordinateTerm = [] {
+    std::array<int, Dim> c{};
+    for (int d = 0; d < Dim; ++d) {
+      c[std::size_t(d)] = -1;
+      for (int a = 0; a < K; ++a) {
+        const BasisTerm& t = Alg::basis_terms[std::size_t(a)];
+        if (t.count == 1 && t.m[0].i == d && t.m[0].j < 0) c[std::size_t(d)] = a;
+      }
+    }
+    return c;
+  }();
+  static constexpr bool kCoordinatesAreTerms = [] {
+    for (int d = 0; d < Dim; ++d)
+      if (kCoordinateTerm[std::size_t(d)] < 0) return false;
+    return true;
+  }();
+
   // The counted constant moment of add_unit()'s samples into the sums.
   void settle_units() noexcept {
     if constexpr (kUnitPath) {
@@ -744,19 +822,22 @@ class MomentSums {
   }
 
   static constexpr int Groups = (M + LA - 1) / LA;
-  static constexpr int Stride = Groups * LA;
-  // Packets add_unit() stores per sample (a packet of the constant moment alone is skipped).
-  static constexpr int UnitPackets = (M - 1 + LA - 1) / LA;
   // Banks of partial sums that add_unit() alternates between, sample by sample: each packet's
   // sum is a chain through memory from one add() to the next (a load forwarded from the last
   // store, an add, a store: about 11 cycles on the Zen 1 measured), which binds when a sample
   // has few packets; two banks give each chain two samples' time. Measured there (g++ 12, ns
   // per sample, side by side, one bank -> two): 2-D sphere float 3.73 -> 3.13, double 3.74 ->
-  // 3.34, 2-D axis float 3.76 -> 3.54, 2-D full float 3.82 -> 3.85; a trial with two banks for
-  // every model lost where a sample has more packets or is 3-D (2-D axis double, 6 packets,
-  // 3.87 -> 4.10; 3-D sphere float 4.56 -> 4.75). Without SIMD (LA = 1, a bare-metal target:
-  // in order, no forwarding chain to hide) one bank.
-  static constexpr int Banks = LA > 1 && Dim == 2 && UnitPackets <= 4 ? 2 : 1;
+  // 3.34, 2-D axis float 3.76 -> 3.54, 2-D full float 3.82 -> 3.85. Every 2-D model has two:
+  // the 2-D axis and full double, which lost with them (3.87 -> 4.10), gain once the bank's
+  // offset is a shift (Stride) and x is formed packed (centred()): 3.75 -> 3.33 and 3.77 ->
+  // 3.57. 3-D models have one (3-D sphere float 4.56 -> 4.75 with two). Without SIMD (LA = 1,
+  // a bare-metal target: in order, no forwarding chain to hide) one bank.
+  static constexpr int Banks = LA > 1 && Dim == 2 ? 2 : 1;
+  // Elements from one bank to the next: the packets, padded to 16 elements when there are two
+  // banks (every 2-D model has at most 16 moments), so that the bank's offset is a shift of the
+  // counter's low bit (2-D axis double 3.54 -> 3.33 ns with the rest of add_unit()).
+  static constexpr int Stride = Banks == 2 ? 16 : Groups * LA;
+  static_assert(Stride >= Groups * LA, "magcal: a bank holds every packet");
   // Padded to whole packets of LA (the padding stays zero) and aligned to one; first, so that
   // the alignment costs no padding before it. Bank b at b * Stride.
   alignas(sizeof(Scalar) * LA) std::array<Scalar, Banks * Stride> part_;
