@@ -603,8 +603,8 @@ class MomentSums {
       // moments is the product of a packet of factors w z_a and one of factors z_b, where the
       // compiler finds them among the vectors it has (in 2-D, (x^2, y^2) times (x, y) or its
       // swap), rather than the packet of scalar products (the same products, so the same
-      // bits): 2-D axis double 3.75 -> 3.31 ns with the banks and centred() below, 3-D axis
-      // double 7.07 -> 6.35, 3-D full double 9.24 -> 8.00, the others within 2%.
+      // bits): 2-D axis double 3.75 -> 3.30 ns with the banks and centred() below, 3-D axis
+      // double 7.06 -> 6.34, 3-D full double 9.26 -> 8.00, the others within 3%.
       typedef Scalar Packet __attribute__((vector_size(sizeof(Scalar) * LA), may_alias));
       const Packet fa = {factor_a<Constant, g * LA + l>(wz)...};
       Packet v = fa;
@@ -829,7 +829,7 @@ class MomentSums {
   // per sample, side by side, one bank -> two): 2-D sphere float 3.73 -> 3.13, double 3.74 ->
   // 3.34, 2-D axis float 3.76 -> 3.54, 2-D full float 3.82 -> 3.85. Every 2-D model has two:
   // the 2-D axis and full double, which lost with them (3.87 -> 4.10), gain once the bank's
-  // offset is a shift (Stride) and x is formed packed (centred()): 3.75 -> 3.33 and 3.77 ->
+  // offset is a shift (Stride) and x is formed packed (centred()): 3.75 -> 3.30 and 3.76 ->
   // 3.57. 3-D models have one (3-D sphere float 4.56 -> 4.75 with two). Without SIMD (LA = 1,
   // a bare-metal target: in order, no forwarding chain to hide) one bank.
   static constexpr int Banks = LA > 1 && Dim == 2 ? 2 : 1;
