@@ -3,7 +3,7 @@
 # compile and link only (no emulator), -Os -fno-exceptions -fno-rtti, --gc-sections,
 # newlib-nano. Fails if a printf-family function, a double-precision helper (__aeabi_d*,
 # __aeabi_f2d, __aeabi_[u]i2d, __aeabi_[u]l2d) or the heap (malloc, free, calloc, realloc,
-# _sbrk) is linked, or if the axis image is not under 12 KiB; the C++ runtime (operator
+# _sbrk) is linked, or if the axis image is not under 12,000 B; the C++ runtime (operator
 # new/delete, __cxa_*, the personality routine) is not linked at all (no libstdc++/libsupc++:
 # a reference to it fails the link). Prints flash (text + data) and RAM (data + bss) per model.
 #
@@ -44,7 +44,8 @@ for model in Axis Full Sphere; do
     status=1
   fi
 done
-# Issue 11's target: the axis model's image under 12 kB of flash (read as 12 KiB, 12,288 B).
-if [ "$axis_flash" -lt 12288 ]; then verdict=PASS; else verdict=MISS; status=1; fi
-echo "target: axis image < 12 KiB (12,288 B) of flash  $verdict ($axis_flash B)"
+# Issue 11's target: the axis model's image under 12 kB of flash, read as 12,000 B (the stricter
+# reading; 12 KiB would be 12,288).
+if [ "$axis_flash" -lt 12000 ]; then verdict=PASS; else verdict=MISS; status=1; fi
+echo "target: axis image < 12 kB (12,000 B) of flash  $verdict ($axis_flash B)"
 exit $status

@@ -290,17 +290,19 @@ auto TwoStepAccumulator<Scalar_, Dim_, Model_>::solve(const Options& options) co
   // depth) links a heap fallback into a bare-metal image and is no faster at these sizes.
   const Eigen::Matrix<Scalar, Algebra::C, K> tg = t.lazyProduct(g);
   const Eigen::Matrix<Scalar, Algebra::C, Algebra::C> gv = tg.lazyProduct(t.transpose());
-  const Eigen::Matrix<Scalar, P, P> nm = gv.template topLeftCorner<P, P>();
   const Eigen::Matrix<Scalar, P, 1> rhs = gv.template topRightCorner<P, 1>();
   Eigen::Matrix<Scalar, P, 1> d;
   for (int j = 0; j < P; ++j) {
-    if (!(nm(j, j) > Scalar(0))) {
+    if (!(gv(j, j) > Scalar(0))) {
       r.set(Status::Degenerate, R::make(ReasonCode::ZeroRegressor));
       return r;
     }
-    d(j) = Scalar(1) / std::sqrt(nm(j, j));
+    d(j) = Scalar(1) / std::sqrt(gv(j, j));
   }
-  const Eigen::Matrix<Scalar, P, P> ne = d.asDiagonal() * nm * d.asDiagonal();
+  // Equilibrated straight from gv's block (the same products as from a copy of the block): the
+  // copy, unrolled in pieces at -Os, took 428 B of the Cortex-M4F axis image (12,276 -> 11,848 B).
+  const Eigen::Matrix<Scalar, P, P> ne =
+      d.asDiagonal() * gv.template topLeftCorner<P, P>() * d.asDiagonal();
   const Eigen::LLT<Eigen::Matrix<Scalar, P, P>> llt(ne);
   if (!detail::check_conditioning<P, Scalar>(ne, llt, r)) return r;
   const Eigen::Matrix<Scalar, P, 1> theta = d.asDiagonal() * llt.solve(d.asDiagonal() * rhs);
