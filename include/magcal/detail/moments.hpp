@@ -605,7 +605,14 @@ class MomentSums {
       // swap), rather than the packet of scalar products (the same products, so the same
       // bits): 2-D axis double 3.75 -> 3.30 ns with the banks and centred() below, 3-D axis
       // double 7.06 -> 6.34, 3-D full double 9.26 -> 8.00, the others within 3%.
-      typedef Scalar Packet __attribute__((vector_size(sizeof(Scalar) * LA), may_alias));
+      //
+      // No may_alias: a GCC vector of Scalar aliases Scalar (the partial sums, read as scalars
+      // at fold() and gram()) and nothing else, so after each packet store the compiler keeps
+      // the sample counter and the caller's loop state (data pointer, bound) in registers
+      // rather than reloading them (Clang treats vectors as aliasing everything: no change).
+      // Side by side, min of 8 interleaved rounds, ns per sample: 2-D sphere float 2.96 ->
+      // 2.75, axis float 3.61 -> 3.24, full float 3.94 -> 3.54, the other add() cells 0 to -4%.
+      typedef Scalar Packet __attribute__((vector_size(sizeof(Scalar) * LA)));
       const Packet fa = {factor_a<Constant, g * LA + l>(wz)...};
       Packet v = fa;
       if constexpr (!(unit_factor<Constant, g * LA + l>() && ...)) {
