@@ -357,7 +357,7 @@ class MomentSums {
   /// (where it was measured). Without, add_unit() is never used, and the count of its readings
   /// is never converted to Scalar: on a Cortex-M4F that conversion (int64 to float) linked
   /// libgcc's software float helpers, and a second copy of the moments' code cost flash (the
-  /// axis image 12,196 -> 13,484 B, over its 12 KiB target), for no forwarding chain to hide on
+  /// axis image 12,196 -> 13,484 B, over its 12 kB target), for no forwarding chain to hide on
   /// an in-order core.
   static constexpr bool kUnitPath = LA > 1;
   using Vector = Eigen::Matrix<Scalar, Dim, 1>;
