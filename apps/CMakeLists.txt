@@ -13,7 +13,6 @@ target_link_libraries(magcal_cli_core PUBLIC magcal::magcal PRIVATE nlohmann_jso
 
 add_executable(magcal_cli main.cpp cmd_fit.cpp cmd_apply.cpp cmd_heading.cpp)
 set_target_properties(magcal_cli PROPERTIES OUTPUT_NAME magcal)
-target_compile_definitions(magcal_cli PRIVATE MAGCAL_VERSION="${PROJECT_VERSION}")
 # magcal_instances_double: TwoStep, diagnose and auto_fit in double, compiled in their own
 # translation units (instances/) in parallel with cmd_fit.cpp instead of inside it.
 target_link_libraries(magcal_cli PRIVATE magcal_cli_core magcal::magcal magcal_instances_double

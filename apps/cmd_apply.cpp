@@ -5,7 +5,7 @@
 #include "calibration_file.hpp"
 #include "csv.hpp"
 
-#include <magcal/calibration.hpp>
+#include <magcal/core/calibration.hpp>
 
 #include <Eigen/Core>
 #include <Eigen/LU>

@@ -17,8 +17,8 @@
 #endif
 
 #include <magcal/magcal.hpp>
-#include <magcal/segments.hpp>
-#include <magcal/tilt.hpp>
+#include <magcal/fit/segments.hpp>
+#include <magcal/attitude/tilt.hpp>
 #include "magcal_instances.hpp"  // the fits and diagnostics, compiled once (instances/)
 
 #include <nlohmann/json.hpp>

@@ -18,7 +18,7 @@
 #include "geomag_cli.hpp"
 #endif
 
-#include <magcal/heading.hpp>
+#include <magcal/attitude/heading.hpp>
 
 #include <Eigen/Core>
 

@@ -11,7 +11,7 @@
 //   --unit uT|nT|G|mG          unit of the magnetometer data (fit only), default nT
 #pragma once
 
-#include <magcal/geomag.hpp>
+#include <magcal/geomag/geomag.hpp>
 
 #include <CLI/CLI.hpp>
 #include <nlohmann/json.hpp>

@@ -1,6 +1,8 @@
 // magcal: the command-line tool. `magcal fit`, `magcal apply`, `magcal heading`, `magcal field`.
 #include "commands.hpp"
 
+#include <magcal/core/version.hpp>
+
 #ifdef MAGCAL_HAVE_GEOMAG
 #include "geomag_cli.hpp"
 #if __has_include(<GeographicLib/Config.h>)
@@ -18,7 +20,7 @@ int main(int argc, char** argv) {
   CLI::App app{"magcal: calibrate strapdown magnetometers without a heading reference"};
   app.require_subcommand(1);
   // magcal --version: the tool's version and what it was built with (for a bug report).
-  std::string version = std::string("magcal ") + MAGCAL_VERSION + " (Eigen " +
+  std::string version = std::string("magcal ") + MAGCAL_VERSION_STRING + " (Eigen " +
                         std::to_string(EIGEN_WORLD_VERSION) + "." + std::to_string(EIGEN_MAJOR_VERSION) +
                         "." + std::to_string(EIGEN_MINOR_VERSION);
 #ifdef GEOGRAPHICLIB_VERSION_STRING

@@ -1,6 +1,6 @@
 #include "plot_svg.hpp"
 
-#include <magcal/diagnostics.hpp>
+#include <magcal/fit/diagnostics.hpp>
 
 #include <algorithm>
 #include <cmath>

@@ -18,12 +18,12 @@
 #include "bench.hpp"
 #include "magcal_instances.hpp"  // refine, crlb, ekf_fit: compiled once (instances/)
 
-#include "magcal/constants.hpp"
-#include "magcal/crlb.hpp"
-#include "magcal/ekf.hpp"
-#include "magcal/refine.hpp"
-#include "magcal/simulation.hpp"
-#include "magcal/two_step.hpp"
+#include "magcal/core/constants.hpp"
+#include "magcal/fit/crlb.hpp"
+#include "magcal/baseline/ekf.hpp"
+#include "magcal/fit/refine.hpp"
+#include "magcal/baseline/simulation.hpp"
+#include "magcal/fit/two_step.hpp"
 
 #include <Eigen/Core>
 #include <Eigen/Geometry>

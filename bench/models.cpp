@@ -17,9 +17,9 @@
 // never above 1.5x the better of axis and full, per cell.
 #include "bench.hpp"
 
-#include "magcal/auto_fit.hpp"
-#include "magcal/crlb.hpp"
-#include "magcal/simulation.hpp"
+#include "magcal/fit/auto_fit.hpp"
+#include "magcal/fit/crlb.hpp"
+#include "magcal/baseline/simulation.hpp"
 #include "magcal_instances.hpp"  // auto_fit and crlb, compiled once (instances/)
 
 #include <algorithm>

@@ -27,10 +27,10 @@
 #include "bench.hpp"
 #include "magcal_instances.hpp"  // refine, crlb, ekf_fit: compiled once (instances/)
 
-#include "magcal/crlb.hpp"
-#include "magcal/refine.hpp"
-#include "magcal/sample_buffer.hpp"
-#include "magcal/simulation.hpp"
+#include "magcal/fit/crlb.hpp"
+#include "magcal/fit/refine.hpp"
+#include "magcal/fit/sample_buffer.hpp"
+#include "magcal/baseline/simulation.hpp"
 
 #include <algorithm>
 #include <chrono>

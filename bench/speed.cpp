@@ -13,10 +13,10 @@
 // Collector), the repetitions of all benchmarks run in random interleaved order.
 #include "bench.hpp"
 
-#include "magcal/ekf.hpp"
-#include "magcal/normal_equations.hpp"
-#include "magcal/simulation.hpp"
-#include "magcal/two_step.hpp"
+#include "magcal/baseline/ekf.hpp"
+#include "magcal/fit/two_step_accumulator.hpp"
+#include "magcal/baseline/simulation.hpp"
+#include "magcal/fit/two_step.hpp"
 
 #include <benchmark/benchmark.h>
 

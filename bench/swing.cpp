@@ -22,11 +22,11 @@
 // field-domain calibration at B within 1.25x the true calibration's (the noise floor).
 #include "bench.hpp"
 
-#include "magcal/auto_fit.hpp"
-#include "magcal/geomag.hpp"
-#include "magcal/heading.hpp"
-#include "magcal/simulation.hpp"
-#include "magcal/swing.hpp"
+#include "magcal/fit/auto_fit.hpp"
+#include "magcal/geomag/geomag.hpp"
+#include "magcal/attitude/heading.hpp"
+#include "magcal/baseline/simulation.hpp"
+#include "magcal/attitude/swing.hpp"
 #include "magcal_instances.hpp"  // auto_fit, compiled once (instances/)
 
 #include <GeographicLib/Geodesic.hpp>

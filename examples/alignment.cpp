@@ -8,7 +8,7 @@
 // between the turns, at 100 Hz, the magnetometer 20 ms late. Exit 1 if the rotation found is more
 // than 4 sigma + 0.2 degrees from the truth.
 #include <magcal/magcal.hpp>
-#include <magcal/simulation.hpp>
+#include <magcal/baseline/simulation.hpp>
 
 #include <Eigen/Geometry>
 

@@ -9,7 +9,7 @@
 // simulated log (a sensor with soft iron turned through a hemisphere) and calibrates that,
 // checking the result against the truth that made it (exit 1 if it is more than 5 sigma off).
 #include <magcal/magcal.hpp>
-#include <magcal/simulation.hpp>
+#include <magcal/baseline/simulation.hpp>
 
 #include <cmath>
 #include <cstdio>

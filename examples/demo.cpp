@@ -10,7 +10,7 @@
 // Usage: magcal_demo [--seed N] [--log FILE.csv]   (--log writes the full-sphere readings as a
 // CSV with columns t,mx,my,mz for `magcal fit`.)
 #include <magcal/magcal.hpp>
-#include <magcal/simulation.hpp>
+#include <magcal/baseline/simulation.hpp>
 
 #include <cmath>
 #include <cstdio>

@@ -8,7 +8,7 @@
 // enough of the sphere; until then it keeps the previous one. float throughout, as on a
 // Cortex-M4F. Exit 1 if the final calibration is not within 2 % of the field of the truth.
 #include <magcal/magcal.hpp>
-#include <magcal/simulation.hpp>
+#include <magcal/baseline/simulation.hpp>
 
 #include <algorithm>
 #include <cmath>

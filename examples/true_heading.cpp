@@ -7,9 +7,9 @@
 // heading into a true one. Simulated sensor: soft iron and hard iron, turned about to calibrate,
 // then read on a tilted vehicle at a known true heading of 123.4 degrees. The roll and pitch come
 // from the accelerometer (at rest). Exit 1 if the true heading is more than 1 degree off.
-#include <magcal/geomag.hpp>
+#include <magcal/geomag/geomag.hpp>
 #include <magcal/magcal.hpp>
-#include <magcal/simulation.hpp>
+#include <magcal/baseline/simulation.hpp>
 
 #include <Eigen/Geometry>
 

@@ -4,7 +4,7 @@
 // references. See fuzz_input.hpp for the layout and the invariants.
 #include "fuzz_input.hpp"
 
-#include <magcal/normal_equations.hpp>
+#include <magcal/fit/two_step_accumulator.hpp>
 
 namespace {
 struct Run {

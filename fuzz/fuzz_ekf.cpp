@@ -3,7 +3,7 @@
 // ekf_fit's result passes the invariants of fuzz_input.hpp.
 #include "fuzz_input.hpp"
 
-#include <magcal/ekf.hpp>
+#include <magcal/baseline/ekf.hpp>
 
 namespace {
 struct Run {

@@ -13,7 +13,7 @@
 // A reading is Dim consecutive values; a trailing partial reading is dropped.
 #pragma once
 
-#include <magcal/fit_result.hpp>
+#include <magcal/fit/fit_result.hpp>
 
 #include <Eigen/Core>
 

@@ -3,7 +3,7 @@
 // invariants checked (no crash; Ok means finite numbers; otherwise a non-empty reason).
 #include "fuzz_input.hpp"
 
-#include <magcal/two_step.hpp>
+#include <magcal/fit/two_step.hpp>
 
 namespace {
 struct Run {

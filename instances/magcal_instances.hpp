@@ -13,7 +13,7 @@
 // EIGEN_RUNTIME_NO_MALLOC, a custom eigen_assert): that one must instantiate its own copies.
 #pragma once
 
-#include <magcal/ekf.hpp>
+#include <magcal/baseline/ekf.hpp>
 #include <magcal/magcal.hpp>
 
 #define MAGCAL_INSTANCE extern template

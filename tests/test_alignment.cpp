@@ -8,7 +8,7 @@
 #include "attitude_support.hpp"
 #include "test_support.hpp"
 
-#include <magcal/alignment.hpp>
+#include <magcal/attitude/alignment.hpp>
 
 #include <Eigen/Geometry>
 

@@ -3,7 +3,7 @@
 #include "catch.hpp"
 #include "test_support.hpp"
 
-#include <magcal/auto_fit.hpp>
+#include <magcal/fit/auto_fit.hpp>
 
 #include <cmath>
 #include <string>

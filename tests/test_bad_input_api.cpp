@@ -6,7 +6,7 @@
 #include "catch.hpp"
 #include "test_support.hpp"
 
-#include <magcal/ekf.hpp>
+#include <magcal/baseline/ekf.hpp>
 
 #include <cstring>
 #include <limits>

@@ -14,11 +14,11 @@
 #include "csv.hpp"
 #include "test_support.hpp"
 
-#include <magcal/alignment.hpp>
-#include <magcal/auto_fit.hpp>
-#include <magcal/refine.hpp>
-#include <magcal/segments.hpp>
-#include <magcal/tilt.hpp>
+#include <magcal/attitude/alignment.hpp>
+#include <magcal/fit/auto_fit.hpp>
+#include <magcal/fit/refine.hpp>
+#include <magcal/fit/segments.hpp>
+#include <magcal/attitude/tilt.hpp>
 
 #include <Eigen/Geometry>
 

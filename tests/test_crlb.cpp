@@ -1,14 +1,14 @@
-// Tests of the Cramer-Rao bound (include/magcal/crlb.hpp): the hand-derived cases, and a Monte
+// Tests of the Cramer-Rao bound (include/magcal/fit/crlb.hpp): the hand-derived cases, and a Monte
 // Carlo check that an efficient estimator on full coverage reaches the bound (axis model); for
 // the Sphere and Full models the hand-derived cases, nesting, rotation invariance,
 // identifiability and a finite-difference check of the derivation (no full-model estimator yet,
 // so no Monte Carlo for it).
-#include "magcal/crlb.hpp"
-#include "magcal/ekf.hpp"
-#include "magcal/simulation.hpp"
+#include "magcal/fit/crlb.hpp"
+#include "magcal/baseline/ekf.hpp"
+#include "magcal/baseline/simulation.hpp"
 #include "magcal_instances.hpp"  // crlb, ekf_fit: compiled once (instances/)
 
-#include "magcal/refine.hpp"
+#include "magcal/fit/refine.hpp"
 
 #include "catch.hpp"
 

@@ -1,4 +1,4 @@
-// Tests of the EKF baseline (include/magcal/ekf.hpp): convergence against ground truth within its
+// Tests of the EKF baseline (include/magcal/baseline/ekf.hpp): convergence against ground truth within its
 // own 3-sigma, the pseudo-measurement's Jacobian and variance, failure as Status, and no heap in
 // update().
 //
@@ -15,8 +15,8 @@ struct EigenAssertion : std::runtime_error {
     if (!(x)) throw EigenAssertion(#x); \
   } while (false)
 
-#include "magcal/ekf.hpp"
-#include "magcal/simulation.hpp"
+#include "magcal/baseline/ekf.hpp"
+#include "magcal/baseline/simulation.hpp"
 
 #include "catch.hpp"
 

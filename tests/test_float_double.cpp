@@ -14,7 +14,7 @@
 #include "catch.hpp"
 #include "test_support.hpp"
 
-#include <magcal/ekf.hpp>
+#include <magcal/baseline/ekf.hpp>
 
 #include <algorithm>
 #include <array>

@@ -1,4 +1,4 @@
-// Tests for magcal::geomag (include/magcal/geomag.hpp) against ground truth:
+// Tests for magcal::geomag (include/magcal/geomag/geomag.hpp) against ground truth:
 //   * NOAA's official WMM2025 test values (all 12 rows, to their printed precision);
 //   * IGRF-14 from an independent implementation (ppigrf 2.1.0) at 200 random points,
 //     tests/data/igrf14_ppigrf_reference.csv, made by tools/make_igrf_reference.py;
@@ -8,7 +8,7 @@
 // tests/geomag.cmake.
 #include "catch.hpp"
 
-#include <magcal/geomag.hpp>
+#include <magcal/geomag/geomag.hpp>
 
 #include <Eigen/Geometry>
 

@@ -1,4 +1,4 @@
-// Tests for include/magcal/heading.hpp, the angle helpers it uses (constants.hpp) and the compass
+// Tests for include/magcal/attitude/heading.hpp, the angle helpers it uses (constants.hpp) and the compass
 // swing (swing.hpp, at the end).
 //
 // Ground truth is constructed: an attitude C_nb = Rz(psi) Ry(theta) Rx(phi) (NED, body x
@@ -8,7 +8,7 @@
 #include "catch.hpp"
 #include "test_support.hpp"
 
-#include <magcal/constants.hpp>
+#include <magcal/core/constants.hpp>
 
 #include <cmath>
 #include <cstdio>
@@ -45,8 +45,8 @@ TEMPLATE_TEST_CASE("heading_normalize_deg lands in [0, 360) at the wrap", "[head
 // ---------------------------------------------------------------------------------------------
 // heading.hpp
 
-#include <magcal/heading.hpp>
-#include <magcal/swing.hpp>
+#include <magcal/attitude/heading.hpp>
+#include <magcal/attitude/swing.hpp>
 
 #include <algorithm>
 #include <array>
@@ -476,7 +476,7 @@ TEMPLATE_TEST_CASE("heading does not depend on the field's magnitude", "[heading
 }
 
 // ---------------------------------------------------------------------------------------------
-// include/magcal/swing.hpp: the five-coefficient compass swing (Gebre-Egziabher et al., section
+// include/magcal/attitude/swing.hpp: the five-coefficient compass swing (Gebre-Egziabher et al., section
 // 2), against constructed deviations and against a simulated level compass with hard and soft
 // iron whose true headings are known. (In this translation unit rather than its own: each test
 // executable costs a Catch2 compile in every CI preset.)

@@ -7,9 +7,9 @@
 #include "attitude_support.hpp"
 #include "test_support.hpp"
 
-#include <magcal/alignment.hpp>
-#include <magcal/joint.hpp>
-#include <magcal/refine.hpp>
+#include <magcal/attitude/alignment.hpp>
+#include <magcal/attitude/joint.hpp>
+#include <magcal/fit/refine.hpp>
 
 #include <Eigen/Geometry>
 

@@ -5,9 +5,9 @@
 #include "catch.hpp"
 #include "test_support.hpp"
 
-#include <magcal/crlb.hpp>
-#include <magcal/refine.hpp>
-#include <magcal/sample_buffer.hpp>
+#include <magcal/fit/crlb.hpp>
+#include <magcal/fit/refine.hpp>
+#include <magcal/fit/sample_buffer.hpp>
 
 #include <algorithm>
 #include <cmath>

@@ -3,8 +3,8 @@
 #include "catch.hpp"
 #include "test_support.hpp"
 
-#include <magcal/segments.hpp>
-#include <magcal/simulation.hpp>
+#include <magcal/fit/segments.hpp>
+#include <magcal/baseline/simulation.hpp>
 
 #include <cmath>
 #include <limits>

@@ -2,7 +2,7 @@
 #pragma once
 
 #include <magcal/magcal.hpp>
-#include <magcal/simulation.hpp>
+#include <magcal/baseline/simulation.hpp>
 
 #include <cmath>
 #include <cstdint>

@@ -9,8 +9,8 @@
 #include "attitude_support.hpp"
 #include "test_support.hpp"
 
-#include <magcal/alignment.hpp>
-#include <magcal/tilt.hpp>
+#include <magcal/attitude/alignment.hpp>
+#include <magcal/attitude/tilt.hpp>
 
 #include <Eigen/Geometry>
 

@@ -7,7 +7,7 @@
 //
 // The readings come from a volatile buffer (a sensor driver's DMA target, say) and the result
 // goes to a volatile one, so the compiler keeps the whole path. No OS: nosys.specs stubs.
-#include <magcal/normal_equations.hpp>
+#include <magcal/fit/two_step_accumulator.hpp>
 
 #ifndef MAGCAL_BAREMETAL_MODEL
 #define MAGCAL_BAREMETAL_MODEL Axis

@@ -2,7 +2,7 @@
 // Markdown table (the figures of docs/reliability.md). Built with the embedded profile's flags
 // (-fno-exceptions -fno-rtti) by tests/reliability.cmake, and run as a CTest test so that the
 // table of every build, native or cross, is in its log.
-#include <magcal/ekf.hpp>
+#include <magcal/baseline/ekf.hpp>
 #include <magcal/magcal.hpp>
 
 #include <cstdio>

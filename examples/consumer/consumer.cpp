@@ -1,6 +1,6 @@
 // Uses the installed magcal: a streaming calibration of simulated readings.
 #include <magcal/magcal.hpp>
-#include <magcal/simulation.hpp>
+#include <magcal/baseline/simulation.hpp>
 
 #include <cstdio>
 

@@ -1,5 +1,5 @@
 // Uses the installed magcal::geomag and its installed model files.
-#include <magcal/geomag.hpp>
+#include <magcal/geomag/geomag.hpp>
 
 #include <cmath>
 #include <cstdio>

@@ -1,26 +1,7 @@
-// magcal: umbrella header (Eigen only). The GeographicLib reference field is separate:
-// #include <magcal/geomag.hpp> and link magcal::geomag.
+// magcal: umbrella header (Eigen only): the calibration (fit.hpp) and the attitude tools
+// (attitude.hpp). Outside it: the baselines (baseline/ekf.hpp, baseline/simulation.hpp) and the
+// GeographicLib reference field (#include <magcal/geomag/geomag.hpp>, link magcal::geomag).
 #pragma once
 
-#include "magcal/alignment.hpp"
-#include "magcal/assert.hpp"
-#include "magcal/auto_fit.hpp"
-#include "magcal/calibration.hpp"
-#include "magcal/constants.hpp"
-#include "magcal/crlb.hpp"
-#include "magcal/diagnostics.hpp"
-#include "magcal/fit_result.hpp"
-#include "magcal/heading.hpp"
-#include "magcal/joint.hpp"
-#include "magcal/models/tags.hpp"
-#include "magcal/normal_equations.hpp"
-#include "magcal/options.hpp"
-#include "magcal/reason.hpp"
-#include "magcal/refine.hpp"
-#include "magcal/refine_summary.hpp"
-#include "magcal/sample_buffer.hpp"
-#include "magcal/segments.hpp"
-#include "magcal/status.hpp"
-#include "magcal/swing.hpp"
-#include "magcal/tilt.hpp"
-#include "magcal/two_step.hpp"
+#include "magcal/attitude.hpp"
+#include "magcal/fit.hpp"

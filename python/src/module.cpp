@@ -5,7 +5,7 @@
 #include <nanobind/stl/string.h>
 
 #ifdef MAGCAL_HAVE_GEOMAG
-#include <magcal/geomag.hpp>
+#include <magcal/geomag/geomag.hpp>
 #endif
 
 #include <string>

@@ -6,8 +6,8 @@
 
 #include "bindings.hpp"
 
-#include <magcal/refine.hpp>
-#include <magcal/segments.hpp>
+#include <magcal/fit/refine.hpp>
+#include <magcal/fit/segments.hpp>
 // The module in the build tree (tests/python.cmake) links the explicit instantiations the tests
 // share (instances/) instead of compiling its own; the wheel (python/CMakeLists.txt) does not.
 #ifdef MAGCAL_PYMAGCAL_SHARED_INSTANCES

@@ -15,9 +15,9 @@
 //   first order) and corrected_norm2() (|W (h - b)|^2).
 #pragma once
 
-#include "magcal/calibration.hpp"
-#include "magcal/reason.hpp"
-#include "magcal/status.hpp"
+#include "magcal/core/calibration.hpp"
+#include "magcal/core/reason.hpp"
+#include "magcal/core/status.hpp"
 
 #include <Eigen/Cholesky>
 #include <Eigen/Core>

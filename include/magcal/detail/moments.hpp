@@ -1,18 +1,5 @@
-// magcal internals: the distinct moments behind a model's Gram matrix, and the sums of them that
-// the streaming accumulator keeps (normal_equations.hpp).
-//
-// The Gram matrix G = sum w z z' of a model's basis z(x) holds K (K + 1) / 2 products z_a z_b,
-// but many are the same moment of the readings: with the axis basis [x_i^2, x_i, 1], the entry
-// (x_i^2, 1) and the entry (x_i, x_i) are both sum w x_i^2. The distinct moments are counted
-// from the basis itself, written as polynomials in the centred reading x (each model's
-// `basis_terms`):
-//   axis  3-D 25 of 28 entries, 2-D 13 of 15 (the x_i^2 twice);
-//   full  3-D 35 of 55 (every monomial of degree <= 4 in x, y, z), 2-D 15 of 21;
-//   sphere 3-D 14 of 15, 2-D 9 of 10 (the entry (|x|^2, 1) is the sum of the x_i^2 moments).
-// Each moment is summed once, as the product of a representative pair of basis terms (the first
-// entry of G, in packed upper-triangle order, that is that moment); solve() assembles G from the
-// moments through a small sparse map (an entry is one moment, or for the sphere's (|x|^2, 1) the
-// sum of D of them).
+// magcal internals: the sums of a model's distinct moments (moment_plan.hpp) that the streaming
+// accumulator keeps (two_step_accumulator.hpp).
 //
 // Rounding. One sample at a time, each moment goes into a partial sum that is folded into the
 // total every kBlock = 256 samples (rounding grows with 256 + N / 256 rather than N), the scheme
@@ -30,6 +17,8 @@
 // partial sums as one product of packets.
 #pragma once
 
+#include "magcal/detail/moment_plan.hpp"
+
 #include <Eigen/Core>
 
 #include <array>
@@ -38,277 +27,6 @@
 #include <utility>
 
 namespace magcal::detail {
-
-/// A monomial of degree <= 2 in the centred reading x: x_i x_j (i, j >= 0), x_i (j < 0) or 1
-/// (i, j < 0).
-struct Monomial {
-  int i = -1;
-  int j = -1;
-};
-
-/// A basis term as a sum of up to three monomials (coefficients 1): x_i x_j, x_i and 1 are one
-/// monomial; the sphere's |x|^2 is D of them.
-struct BasisTerm {
-  int count = 0;
-  std::array<Monomial, 3> m{};
-};
-
-constexpr BasisTerm monomial_term(int i = -1, int j = -1) {
-  BasisTerm t;
-  t.count = 1;
-  t.m[0] = Monomial{i, j};
-  return t;
-}
-
-constexpr BasisTerm squared_norm_term(int dim) {
-  BasisTerm t;
-  t.count = dim;
-  for (int i = 0; i < dim; ++i) t.m[std::size_t(i)] = Monomial{i, i};
-  return t;
-}
-
-constexpr bool is_constant_term(const BasisTerm& t) {
-  return t.count == 1 && t.m[0].i < 0 && t.m[0].j < 0;
-}
-
-/// A polynomial of degree <= 4 in x (at most 3 x 3 monomials): monomial codes (sum of 5^i over
-/// the variables of the monomial, with multiplicity: unique since degrees are < 5), ascending,
-/// with integer coefficients.
-struct Polynomial {
-  int n = 0;
-  std::array<int, 9> code{};
-  std::array<int, 9> coef{};
-};
-
-constexpr int monomial_code(const Monomial& m) {
-  int c = 0;
-  if (m.i >= 0) c += m.i == 0 ? 1 : (m.i == 1 ? 5 : 25);
-  if (m.j >= 0) c += m.j == 0 ? 1 : (m.j == 1 ? 5 : 25);
-  return c;
-}
-
-constexpr Polynomial product(const BasisTerm& a, const BasisTerm& b) {
-  Polynomial p;
-  for (int ia = 0; ia < a.count; ++ia)
-    for (int ib = 0; ib < b.count; ++ib) {
-      const int c = monomial_code(a.m[std::size_t(ia)]) + monomial_code(b.m[std::size_t(ib)]);
-      int at = 0;
-      while (at < p.n && p.code[std::size_t(at)] < c) ++at;
-      if (at < p.n && p.code[std::size_t(at)] == c) {
-        ++p.coef[std::size_t(at)];
-        continue;
-      }
-      for (int k = p.n; k > at; --k) {
-        p.code[std::size_t(k)] = p.code[std::size_t(k - 1)];
-        p.coef[std::size_t(k)] = p.coef[std::size_t(k - 1)];
-      }
-      p.code[std::size_t(at)] = c;
-      p.coef[std::size_t(at)] = 1;
-      ++p.n;
-    }
-  return p;
-}
-
-constexpr bool same(const Polynomial& p, const Polynomial& q) {
-  if (p.n != q.n) return false;
-  for (int k = 0; k < p.n; ++k)
-    if (p.code[std::size_t(k)] != q.code[std::size_t(k)] || p.coef[std::size_t(k)] != q.coef[std::size_t(k)])
-      return false;
-  return true;
-}
-
-/// The polynomial with the variables x_0 and x_1 swapped (codes ascending again).
-constexpr Polynomial mirrored(const Polynomial& p) {
-  Polynomial q;
-  for (int k = 0; k < p.n; ++k) {
-    const int c = p.code[std::size_t(k)];
-    const int m = (c / 5) % 5 + 5 * (c % 5) + 25 * (c / 25);
-    int at = q.n;
-    while (at > 0 && q.code[std::size_t(at - 1)] > m) {
-      q.code[std::size_t(at)] = q.code[std::size_t(at - 1)];
-      q.coef[std::size_t(at)] = q.coef[std::size_t(at - 1)];
-      --at;
-    }
-    q.code[std::size_t(at)] = m;
-    q.coef[std::size_t(at)] = p.coef[std::size_t(k)];
-    ++q.n;
-  }
-  return q;
-}
-
-/// One entry of the map from moments to the Gram: G(row, col) (+)= coef * moment; `assign` marks
-/// the first term of an entry. Entries in packed upper-triangle order.
-struct GramTerm {
-  int row = 0;
-  int col = 0;
-  int moment = 0;
-  int coef = 0;
-  bool assign = false;
-};
-
-/// The moment layout of a basis of K terms: M distinct moments, moment m summed as the product
-/// of basis terms a[m] and b[m] (a <= b), and T terms of the Gram map.
-template <int K>
-struct MomentPlan {
-  static constexpr int Packed = K * (K + 1) / 2;
-  int moments = 0;
-  std::array<int, Packed> a{};
-  std::array<int, Packed> b{};
-  int terms = 0;
-  std::array<GramTerm, 3 * Packed> map{};
-};
-
-/// `mirror_pairs` (2-D): each moment that swapping x_0 and x_1 maps onto another is followed by
-/// that mirror (x^4, y^4; x^3, y^3; ...), then the moments that are their own mirror, the constant
-/// last; otherwise (and the constant always last) in packed order of their first entry. In 2-D
-/// a packet of add()'s partial sums then holds a moment and its mirror, which the compiler forms
-/// as one product of packets of (x^2, y^2), (x, y) and shuffles of them (GCC's SLP vectoriser).
-template <int K>
-constexpr MomentPlan<K> make_moment_plan(const std::array<BasisTerm, K>& basis, bool mirror_pairs) {
-  constexpr int Packed = K * (K + 1) / 2;
-  MomentPlan<K> plan;
-  // Single monomials that some entry is, with a coefficient of 1 (the moments a combination may
-  // use), and the polynomial of each moment.
-  std::array<int, Packed> single{};
-  int singles = 0;
-  std::array<Polynomial, Packed> moment_poly{};
-  for (int i = 0; i < K; ++i)
-    for (int j = i; j < K; ++j) {
-      const Polynomial p = product(basis[std::size_t(i)], basis[std::size_t(j)]);
-      if (p.n != 1 || p.coef[0] != 1) continue;
-      bool seen = false;
-      for (int s = 0; s < singles; ++s) seen = seen || single[std::size_t(s)] == p.code[0];
-      if (!seen) single[std::size_t(singles++)] = p.code[0];
-    }
-  auto find_single = [&](int code) {
-    for (int m = 0; m < plan.moments; ++m)
-      if (moment_poly[std::size_t(m)].n == 1 && moment_poly[std::size_t(m)].coef[0] == 1 &&
-          moment_poly[std::size_t(m)].code[0] == code)
-        return m;
-    return -1;
-  };
-  auto combination = [&](const Polynomial& p) {  // every monomial of p a single moment?
-    if (p.n < 2) return false;
-    for (int k = 0; k < p.n; ++k) {
-      bool seen = false;
-      for (int s = 0; s < singles; ++s) seen = seen || single[std::size_t(s)] == p.code[std::size_t(k)];
-      if (!seen) return false;
-    }
-    return true;
-  };
-  // Moments, in packed order of their first entry.
-  for (int i = 0; i < K; ++i)
-    for (int j = i; j < K; ++j) {
-      const Polynomial p = product(basis[std::size_t(i)], basis[std::size_t(j)]);
-      if (combination(p)) continue;
-      bool seen = false;
-      for (int m = 0; m < plan.moments; ++m) seen = seen || same(moment_poly[std::size_t(m)], p);
-      if (seen) continue;
-      moment_poly[std::size_t(plan.moments)] = p;
-      plan.a[std::size_t(plan.moments)] = i;
-      plan.b[std::size_t(plan.moments)] = j;
-      ++plan.moments;
-    }
-  if (mirror_pairs) {
-    std::array<Polynomial, Packed> poly{};
-    std::array<int, Packed> a{}, b{};
-    std::array<bool, Packed> placed{};
-    int n = 0;
-    auto place = [&](int m) {
-      poly[std::size_t(n)] = moment_poly[std::size_t(m)];
-      a[std::size_t(n)] = plan.a[std::size_t(m)];
-      b[std::size_t(n)] = plan.b[std::size_t(m)];
-      placed[std::size_t(m)] = true;
-      ++n;
-    };
-    for (int m = 0; m < plan.moments - 1; ++m) {  // the pairs (the constant, last, is its own)
-      if (placed[std::size_t(m)]) continue;
-      const Polynomial q = mirrored(moment_poly[std::size_t(m)]);
-      if (same(q, moment_poly[std::size_t(m)])) continue;
-      for (int r = m + 1; r < plan.moments; ++r)
-        if (!placed[std::size_t(r)] && same(q, moment_poly[std::size_t(r)])) {
-          place(m);
-          place(r);
-          break;
-        }
-    }
-    for (int m = 0; m < plan.moments; ++m)  // the rest in order: the constant stays last
-      if (!placed[std::size_t(m)]) place(m);
-    for (int m = 0; m < plan.moments; ++m) {
-      moment_poly[std::size_t(m)] = poly[std::size_t(m)];
-      plan.a[std::size_t(m)] = a[std::size_t(m)];
-      plan.b[std::size_t(m)] = b[std::size_t(m)];
-    }
-  }
-  // The Gram map.
-  for (int i = 0; i < K; ++i)
-    for (int j = i; j < K; ++j) {
-      const Polynomial p = product(basis[std::size_t(i)], basis[std::size_t(j)]);
-      if (combination(p)) {
-        for (int k = 0; k < p.n; ++k)
-          plan.map[std::size_t(plan.terms++)] =
-              GramTerm{i, j, find_single(p.code[std::size_t(k)]), p.coef[std::size_t(k)], k == 0};
-        continue;
-      }
-      int m = 0;
-      while (m < plan.moments && !same(moment_poly[std::size_t(m)], p)) ++m;
-      plan.map[std::size_t(plan.terms++)] = GramTerm{i, j, m, 1, true};
-    }
-  return plan;
-}
-
-/// An entry of the Gram map as stored for run time (5 bytes; the axis model's 3-D map is 140 B
-/// of flash).
-struct CompactGramTerm {
-  std::uint8_t row, col, moment;
-  std::int8_t coef;
-  bool assign;
-};
-
-template <int T, int K>
-constexpr std::array<CompactGramTerm, T> compact_map(const MomentPlan<K>& plan) {
-  std::array<CompactGramTerm, T> out{};
-  for (int t = 0; t < T; ++t) {
-    const GramTerm& e = plan.map[std::size_t(t)];
-    out[std::size_t(t)] = CompactGramTerm{std::uint8_t(e.row), std::uint8_t(e.col),
-                                          std::uint8_t(e.moment), std::int8_t(e.coef), e.assign};
-  }
-  return out;
-}
-
-template <int M, int K>
-constexpr std::array<std::uint8_t, M> compact_pairs(const MomentPlan<K>& plan, bool second) {
-  std::array<std::uint8_t, M> out{};
-  for (int m = 0; m < M; ++m) out[std::size_t(m)] = std::uint8_t(second ? plan.b[std::size_t(m)] : plan.a[std::size_t(m)]);
-  return out;
-}
-
-/// The moment layout of an algebra (models/*.hpp provide `basis_terms`). `plan` is read in
-/// constant expressions only; run-time loops use the compact tables.
-template <typename Alg>
-struct MomentLayout {
-  static constexpr int K = Alg::K;
-  // Mirror pairs (see make_moment_plan) in 2-D, but for the full model in float: its packets of
-  // four mirrored moments measured slower (add() 3.85 -> 4.14 ns per sample; Zen 1, g++ 12),
-  // where the 2-D sphere in float gained (3.20 -> 2.94) and every 2-D model in double gained or
-  // kept its time (full 4.33 -> 3.80, sphere 3.36 -> 3.16, axis 3.81 -> 3.77).
-  static constexpr bool kMirror =
-      Alg::Dim == 2 && (sizeof(typename Alg::Scalar) == 8 || make_moment_plan<K>(Alg::basis_terms, false).moments <= 9);
-  static constexpr MomentPlan<K> plan = make_moment_plan<K>(Alg::basis_terms, kMirror);
-  static constexpr int M = plan.moments;
-  static constexpr int T = plan.terms;
-  static constexpr std::array<CompactGramTerm, T> map = compact_map<T, K>(plan);
-  static constexpr std::array<std::uint8_t, M> first = compact_pairs<M, K>(plan, false);
-  static constexpr std::array<std::uint8_t, M> second = compact_pairs<M, K>(plan, true);
-  static constexpr int kConst = [] {
-    for (int a = 0; a < K; ++a)
-      if (is_constant_term(Alg::basis_terms[std::size_t(a)])) return a;
-    return -1;
-  }();
-  static_assert(kConst == K - 1, "magcal: the constant must be the basis' last term");
-  static_assert(plan.a[std::size_t(M - 1)] == K - 1 && plan.b[std::size_t(M - 1)] == K - 1,
-                "magcal: the constant moment (the entry (1, 1), last in packed order) is the last");
-};
 
 /// Weighted sums of a model's distinct moments about a fixed reference, summed in blocks (see
 /// the file comment). add(), add_sums() and chunk_sums() (the block path) touch no heap.
@@ -322,23 +40,20 @@ class MomentSums {
   static constexpr int M = Layout::M;
   static constexpr int kBlock = 256;
   /// Lanes of the block path: the SIMD width Eigen uses for Scalar (1 without SIMD); wider
-  /// lanes spill the accumulators (measured 2x and 4x: slower). add() uses LA below.
+  /// lanes spill the accumulators (measured slower). add() uses LA below.
   static constexpr int L = Eigen::internal::packet_traits<Scalar>::size;
   /// Samples per chunk of the block path: each lane sums 32 of them.
   static constexpr int Chunk = 32 * L;
-  /// How the block path sums a chunk's moments, by their number M (measured on a Zen 1, g++ 12
-  /// -O3, no -march, ns per sample, the builds side by side):
+  /// How the block path sums a chunk's moments, by their number M (each threshold chosen by
+  /// timing the paths side by side):
   /// - up to kOnePass: in one pass, the basis formed in registers and every moment's lane sums
   ///   beside it;
   /// - up to kTwoPasses (axis 2-D 13, sphere 3-D 14, full 2-D 15): in two passes, each forming
-  ///   the basis again from the chunk; one pass kept some lane sums on the stack, a
-  ///   load-add-store chain every packet (axis 2-D double 2.37 -> 1.73, float 1.33 -> 1.07;
-  ///   full 2-D 2.43 -> 1.93, 1.36 -> 1.17; sphere 3-D 2.60 -> 2.24, 1.59 -> 1.39);
+  ///   the basis again from the chunk; one pass keeps some lane sums on the stack, a
+  ///   load-add-store chain every packet;
   /// - more (axis 3-D 25, full 3-D 35): the chunk's basis stored, then the moments summed kGroup
-  ///   at a time, one pass over the stored rows each (one pass spilled its lane sums every
-  ///   packet: full 3-D double 7.6 -> 6.0, float 3.9 -> 3.3; axis 3-D double 5.0 -> 4.9; stored
-  ///   rows are slower for fewer moments: the sphere's 2-D double 1.4 -> 2.0, the axis 2-D
-  ///   double 2.4 -> 2.55).
+  ///   at a time, one pass over the stored rows each (one pass spills its lane sums every
+  ///   packet; stored rows are slower for fewer moments).
   /// Every moment's lane sums see the same products in the same order on each path: the same
   /// bits without FMA contraction (with it, as under -march=native, the compiler may fuse the
   /// paths differently: 2.5e-15 of the sums).
@@ -357,8 +72,8 @@ class MomentSums {
   /// (where it was measured). Without, add_unit() is never used, and the count of its readings
   /// is never converted to Scalar: on a Cortex-M4F that conversion (int64 to float) linked
   /// libgcc's software float helpers, and a second copy of the moments' code cost flash (the
-  /// axis image 12,196 -> 13,484 B, over its 12 kB target), for no forwarding chain to hide on
-  /// an in-order core.
+  /// axis image went over its 12 kB target), for no forwarding chain to hide on an in-order
+  /// core.
   static constexpr bool kUnitPath = LA > 1;
   using Vector = Eigen::Matrix<Scalar, Dim, 1>;
   using Gram = Eigen::Matrix<Scalar, K, K>;
@@ -403,8 +118,7 @@ class MomentSums {
 #if defined(__GNUC__)
     if constexpr (Dim == 2 && LA == 2) {
       // 2-D double in one packet: x and its test formed packed, which the compiler otherwise
-      // forms both packed and one coordinate at a time (2-D axis double 3.69 -> 3.33 ns, full
-      // 4.03 -> 3.57, with the rest of add_unit()).
+      // forms both packed and one coordinate at a time.
       typedef Scalar Pair __attribute__((vector_size(sizeof(Scalar) * 2)));
       const Pair hv = {h(0), h(1)}, cv = {c(0), c(1)};
       const Pair xv = hv - cv;
@@ -603,15 +317,12 @@ class MomentSums {
       // moments is the product of a packet of factors w z_a and one of factors z_b, where the
       // compiler finds them among the vectors it has (in 2-D, (x^2, y^2) times (x, y) or its
       // swap), rather than the packet of scalar products (the same products, so the same
-      // bits): 2-D axis double 3.75 -> 3.30 ns with the banks and centred() below, 3-D axis
-      // double 7.06 -> 6.34, 3-D full double 9.26 -> 8.00, the others within 3%.
+      // bits).
       //
       // No may_alias: a GCC vector of Scalar aliases Scalar (the partial sums, read as scalars
       // at fold() and gram()) and nothing else, so after each packet store the compiler keeps
       // the sample counter and the caller's loop state (data pointer, bound) in registers
       // rather than reloading them (Clang treats vectors as aliasing everything: no change).
-      // Side by side, min of 8 interleaved rounds, ns per sample: 2-D sphere float 2.96 ->
-      // 2.75, axis float 3.61 -> 3.24, full float 3.94 -> 3.54, the other add() cells 0 to -4%.
       typedef Scalar Packet __attribute__((vector_size(sizeof(Scalar) * LA)));
       const Packet fa = {factor_a<Constant, g * LA + l>(wz)...};
       Packet v = fa;
@@ -748,8 +459,8 @@ class MomentSums {
 
   // Moments m0 .. m0 + sizeof...(j) - 1 of the chunk, in one pass forming the basis. Without
   // weights the constant moment is the number of samples, n, exactly: no lane sum for it (with
-  // one, the 2-D sphere in float kept a lane sum on the stack in one build, 0.82 -> 1.38 ns per
-  // sample; the same bits either way).
+  // one, the 2-D sphere in float kept a lane sum on the stack in one build; the same bits
+  // either way).
   template <int m0, typename X, int... j>
   static void basis_pass(const X& xt, int n, const Scalar* w, Sums& s, std::integer_sequence<int, j...>) noexcept {
     using Lane = Eigen::Array<Scalar, L, 1>;
@@ -831,18 +542,15 @@ class MomentSums {
   static constexpr int Groups = (M + LA - 1) / LA;
   // Banks of partial sums that add_unit() alternates between, sample by sample: each packet's
   // sum is a chain through memory from one add() to the next (a load forwarded from the last
-  // store, an add, a store: about 11 cycles on the Zen 1 measured), which binds when a sample
-  // has few packets; two banks give each chain two samples' time. Measured there (g++ 12, ns
-  // per sample, side by side, one bank -> two): 2-D sphere float 3.73 -> 3.13, double 3.74 ->
-  // 3.34, 2-D axis float 3.76 -> 3.54, 2-D full float 3.82 -> 3.85. Every 2-D model has two:
-  // the 2-D axis and full double, which lost with them (3.87 -> 4.10), gain once the bank's
-  // offset is a shift (Stride) and x is formed packed (centred()): 3.75 -> 3.30 and 3.76 ->
-  // 3.57. 3-D models have one (3-D sphere float 4.56 -> 4.75 with two). Without SIMD (LA = 1,
-  // a bare-metal target: in order, no forwarding chain to hide) one bank.
+  // store, an add, a store), which binds when a sample has few packets; two banks give each
+  // chain two samples' time. Every 2-D model has two (they gained, once the bank's offset is a
+  // shift, Stride, and x is formed packed, centred()); 3-D models have one (the 3-D sphere lost
+  // with two). Without SIMD (LA = 1, a bare-metal target: in order, no forwarding chain to
+  // hide) one bank.
   static constexpr int Banks = LA > 1 && Dim == 2 ? 2 : 1;
   // Elements from one bank to the next: the packets, padded to 16 elements when there are two
   // banks (every 2-D model has at most 16 moments), so that the bank's offset is a shift of the
-  // counter's low bit (2-D axis double 3.54 -> 3.33 ns with the rest of add_unit()).
+  // counter's low bit.
   static constexpr int Stride = Banks == 2 ? 16 : Groups * LA;
   static_assert(Stride >= Groups * LA, "magcal: a bank holds every packet");
   // Padded to whole packets of LA (the padding stays zero) and aligned to one; first, so that

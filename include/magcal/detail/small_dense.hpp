@@ -9,7 +9,7 @@
 // Here each is one instantiation per scalar, on a matrix of dynamic size and fixed capacity
 // (Eigen::Matrix<Scalar, Dynamic, Dynamic, ColMajor, kMaxParams, kMaxParams>): no heap, the
 // storage is in the object. The fixed-size types stay where speed or exact reproducibility
-// matters: the first step's Cholesky (two_step.hpp, normal_equations.hpp) and the Dim x Dim
+// matters: the first step's Cholesky (two_step.hpp, two_step_accumulator.hpp) and the Dim x Dim
 // eigen-decompositions of the fits' step two and coverage check.
 //
 // The results are Eigen's algorithms on the same entries; they differ from the fixed-size ones

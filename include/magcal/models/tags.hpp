@@ -17,7 +17,7 @@
 // (indices 1-based here; b first, then the diagonal of A, then its upper off-diagonal row by row).
 #pragma once
 
-#include "magcal/calibration.hpp"
+#include "magcal/core/calibration.hpp"
 
 namespace magcal::model {
 

@@ -1,0 +1,643 @@
+// magcal: joint refinement of the calibration and the magnetometer-to-IMU alignment.
+//
+// The sequential pipeline fits the calibration (hard iron b, correction W) from the magnetometer
+// alone (refine.hpp), then the rotation R_am and the dip I from the dip invariant with the
+// calibration held (alignment.hpp). Both use the same readings; the second sees soft-iron and
+// hard-iron errors that the first could not separate from noise. joint_refine() starts from the
+// sequential estimate and minimises both costs together,
+//     C = sum_k (r_m,k / sigma_m)^2 + lambda sum_k (r_d,k / sigma_d)^2,                     (1)
+//     r_m,k = (|m_k| - F) / |W'^T v_k|        (refine.hpp's normal distance, data's unit)
+//     r_d,k = u(t_k - delay) . v_k + sin I    (alignment.hpp's residual, unitless)
+// with m_k = W' (h_k - b), v_k = m_k / |m_k|, over b (3), a general W' (9; W' = R_am W, so
+// |W'^T v| = |W^T e^| and r_m is refine.hpp's residual unchanged) and I (1): 13 parameters.
+// F (the refinement's field strength), sigma_m (its noise_sigma), sigma_d (the alignment's
+// residual_rms) and the delay (the alignment's) are held. lambda = JointOptions::dip_weight.
+// W' is parameterised by its nine entries, so apply() uses the result unchanged; the rotation
+// reported is the polar factor of W' (W' = R S, S symmetric positive definite), which is the
+// alignment's R_am when S is the symmetric W of the full model.
+//
+// Jacobian (exact; tests/test_joint.cpp checks it against central differences), with
+// n = |m|, P = I - v v', d = h - b, c = W'^T v, nu = |c|, rho = n - F:
+//     dr_d/dm = P u / n,   dr_d/dI = cos I,
+//     dr_m/dm = v / nu - rho P W' c / (n nu^3),   dr_m/dW'_ij|_m = -rho v_i c_j / nu^3,
+//     dr/db = -W'^T dr/dm,   dr/dW'_ij = (dr/dm)_i d_j (+ the direct term for r_m).
+//
+// Where it helps and where it breaks (BROAD, test_broad.cpp's windows): heading RMS 3.32 -> 3.06
+// deg and 2.88 -> 2.76 deg on two disturbed trials (32, 33), 0.04 deg worse on an undisturbed
+// one (02). With little rotation variety the dip term pulls the soft iron where the magnitude
+// term cannot hold it (the first half of trial 02, excitation 0.09: a singular value of W' moved
+// 32 %, the dip 4.6 deg, the held-out heading RMS 10.7 -> 22.5 deg). Hence the guards of
+// JointOptions: a refused joint estimate returns the sequential one, flagged (`joint` false;
+// `code` and `reason()` say which guard fired).
+//
+// Uncertainty: the 1-sigma values are from the inverse information of (1) at the solution,
+// scaled by cost / (N - 13). The residuals are correlated in time (a slow motion sampled fast,
+// smoothed gravity), so they are optimistic: on BROAD the prototype found the spread about 10x
+// the formal sigma. Exact as a covariance only for white noise, lambda = 1 and sigma_m, sigma_d
+// right. Nothing here allocates; the samples are views the caller owns.
+#pragma once
+
+#include "magcal/attitude/alignment.hpp"
+#include "magcal/core/calibration.hpp"
+#include "magcal/core/constants.hpp"
+#include "magcal/core/refine_summary.hpp"
+#include "magcal/core/status.hpp"
+#include "magcal/detail/small_dense.hpp"
+#include "magcal/fit/fit_result.hpp"
+
+#include <Eigen/Cholesky>
+#include <Eigen/Core>
+#include <Eigen/Eigenvalues>
+#include <Eigen/SVD>
+
+#include <algorithm>
+#include <cmath>
+#include <cstdint>
+#include <limits>
+
+namespace magcal {
+
+/// Options of joint_refine(): the weight of the dip term, the solver's limits and the guards
+/// that refuse a joint estimate (each refusal returns the sequential estimate).
+template <typename Scalar>
+struct JointOptions {
+  /// lambda of (1), >= 0: the dip term's weight against the magnitude term, each already
+  /// standardised by its own noise (0 keeps the sequential estimate, up to the refinement's own
+  /// minimum).
+  Scalar dip_weight = Scalar(1);
+  /// Levenberg-Marquardt iterations that may lower the cost (>= 1; 3-5 are typical).
+  int max_iterations = 20;
+  /// Stop when a step lowers the cost by less than this fraction of it (>= 0).
+  Scalar cost_tolerance = Scalar(1e-10);
+  /// Initial Marquardt damping, relative to the diagonal of J'J (> 0).
+  Scalar initial_damping = Scalar(1e-4);
+  /// With a time column: samples closer than this (s, > 0) to either end have no dip residual,
+  /// as in align() with estimate_delay; use the AlignmentOptions::max_delay_s the sequential
+  /// alignment used.
+  Scalar max_delay_s = Scalar(0.1);
+  /// Guard: the smallest excitation sqrt(lambda_min / lambda_max) of the dip term's
+  /// equilibrated information over [rotation; dip] (alignment.hpp's measure without the delay),
+  /// at the sequential estimate, in [0, 1). Below it the rotations seen do not pin the soft iron.
+  Scalar min_excitation = Scalar(0.1);
+  /// Guard: the largest |I_joint - I_sequential| (rad, > 0).
+  Scalar max_dip_change_rad = deg_to_rad(Scalar(0.5));
+  /// Guard: the largest relative change of any singular value of W' (> 0).
+  Scalar max_singular_value_change = Scalar(0.03);
+  /// Guard: the largest ratio of the standard deviation of |W'(h - b)| over the samples, joint
+  /// over sequential (> 0): the joint fit may not make the calibrated magnitude much noisier.
+  Scalar max_spread_ratio = Scalar(1.05);
+};
+
+/// Why joint_refine() returned what it did (JointResult::code; words by reason()).
+enum class JointCode : std::uint8_t {
+  Ok,                 ///< the joint estimate is taken
+  InvalidOption,      ///< an option is out of range
+  SizeMismatch,       ///< mag, up (and time, when given) do not have one column per sample
+  FitNotOk,           ///< the fit is not Ok, has no usable noise sigma or field, or a robust loss
+  SequentialNotOk,    ///< the sequential alignment is not Ok
+  NonFiniteInput,     ///< a non-finite calibration, rotation, dip, delay or residual RMS
+  NoTime,             ///< the sequential delay is not zero but no strictly increasing time
+  TooFewSamples,      ///< fewer usable magnitude or dip residuals than parameters
+  LowExcitation,      ///< guard: the rotations seen do not determine the joint problem
+  NoDescent,          ///< no step lowered the cost (the sequential estimate is the minimum)
+  NotFinite,          ///< the joint estimate has a non-finite entry
+  DipMoved,           ///< guard: the dip moved more than max_dip_change_rad
+  SingularValuesMoved,///< guard: a singular value of W' moved more than max_singular_value_change
+  SpreadIncreased,    ///< guard: the magnitude spread grew more than max_spread_ratio
+};
+
+constexpr const char* to_string(JointCode c) noexcept {
+  switch (c) {
+    case JointCode::Ok: return "ok";
+    case JointCode::InvalidOption: return "invalid_option";
+    case JointCode::SizeMismatch: return "size_mismatch";
+    case JointCode::FitNotOk: return "fit_not_ok";
+    case JointCode::SequentialNotOk: return "sequential_not_ok";
+    case JointCode::NonFiniteInput: return "non_finite_input";
+    case JointCode::NoTime: return "no_time";
+    case JointCode::TooFewSamples: return "too_few_samples";
+    case JointCode::LowExcitation: return "low_excitation";
+    case JointCode::NoDescent: return "no_descent";
+    case JointCode::NotFinite: return "not_finite";
+    case JointCode::DipMoved: return "dip_moved";
+    case JointCode::SingularValuesMoved: return "singular_values_moved";
+    case JointCode::SpreadIncreased: return "spread_increased";
+  }
+  return "unknown";
+}
+
+/// The reason of a JointCode in words (static text).
+constexpr const char* joint_reason(JointCode c) noexcept {
+  switch (c) {
+    case JointCode::Ok: return "ok (joint estimate of calibration, alignment and dip)";
+    case JointCode::InvalidOption:
+      return "sequential kept: a joint option is out of range (or max_delay_s is below the "
+             "alignment's delay)";
+    case JointCode::SizeMismatch:
+      return "sequential kept: the magnetometer, gravity and time data do not have one column "
+             "per sample";
+    case JointCode::FitNotOk:
+      return "sequential kept: the calibration fit is not Ok, has no noise sigma or field, or "
+             "used a robust loss (the joint fit is plain least squares)";
+    case JointCode::SequentialNotOk:
+      return "no joint estimate: the sequential alignment is not Ok (see its own reason)";
+    case JointCode::NonFiniteInput:
+      return "sequential kept: the calibration or the alignment has a non-finite entry";
+    case JointCode::NoTime:
+      return "sequential kept: the alignment has a delay but no strictly increasing time column "
+             "was given";
+    case JointCode::TooFewSamples:
+      return "sequential kept: too few usable samples for the 13 joint parameters";
+    case JointCode::LowExcitation:
+      return "sequential kept: too little rotation variety (excitation below min_excitation) for "
+             "the dip term to pin the soft iron";
+    case JointCode::NoDescent:
+      return "sequential kept: no joint step lowered the cost";
+    case JointCode::NotFinite: return "sequential kept: the joint estimate is not finite";
+    case JointCode::DipMoved:
+      return "sequential kept: the joint fit moved the dip more than max_dip_change_rad";
+    case JointCode::SingularValuesMoved:
+      return "sequential kept: the joint fit moved a singular value of the correction more than "
+             "max_singular_value_change";
+    case JointCode::SpreadIncreased:
+      return "sequential kept: the joint fit made the calibrated magnitude's spread grow more "
+             "than max_spread_ratio";
+  }
+  return "unknown";
+}
+
+/// What joint_refine() returns. `joint` says which estimate it carries: true, the joint one
+/// (status Ok); false, the sequential one unchanged (calibration = sequential.calibration,
+/// rotation, dip and sigmas the alignment's), with `code` / `reason()` naming the guard or input
+/// problem. `sequential_ok` says whether that sequential estimate is itself usable.
+template <typename Scalar>
+struct JointResult {
+  using Vector3 = Eigen::Matrix<Scalar, 3, 1>;
+  using Matrix3 = Eigen::Matrix<Scalar, 3, 3>;
+  /// Parameters of the covariance: [b (3, data's unit); W' column-major (9, unitless); dip (rad)].
+  using Covariance = Eigen::Matrix<Scalar, 13, 13>;
+
+  /// Ok when the joint estimate is taken; otherwise why not: InvalidOption (options, sizes),
+  /// NonFiniteInput, TooFewSamples, Degenerate (a guard: excitation, dip, singular values,
+  /// spread, no descent), NumericalFailure, or the sequential alignment's own status.
+  Status status = Status::TooFewSamples;
+  JointCode code = JointCode::TooFewSamples;
+  bool joint = false;          ///< the estimate below is the joint one
+  bool sequential_ok = false;  ///< the sequential alignment passed in was Ok
+  /// The calibration apply() uses: b and W' (Model::Aligned), field in the body frame.
+  Calibration<Scalar, 3> calibration;
+  /// R_am (calibrated-magnetometer frame to body frame): the polar factor of W' when joint.
+  Matrix3 rotation = Matrix3::Identity();
+  Scalar dip_rad = Scalar(0);  ///< dip, rad, positive down
+  Scalar delay_s = Scalar(0);  ///< the sequential delay, held (s)
+  /// 1-sigma (see the header comment: optimistic for time-correlated residuals). When joint:
+  /// from the joint information; otherwise the sequential alignment's, and the hard iron's
+  /// the fit's (once the fit has passed its check).
+  Vector3 rotation_sigma_rad = Vector3::Zero();  ///< small rotations about the body axes
+  Scalar dip_sigma_rad = Scalar(0);
+  Vector3 hard_iron_sigma = Vector3::Zero();     ///< data's unit
+  Covariance covariance = Covariance::Zero();    ///< joint only (covariance_known)
+  bool covariance_known = false;
+  int iterations = 0;
+  Termination termination = Termination::NotRun;
+  /// C of (1), unitless, at the sequential start and at the joint fit's end (after a guard's
+  /// refusal: the refused fit's; iterations and termination are the joint fit's too).
+  Scalar initial_cost = Scalar(0), final_cost = Scalar(0);
+  std::int64_t magnitude_samples = 0, dip_samples = 0;     ///< residuals of each term
+  std::int64_t rejected = 0;  ///< samples with neither residual (non-finite, zero, ends)
+  // Guard statistics (zero when not reached).
+  Scalar excitation = Scalar(0);                ///< at the sequential estimate
+  Scalar dip_change_rad = Scalar(0);            ///< I_joint - I_sequential
+  Scalar singular_value_change = Scalar(0);     ///< max_i |s_i' / s_i - 1| of W'
+  Scalar spread_ratio = Scalar(0);              ///< sd |m| joint / sequential
+  /// RMS of each term's residuals at the estimate returned (r_m data's unit, r_d unitless).
+  Scalar magnitude_rms = Scalar(0), dip_rms = Scalar(0);
+
+  bool ok() const noexcept { return status == Status::Ok; }
+  /// The estimate carried is usable: the joint one, or an Ok sequential one.
+  bool usable() const noexcept { return joint || sequential_ok; }
+  /// Static text: which estimate this is and, if sequential, why.
+  const char* reason() const noexcept { return joint_reason(code); }
+};
+
+namespace detail {
+
+/// The joint problem's residuals and Jacobian. x = [b; vec(W') column-major; dip].
+template <typename Scalar>
+struct JointProblem {
+  using Vector3 = Eigen::Matrix<Scalar, 3, 1>;
+  using Matrix3 = Eigen::Matrix<Scalar, 3, 3>;
+  using Row = Eigen::Matrix<Scalar, 13, 1>;
+  using Info = Eigen::Matrix<Scalar, 13, 13>;
+
+  const AlignmentProblem<Scalar>& align;  // gravity at t_k - delay, the delay's window
+  Scalar field, delay;
+  Scalar wm, wd;  // 1 / sigma_m, sqrt(lambda) / sigma_d
+
+  /// Magnitude residual of reading h (unweighted, data's unit) and its gradient.
+  static bool magnitude(const Vector3& h, const Vector3& b, const Matrix3& w, Scalar field,
+                        Scalar& r, Row* jac) noexcept {
+    if (!h.allFinite()) return false;
+    const Vector3 d = h - b;
+    const Vector3 m = w * d;
+    const Scalar n = m.norm();
+    if (!(n > Scalar(0)) || !std::isfinite(n)) return false;
+    const Vector3 v = m / n;
+    const Vector3 c = w.transpose() * v;
+    const Scalar nu = c.norm();
+    if (!(nu > Scalar(0))) return false;
+    const Scalar rho = n - field;
+    r = rho / nu;
+    if (jac) {
+      const Vector3 wc = w * c;
+      const Vector3 pwc = wc - v * v.dot(wc);
+      const Scalar nu3 = nu * nu * nu;
+      const Vector3 gm = v / nu - (rho / (n * nu3)) * pwc;  // dr/dm
+      jac->template head<3>() = -(w.transpose() * gm);
+      for (int j = 0; j < 3; ++j)
+        for (int i = 0; i < 3; ++i)
+          (*jac)(3 + 3 * j + i) = gm(i) * d(j) - rho * v(i) * c(j) / nu3;
+      (*jac)(12) = Scalar(0);
+    }
+    return std::isfinite(r);
+  }
+
+  /// Dip residual for reading h and gravity direction u (unit), and its gradient.
+  static bool dip_residual(const Vector3& h, const Vector3& u, const Vector3& b, const Matrix3& w,
+                           Scalar dip, Scalar& r, Row* jac) noexcept {
+    if (!h.allFinite()) return false;
+    const Vector3 d = h - b;
+    const Vector3 m = w * d;
+    const Scalar n = m.norm();
+    if (!(n > Scalar(0)) || !std::isfinite(n)) return false;
+    const Vector3 v = m / n;
+    r = u.dot(v) + std::sin(dip);
+    if (jac) {
+      const Vector3 gm = (u - v * v.dot(u)) / n;  // dr/dm
+      jac->template head<3>() = -(w.transpose() * gm);
+      for (int j = 0; j < 3; ++j)
+        for (int i = 0; i < 3; ++i) (*jac)(3 + 3 * j + i) = gm(i) * d(j);
+      (*jac)(12) = std::cos(dip);
+    }
+    return std::isfinite(r);
+  }
+
+  struct Eval {
+    bool valid = false;
+    Scalar cost = Scalar(0);        // C of (1)
+    Scalar ss_m = Scalar(0), ss_d = Scalar(0);  // unweighted sums of squares
+    // Of |m| - F over the magnitude samples (shifted by the field held: no cancellation in
+    // float, where sd |m| / |m| is ~1e-2).
+    Scalar sum_n = Scalar(0), sum_n2 = Scalar(0);
+    Info h = Info::Zero();
+    Row g = Row::Zero();
+    std::int64_t used_m = 0, used_d = 0, used_any = 0;
+  };
+
+  Eval evaluate(const Vector3& b, const Matrix3& w, Scalar dip, bool jac) const noexcept {
+    Eval e;
+    Row j;
+    Scalar r = Scalar(0);
+    typename AlignmentProblem<Scalar>::WindowScan window{align};
+    const auto& mag = align.mag;
+    for (Eigen::Index k = 0; k < mag.cols(); ++k) {
+      const Vector3 h = mag.col(k);
+      bool any = false;
+      if (magnitude(h, b, w, field, r, jac ? &j : nullptr)) {
+        any = true;
+        e.ss_m += r * r;
+        const Scalar n = (w * (h - b)).norm() - field;
+        e.sum_n += n;
+        e.sum_n2 += n * n;
+        ++e.used_m;
+        if (jac) {
+          e.h.template selfadjointView<Eigen::Lower>().rankUpdate(j, wm * wm);
+          e.g.noalias() += (wm * wm * r) * j;
+        }
+      }
+      Vector3 u, du;
+      const bool in_window = window.ok(k);
+      if (wd > Scalar(0) && in_window && align.up_at(k, delay, u, du) &&
+          dip_residual(h, u, b, w, dip, r, jac ? &j : nullptr)) {
+        any = true;
+        e.ss_d += r * r;
+        ++e.used_d;
+        if (jac) {
+          e.h.template selfadjointView<Eigen::Lower>().rankUpdate(j, wd * wd);
+          e.g.noalias() += (wd * wd * r) * j;
+        }
+      }
+      if (any) ++e.used_any;
+    }
+    if (jac) e.h = e.h.template selfadjointView<Eigen::Lower>();
+    e.cost = wm * wm * e.ss_m + wd * wd * e.ss_d;
+    e.valid = std::isfinite(e.cost) && (!jac || (e.h.allFinite() && e.g.allFinite()));
+    return e;
+  }
+
+  /// The excitation of the dip term over [rotation; dip] at (b, w) (alignment.hpp's measure).
+  Scalar excitation(const Vector3& b, const Matrix3& w) const noexcept {
+    using M4 = Eigen::Matrix<Scalar, 4, 4>;
+    M4 h = M4::Zero();
+    typename AlignmentProblem<Scalar>::WindowScan window{align};
+    Eigen::Matrix<Scalar, 4, 1> j;
+    for (Eigen::Index k = 0; k < align.mag.cols(); ++k) {
+      const Vector3 hk = align.mag.col(k);
+      Vector3 u, du;
+      if (!window.ok(k) || !hk.allFinite() || !align.up_at(k, delay, u, du)) continue;
+      const Vector3 m = w * (hk - b);
+      const Scalar n = m.norm();
+      if (!(n > Scalar(0)) || !std::isfinite(n)) continue;
+      j.template head<3>() = (m / n).cross(u);
+      j(3) = Scalar(1);
+      h.template selfadjointView<Eigen::Lower>().rankUpdate(j, Scalar(1));
+    }
+    h = h.template selfadjointView<Eigen::Lower>();
+    const Eigen::Matrix<Scalar, 4, 1> d = h.diagonal();
+    if (!(d.minCoeff() > Scalar(0)) || !d.allFinite()) return Scalar(0);
+    const Eigen::Matrix<Scalar, 4, 1> s = d.cwiseSqrt().cwiseInverse();
+    const detail::SmallSymmetricEigen<Scalar> es(s.asDiagonal() * h * s.asDiagonal(), false);
+    if (es.info() != Eigen::Success) return Scalar(0);
+    const Eigen::Matrix<Scalar, 4, 1> l = es.template eigenvalues<4>();
+    return l(3) > Scalar(0) ? std::sqrt(std::max(Scalar(0), l(0)) / l(3)) : Scalar(0);
+  }
+};
+
+/// The polar decomposition W' = R S (R a rotation, S symmetric), and d phi / d vec(W') (3 x 9,
+/// column-major vec; phi a left increment R <- exp([phi]x) R): from R' dW' = [psi]x S + dS,
+/// psi = (tr(S) I - S)^-1 vex(R' dW' - dW'^T R), phi = R psi.
+template <typename Scalar>
+bool polar_rotation(const Eigen::Matrix<Scalar, 3, 3>& w, Eigen::Matrix<Scalar, 3, 3>& r,
+                    Eigen::Matrix<Scalar, 3, 9>* jac) noexcept {
+  using M = Eigen::Matrix<Scalar, 3, 3>;
+  Eigen::JacobiSVD<M> svd(w, Eigen::ComputeFullU | Eigen::ComputeFullV);
+  M u = svd.matrixU(), v = svd.matrixV();
+  if (u.determinant() * v.determinant() < Scalar(0)) return false;  // reflection
+  r = u * v.transpose();
+  if (!r.allFinite()) return false;
+  if (jac) {
+    const M s = r.transpose() * w;
+    const M t = s.trace() * M::Identity() - s;
+    Eigen::FullPivLU<M> lu(t);
+    if (!lu.isInvertible()) return false;
+    for (int j = 0; j < 3; ++j)
+      for (int i = 0; i < 3; ++i) {
+        M dw = M::Zero();
+        dw(i, j) = Scalar(1);
+        const M x = r.transpose() * dw;
+        const M a = x - x.transpose();
+        const Eigen::Matrix<Scalar, 3, 1> vex(a(2, 1), a(0, 2), a(1, 0));
+        jac->col(3 * j + i) = r * lu.solve(vex);
+      }
+  }
+  return true;
+}
+
+}  // namespace detail
+
+/// Refines the calibration and the alignment jointly (see the header comment), starting from
+/// the sequential estimate, and returns the joint estimate when every guard passes, else the
+/// sequential one flagged (JointResult::joint false).
+///
+/// `fit`: the magnetometer's calibration fit (refine.hpp's refined_fit() or refine(), any 3-D
+/// model, Ok, refinement.noise_sigma > 0: sigma_m; field_strength: F). `sequential`: align()'s
+/// result for fit.calibration on the same `mag`, `up` and `time` (its calibration, rotation, dip
+/// start the fit; its residual_rms is sigma_d and its delay is held). `mag`: 3 x N raw readings,
+/// sensor frame, the data's unit. `up`: 3 x N gravity directions in the body frame, pointing up,
+/// any length, a zero or non-finite column for none (as align() takes). `time`: N seconds,
+/// strictly increasing, or empty; with it the dip residuals use the gravity interpolated at
+/// t_k - delay and skip the ends (options.max_delay_s), as align() with estimate_delay does.
+/// Non-finite readings are skipped (counted in `rejected`). Never NaN, never throws.
+template <typename Scalar, typename FitModel>
+JointResult<Scalar> joint_refine(const FitResult<Scalar, 3, FitModel>& fit,
+                                 const AlignmentResult<Scalar>& sequential,
+                                 const detail::View3X<Scalar>& mag,
+                                 const detail::View3X<Scalar>& up,
+                                 const JointOptions<Scalar>& options = {},
+                                 const detail::ViewX<Scalar>& time =
+                                     Eigen::Matrix<Scalar, Eigen::Dynamic, 1>()) {
+  using Problem = detail::JointProblem<Scalar>;
+  using Vector3 = typename Problem::Vector3;
+  using Matrix3 = typename Problem::Matrix3;
+  using Row = typename Problem::Row;
+  using Info = typename Problem::Info;
+  constexpr int P = 13;
+  constexpr Scalar eps = std::numeric_limits<Scalar>::epsilon();
+
+  JointResult<Scalar> out;
+  // The sequential estimate, returned unless the joint one is taken.
+  out.sequential_ok = sequential.ok();
+  out.calibration = sequential.calibration;
+  out.rotation = sequential.rotation;
+  out.dip_rad = sequential.dip_rad;
+  out.delay_s = sequential.delay_s;
+  if (sequential.covariance_known && sequential.covariance.allFinite()) {
+    out.rotation_sigma_rad = sequential.rotation_sigma_rad();
+    out.dip_sigma_rad = sequential.dip_sigma_rad();
+  }
+  auto refuse = [&](Status s, JointCode c) {
+    out.status = s;
+    out.code = c;
+    out.joint = false;
+    return out;
+  };
+
+  auto fin = [](Scalar v) { return std::isfinite(v); };
+  const JointOptions<Scalar>& o = options;
+  if (!(fin(o.dip_weight) && o.dip_weight >= Scalar(0)) || o.max_iterations < 1 ||
+      !(fin(o.cost_tolerance) && o.cost_tolerance >= Scalar(0)) ||
+      !(fin(o.initial_damping) && o.initial_damping > Scalar(0)) ||
+      !(fin(o.max_delay_s) && o.max_delay_s > Scalar(0)) ||
+      !(fin(o.min_excitation) && o.min_excitation >= Scalar(0) && o.min_excitation < Scalar(1)) ||
+      !(o.max_dip_change_rad > Scalar(0)) || std::isnan(o.max_dip_change_rad) ||
+      !(o.max_singular_value_change > Scalar(0)) || std::isnan(o.max_singular_value_change) ||
+      !(o.max_spread_ratio > Scalar(0)) || std::isnan(o.max_spread_ratio))
+    return refuse(Status::InvalidOption, JointCode::InvalidOption);
+  if (!sequential.ok()) {
+    out.status = sequential.status;
+    out.code = JointCode::SequentialNotOk;
+    return out;
+  }
+  if (up.cols() != mag.cols() || (time.size() != 0 && time.size() != mag.cols()))
+    return refuse(Status::InvalidOption, JointCode::SizeMismatch);
+  // The magnitude term is the plain least-squares one: a robust fit's scale is not a noise
+  // sigma and its outliers would enter unweighted.
+  if (!fit.ok() || !(fit.refinement.noise_sigma > Scalar(0)) || !fin(fit.refinement.noise_sigma) ||
+      !(fit.field_strength > Scalar(0)) || !fin(fit.field_strength) ||
+      fit.refinement.loss != Loss::None)
+    return refuse(Status::InvalidOption, JointCode::FitNotOk);
+  {  // the sequential hard iron is the fit's: its sigma, until a joint estimate replaces it
+    const Vector3 hs = fit.hard_iron_sigma();
+    if (hs.allFinite()) out.hard_iron_sigma = hs;
+  }
+  const Vector3 b0 = sequential.calibration.hard_iron();
+  const Matrix3 w0 = sequential.calibration.correction();
+  const Scalar dip0 = sequential.dip_rad;
+  if (!b0.allFinite() || !w0.allFinite() || !fin(dip0) || !fin(sequential.delay_s) ||
+      !(sequential.residual_rms > Scalar(0)) || !fin(sequential.residual_rms))
+    return refuse(Status::NonFiniteInput, JointCode::NonFiniteInput);
+  const bool with_time = time.size() == mag.cols() && mag.cols() > 0;
+  if (with_time) {
+    bool increasing = mag.cols() > 1;
+    for (Eigen::Index k = 0; increasing && k < time.size(); ++k)
+      increasing = fin(time(k)) && (k == 0 || time(k) > time(k - 1));
+    if (!increasing) return refuse(Status::InvalidOption, JointCode::NoTime);
+  } else if (sequential.delay_s != Scalar(0)) {
+    return refuse(Status::InvalidOption, JointCode::NoTime);
+  }
+  // Gravity is interpolated at t_k - delay within the samples kept max_delay_s from the ends:
+  // a larger delay would extrapolate it.
+  if (with_time && !(std::abs(sequential.delay_s) <= o.max_delay_s))
+    return refuse(Status::InvalidOption, JointCode::InvalidOption);
+
+  const detail::AlignmentProblem<Scalar> ap{sequential.calibration, mag, up, time, with_time,
+                                            o.max_delay_s};
+  const Problem prob{ap, fit.field_strength, with_time ? sequential.delay_s : Scalar(0),
+                     Scalar(1) / fit.refinement.noise_sigma,
+                     std::sqrt(o.dip_weight) / sequential.residual_rms};
+
+  auto ev = prob.evaluate(b0, w0, dip0, true);
+  out.magnitude_samples = ev.used_m;
+  out.dip_samples = ev.used_d;
+  out.rejected = mag.cols() - ev.used_any;
+  if (!ev.valid) return refuse(Status::NumericalFailure, JointCode::NotFinite);
+  if (ev.used_m <= P || (o.dip_weight > Scalar(0) && ev.used_d <= 4))
+    return refuse(Status::TooFewSamples, JointCode::TooFewSamples);
+  out.initial_cost = out.final_cost = ev.cost;
+  out.magnitude_rms = std::sqrt(ev.ss_m / Scalar(ev.used_m));
+  out.dip_rms = ev.used_d > 0 ? std::sqrt(ev.ss_d / Scalar(ev.used_d)) : Scalar(0);
+  out.excitation = prob.excitation(b0, w0);
+  if (!(out.excitation >= o.min_excitation))
+    return refuse(Status::Degenerate, JointCode::LowExcitation);
+
+  // Levenberg-Marquardt with Marquardt's scaling (as align()); a step is kept only when the
+  // cost falls.
+  Vector3 b = b0;
+  Matrix3 w = w0;
+  Scalar dip = dip0;
+  Scalar mu = o.initial_damping;
+  Termination term = Termination::MaxIterations;
+  int it = 0;
+  while (true) {
+    if (it >= o.max_iterations) {
+      term = Termination::MaxIterations;
+      break;
+    }
+    bool accepted = false;
+    Scalar decrease = Scalar(0);
+    for (int tries = 0; tries < 40 && !accepted; ++tries) {
+      Info a = ev.h;
+      const Scalar floor = eps * ev.h.diagonal().maxCoeff();
+      for (int p = 0; p < P; ++p) a(p, p) += mu * std::max(ev.h(p, p), floor);
+      const detail::SmallLdlt<Scalar> ldlt(a);
+      const Row step = -ldlt.solve(ev.g);
+      if (ldlt.info() != Eigen::Success || !step.allFinite()) {
+        mu *= Scalar(10);
+        if (mu > Scalar(1e16)) break;
+        continue;
+      }
+      const Vector3 b2 = b + step.template head<3>();
+      Matrix3 w2;
+      for (int j = 0; j < 3; ++j)
+        for (int i = 0; i < 3; ++i) w2(i, j) = w(i, j) + step(3 + 3 * j + i);
+      const Scalar dip2 = dip + step(12);
+      auto ev2 = prob.evaluate(b2, w2, dip2, true);
+      if (ev2.valid && ev2.used_m == ev.used_m && ev2.used_d == ev.used_d && ev2.cost < ev.cost &&
+          std::abs(dip2) <= pi<Scalar> / Scalar(2)) {
+        decrease = (ev.cost - ev2.cost) / ev.cost;
+        b = b2;
+        w = w2;
+        dip = dip2;
+        ev = ev2;
+        accepted = true;
+        ++it;
+        mu = std::max(mu / Scalar(10), Scalar(1e-12));
+      } else {
+        mu *= Scalar(10);
+        if (mu > Scalar(1e16)) break;
+      }
+    }
+    if (!accepted) {
+      term = Termination::NoDescent;
+      break;
+    }
+    if (decrease <= o.cost_tolerance) {
+      term = Termination::CostTolerance;
+      break;
+    }
+  }
+  out.iterations = it;
+  out.termination = term;
+  out.final_cost = ev.cost;
+  if (it == 0) return refuse(Status::Degenerate, JointCode::NoDescent);
+
+  // Guards.
+  Matrix3 rot;
+  Eigen::Matrix<Scalar, 3, 9> drot;
+  if (!b.allFinite() || !w.allFinite() || !fin(dip) || !(ev.cost < out.initial_cost) ||
+      !detail::polar_rotation<Scalar>(w, rot, &drot))
+    return refuse(Status::NumericalFailure, JointCode::NotFinite);
+  const Vector3 s0 = Eigen::JacobiSVD<Matrix3>(w0).singularValues();
+  const Vector3 s1 = Eigen::JacobiSVD<Matrix3>(w).singularValues();
+  out.singular_value_change = (s1.cwiseQuotient(s0) - Vector3::Ones()).cwiseAbs().maxCoeff();
+  out.dip_change_rad = dip - dip0;
+  const auto seq = prob.evaluate(b0, w0, dip0, false);
+  auto spread = [](const typename Problem::Eval& e) {
+    const Scalar n = Scalar(e.used_m);
+    const Scalar mean = e.sum_n / n;
+    return std::sqrt(std::max(Scalar(0), e.sum_n2 / n - mean * mean));
+  };
+  const Scalar sd0 = spread(seq), sd1 = spread(ev);
+  out.spread_ratio = sd0 > Scalar(0) ? sd1 / sd0 : (sd1 > Scalar(0) ? pi<Scalar> : Scalar(1));
+  if (!fin(out.singular_value_change) || !fin(out.spread_ratio)) {
+    out.singular_value_change = out.spread_ratio = Scalar(0);
+    return refuse(Status::NumericalFailure, JointCode::NotFinite);
+  }
+  if (!(std::abs(out.dip_change_rad) <= o.max_dip_change_rad))
+    return refuse(Status::Degenerate, JointCode::DipMoved);
+  if (!(out.singular_value_change <= o.max_singular_value_change))
+    return refuse(Status::Degenerate, JointCode::SingularValuesMoved);
+  if (!(out.spread_ratio <= o.max_spread_ratio))
+    return refuse(Status::Degenerate, JointCode::SpreadIncreased);
+
+  // Taken: the joint estimate and its covariance.
+  out.calibration = Calibration<Scalar, 3>(b, w, Model::Aligned);
+  out.rotation = rot;
+  out.dip_rad = dip;
+  out.magnitude_rms = std::sqrt(ev.ss_m / Scalar(ev.used_m));
+  out.dip_rms = ev.used_d > 0 ? std::sqrt(ev.ss_d / Scalar(ev.used_d)) : Scalar(0);
+  out.rotation_sigma_rad.setZero();
+  out.dip_sigma_rad = Scalar(0);
+  out.hard_iron_sigma.setZero();
+  const Row d = ev.h.diagonal();
+  const Scalar dof = Scalar(ev.used_m + ev.used_d - P);
+  if (d.minCoeff() > Scalar(0) && d.allFinite() && dof > Scalar(0)) {
+    const Row dinv = d.cwiseSqrt().cwiseInverse();
+    const detail::SmallLdlt<Scalar> ldlt(dinv.asDiagonal() * ev.h * dinv.asDiagonal());
+    if (ldlt.info() == Eigen::Success && ldlt.isPositive()) {
+      Info cov = (ev.cost / dof) *
+                 (dinv.asDiagonal() * ldlt.solve(Info::Identity()) * dinv.asDiagonal());
+      cov = (Scalar(0.5) * (cov + cov.transpose())).eval();
+      if (cov.allFinite() && cov.diagonal().minCoeff() > Scalar(0)) {
+        out.covariance = cov;
+        out.covariance_known = true;
+        const Eigen::Matrix<Scalar, 3, 3> crot =
+            drot * cov.template block<9, 9>(3, 3) * drot.transpose();
+        out.rotation_sigma_rad = crot.diagonal().cwiseMax(Scalar(0)).cwiseSqrt();
+        out.dip_sigma_rad = std::sqrt(cov(12, 12));
+        out.hard_iron_sigma = cov.diagonal().template head<3>().cwiseSqrt();
+      }
+    }
+  }
+  out.status = Status::Ok;
+  out.code = JointCode::Ok;
+  out.joint = true;
+  return out;
+}
+
+using JointOptionsf = JointOptions<float>;
+using JointOptionsd = JointOptions<double>;
+using JointResultf = JointResult<float>;
+using JointResultd = JointResult<double>;
+
+}  // namespace magcal

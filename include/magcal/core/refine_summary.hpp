@@ -1,0 +1,72 @@
+// magcal: what the maximum-likelihood refinement (refine.hpp) reports besides the estimate, kept
+// in every FitResult (`refinement`) so that the result type stays one type.
+#pragma once
+
+#include <cstdint>
+
+namespace magcal {
+
+/// Loss of the refinement's residuals (standardised by the robust scale s):
+/// None: r^2; Huber: r^2 for |r| <= k s, else 2 k s |r| - (k s)^2 (k = 1.345);
+/// Cauchy: (c s)^2 log(1 + (r / (c s))^2) (c = 2.3849). The constants give 95 % efficiency
+/// against the plain least squares on Gaussian noise (Holland & Welsch, 1977).
+enum class Loss : std::uint8_t { None, Huber, Cauchy };
+
+constexpr const char* to_string(Loss l) noexcept {
+  switch (l) {
+    case Loss::None: return "none";
+    case Loss::Huber: return "huber";
+    case Loss::Cauchy: return "cauchy";
+  }
+  return "unknown";
+}
+
+/// Why the refinement stopped.
+enum class Termination : std::uint8_t {
+  NotRun,             ///< not refined (the start was not Ok, or the options were invalid)
+  GradientTolerance,  ///< the scaled gradient fell below its tolerance (converged)
+  StepTolerance,      ///< the step fell below its tolerance, in its own standard deviations
+  CostTolerance,      ///< the relative decrease of the cost fell below its tolerance
+  NoDescent,          ///< no damped step lowers the cost: a minimum to working precision
+  MaxIterations,      ///< the iteration limit came first (Status::NotConverged)
+};
+
+constexpr const char* to_string(Termination t) noexcept {
+  switch (t) {
+    case Termination::NotRun: return "not_run";
+    case Termination::GradientTolerance: return "gradient_tolerance";
+    case Termination::StepTolerance: return "step_tolerance";
+    case Termination::CostTolerance: return "cost_tolerance";
+    case Termination::NoDescent: return "no_descent";
+    case Termination::MaxIterations: return "max_iterations";
+  }
+  return "unknown";
+}
+
+/// The refinement's account of itself. Costs are sums over the samples of the loss of the
+/// residual in the sensor's own unit (see refine.hpp), so the data's unit squared.
+template <typename Scalar>
+struct RefineSummary {
+  bool refined = false;  ///< the refinement ran (termination says how it ended)
+  Termination termination = Termination::NotRun;
+  Loss loss = Loss::None;
+  int iterations = 0;            ///< iterations that lowered the cost
+  int start_reweightings = 0;    ///< reweighted two-step fits of a robust start (0: plain start)
+  /// Starts refined: 1, or 2 when the second start was tried (refine.hpp, RefineOptions::
+  /// restart_sigma); `second_start_kept` when its lower cost made it the result.
+  int starts = 0;
+  bool second_start_kept = false;
+  Scalar initial_cost = Scalar(0);
+  Scalar final_cost = Scalar(0);
+  /// Residual scale (data's unit): the robust one (1.4826 x the median absolute residual at the
+  /// start) when a loss is used, else the residual standard deviation at the solution.
+  Scalar scale = Scalar(0);
+  /// Standard deviation of the noise per axis that the residuals imply at the solution (data's
+  /// unit): sqrt(cost / (N - P)) for the plain loss, its robust equivalent otherwise.
+  Scalar noise_sigma = Scalar(0);
+  /// Samples whose residual exceeds 3 robust scales at the solution (their weight is below 0.45 under
+  /// Huber, 0.39 under Cauchy). Zero without a loss.
+  std::int64_t outliers = 0;
+};
+
+}  // namespace magcal

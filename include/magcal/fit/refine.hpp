@@ -1,0 +1,787 @@
+// magcal: maximum-likelihood refinement of a calibration, for every model (model::Sphere,
+// model::Axis, model::Full; 2-D and 3-D), with the parameters' covariance and robust losses.
+//
+// What it minimises. The measurement model is h_k = A R u_k + b + n_k (models/tags.hpp), n_k
+// white with standard deviation sigma per axis, u_k the unknown field direction. With
+// e_k = W (h_k - b), W = A^-1, the residual
+//     r_k = (|e_k| - R) / |n_k|,     n_k = W' e_k / |e_k|,
+// is, to first order in the noise, the distance from h_k to the ellipsoid {A R u + b} along its
+// normal, in the sensor's own unit: only the noise normal to the surface moves it, and its
+// variance is sigma^2. Least squares on r_k is therefore the maximum-likelihood estimate with
+// the directions profiled out, and its Gauss-Newton information J'J / sigma^2 is the Fisher
+// information of crlb.hpp (whose g_k / |n_k| is r_k's gradient at the truth). The residual
+// |W (h - b)| - R in calibrated units, unweighted, is not: with R fixed, a full W then shrinks
+// a poorly covered direction to lower the cost (on BROAD trial 32 such a fit ends 70 deg off in
+// heading), which the division by |n_k| prevents.
+//
+// Parameters theta = [b; distortion of A] in the layout of models/tags.hpp (A = sum theta_p E_p,
+// models/parameters.hpp), R fixed at the start's field strength. When the start estimated R, the
+// result is renormalised to det(A) = 1 as the two-step does (A R u is unchanged by A c, R / c),
+// and so is its covariance (to first order).
+//
+// Jacobian (exact, for every model; tested against finite differences). With m = |e|,
+// e^ = e / m, n = W' e^, nu = |n|, rho = m - R, t = W n, q = W' (t - (t . e^) e^) / m, and
+// beta_p(x, y) = x' E_p y:
+//     dr/db     = ( -n + (rho / nu^2) q ) / nu,
+//     dr/dA_p   = ( -beta_p(n, e) + (rho / nu^2) (beta_p(t, n) + beta_p(q, e)) ) / nu.
+// (dm = -n' db - beta_p(n, e) dA_p; the rho terms are the derivative of 1 / nu.)
+//
+// Solver: Levenberg-Marquardt with Marquardt's diagonal scaling; a step is kept only when the
+// cost falls, so the result is never worse (in this cost) than its start. Termination on the
+// scaled gradient (max_p |g_p| / sqrt(H_pp cost)), on the next step measured in its own
+// standard deviations (sqrt(d' H d / (cost / (N - P))), checked before the step is evaluated,
+// so the endgame costs no pass over the samples), on the relative decrease of the cost, when no
+// damped step lowers the cost (a minimum to working precision), or at the iteration limit
+// (Status::NotConverged, the best estimate kept). From the two-step a fit typically takes two
+// or three passes over the samples with the Jacobian. Fixed-size state; the samples are a view the
+// caller owns; nothing in refine() allocates.
+//
+// Robust losses (refine_summary.hpp: Huber, Cauchy) are iteratively reweighted: each Gauss-Newton
+// system uses the weights w_k = psi(r_k) / r_k at the current estimate, and the cost that decides
+// a step is the loss itself. The scale s is 1.4826 times the median |r_k| at the start (the MAD
+// of a zero-mean residual, found in three passes by histogram, no storage) unless given. A
+// spike moves the two-step start without limit, so robust_two_step() first refits the linear
+// step with Cauchy weights from the start's residuals (a few passes of the streaming
+// accumulator), and refined_fit() uses it whenever a loss is asked for.
+//
+// Second start. Where the motion barely determines the calibration, the likelihood has minima
+// far apart with nearly equal cost, and the two-step can start the refinement in a far one:
+// on 45-degree caps about a sensor axis at 2 % noise (axis model, N = 300, 400 trials; bench
+// refine table) 25 refined fits ended 4-120x the CRLB away with scale factors of 1.5-27 for a
+// truth of 0.85-1.15, and 3 did not converge; refined from the truth, those samples gave minima
+// near it with a cost as low or lower. So when the first result is not Ok, or its hard iron's
+// 1-sigma exceeds restart_sigma (0.1) times the field strength (the calibration is poorly
+// determined anyway), the refinement runs again from the sphere model's two-step fit (offset
+// and common scale; the reweighted robust fit when a loss is set, and the first run's robust
+// scale so the costs compare) and the result of lower cost is kept if it is no less determined
+// (hard-iron sigma no larger: on a 45-degree cap at 2 % noise the full model's likelihood also
+// falls, slowly, along ever larger ellipsoids, and one such start ran off to a hard iron of
+// 10,000x the bound), never one above the given start's cost: on that cell the refined RMS
+// error went from 8.96x to 1.81x the CRLB, the same as refined from the truth. A
+// well-determined fit never pays for it.
+//
+// Covariance at the solution: plain loss, sigma^2 (J'J)^-1 with sigma^2 = cost / (N - P);
+// robust loss, the M-estimator's [sum psi^2 / (N - P)] / [mean psi']^2 (J'J)^-1 (Huber, Robust
+// Statistics, 1981, sec. 7.6), psi the loss's influence function. Tested against the Monte Carlo
+// spread of the estimates (tests/test_refine.cpp).
+#pragma once
+
+#include "magcal/core/options.hpp"
+#include "magcal/core/reason.hpp"
+#include "magcal/core/refine_summary.hpp"
+#include "magcal/core/status.hpp"
+#include "magcal/detail/robust.hpp"
+#include "magcal/detail/small_dense.hpp"
+#include "magcal/fit/fit_result.hpp"
+#include "magcal/fit/two_step.hpp"
+#include "magcal/fit/two_step_accumulator.hpp"
+#include "magcal/models/parameters.hpp"
+
+#include <Eigen/Cholesky>
+#include <Eigen/Core>
+#include <Eigen/LU>
+
+#include <algorithm>
+#include <array>
+#include <cmath>
+#include <cstdint>
+#include <limits>
+
+namespace magcal {
+
+/// Options of refine(), in the manner of a small nonlinear least-squares solver.
+template <typename Scalar>
+struct RefineOptions {
+  /// Iterations that may lower the cost (>= 1).
+  int max_iterations = 200;
+  /// Stop when a step lowers the cost by less than this fraction of it.
+  Scalar cost_tolerance = Scalar(16) * std::numeric_limits<Scalar>::epsilon();
+  /// Stop when the next Gauss-Newton step is smaller than this many of its own standard
+  /// deviations (sqrt(d' J'J d) / sigma): the estimate is then that close to the minimum, in
+  /// units of its own uncertainty. 1e-3 in double, 0.034 in float (100 sqrt(epsilon)).
+  Scalar step_tolerance = std::max(Scalar(1e-3), Scalar(100) * std::sqrt(std::numeric_limits<Scalar>::epsilon()));
+  /// Stop when max_p |g_p| / sqrt(H_pp cost) (the largest cosine between the residuals and a
+  /// column of the Jacobian) falls below this.
+  Scalar gradient_tolerance = Scalar(0.01) * std::sqrt(std::numeric_limits<Scalar>::epsilon());
+  /// Initial Marquardt damping, relative to the diagonal of J'J (> 0).
+  Scalar initial_damping = Scalar(1e-4);
+  Loss loss = Loss::None;
+  /// Robust scale s (data's unit, >= 0); 0 takes 1.4826 x the median |residual| at the start.
+  Scalar loss_scale = Scalar(0);
+  /// Reweighted two-step fits of refined_fit()'s robust start when a loss is used (>= 0).
+  int robust_start_iterations = 4;
+  /// Second start (axis and full models): when the refinement from the given start ends not
+  /// Ok, without a covariance, or with a hard-iron 1-sigma (the norm of hard_iron_sigma()) above
+  /// restart_sigma times the field strength, it is refined again from the sphere model's
+  /// two-step fit (offset and common scale; robust when a loss is set), and the lower cost kept
+  /// if its hard-iron sigma is no larger (header comment). >= 0; infinity never restarts, 0 always does (unless the sphere model
+  /// cannot be fitted, or a robust first run has no scale to compare the costs at).
+  Scalar restart_sigma = Scalar(0.1);
+};
+
+namespace detail {
+
+/// Tuning constants of the losses, in units of the scale (95 % Gaussian efficiency).
+template <typename Scalar>
+constexpr Scalar loss_constant(Loss l) noexcept {
+  return l == Loss::Huber ? Scalar(1.345) : Scalar(2.3849);
+}
+
+/// rho(r) (the cost term), w = psi(r) / r (the IRLS weight) and psi'(r), for a threshold c s
+/// (`cs`; ignored for Loss::None). rho is normalised so that it is r^2 near zero.
+template <typename Scalar>
+struct LossTerms {
+  Scalar rho, weight, dpsi;
+};
+
+template <typename Scalar>
+LossTerms<Scalar> loss_terms(Loss loss, Scalar r, Scalar cs) noexcept {
+  const Scalar a = std::abs(r);
+  switch (loss) {
+    case Loss::Huber:
+      if (a <= cs) return {r * r, Scalar(1), Scalar(1)};
+      return {Scalar(2) * cs * a - cs * cs, cs / a, Scalar(0)};
+    case Loss::Cauchy: {
+      const Scalar u2 = (r / cs) * (r / cs);
+      const Scalar w = Scalar(1) / (Scalar(1) + u2);
+      return {cs * cs * std::log1p(u2), w, (Scalar(1) - u2) * w * w};
+    }
+    case Loss::None: break;
+  }
+  return {r * r, Scalar(1), Scalar(1)};
+}
+
+/// The refinement's residuals and their Jacobian over a sample view.
+template <typename Model, typename Scalar, int Dim>
+struct Refinement {
+  using Par = Parameters<Model, Scalar, Dim>;
+  static constexpr int P = Par::P;
+  static constexpr int Q = Par::Q;
+  using Vector = Eigen::Matrix<Scalar, Dim, 1>;
+  using Matrix = Eigen::Matrix<Scalar, Dim, Dim>;
+  using Theta = typename Par::Theta;
+  using PMatrix = Eigen::Matrix<Scalar, P, P>;
+  using Samples = Eigen::Matrix<Scalar, Dim, Eigen::Dynamic>;
+
+  /// The correction W = A^-1 of theta, or false when A is not positive definite.
+  static bool correction(const Theta& theta, Matrix& w) noexcept {
+    const Matrix a = Par::distortion(theta);
+    Eigen::LLT<Matrix> llt(a);
+    if (llt.info() != Eigen::Success || !(llt.matrixLLT().diagonal().minCoeff() > Scalar(0)))
+      return false;
+    w = llt.solve(Matrix::Identity());
+    if constexpr (!std::is_same_v<Model, model::Full>) {
+      // Sphere and Axis: W is exactly diagonal.
+      const Vector d = w.diagonal();
+      w = d.asDiagonal();
+    } else {
+      w = (Scalar(0.5) * (w + w.transpose())).eval();
+    }
+    return w.allFinite();
+  }
+
+  /// W v for the symmetric W of correction(): the diagonal's product for Sphere and Axis (the
+  /// same values as the full product, without its zeros).
+  static Vector mul(const Matrix& w, const Vector& v) noexcept {
+    if constexpr (std::is_same_v<Model, model::Full>) return w * v;
+    else return w.diagonal().cwiseProduct(v);
+  }
+
+  /// r and, when `jac`, dr/dtheta for one sample; false when the residual is undefined
+  /// (the calibrated reading is zero or not finite).
+  static bool residual(const Vector& h, const Vector& b, const Matrix& w, Scalar field, Scalar& r,
+                       Theta* jac) noexcept {
+    if (!h.allFinite()) return false;
+    const Vector e = mul(w, h - b);
+    const Scalar m = e.norm();
+    if (!(m > Scalar(0)) || !std::isfinite(m)) return false;
+    // Two divisions, the rest products by their reciprocals (a vector divided by a scalar is
+    // a division per element: 17 of them for the full model's Jacobian, most of its time).
+    const Scalar inv_m = Scalar(1) / m;
+    const Vector eh = e * inv_m;
+    const Vector n = mul(w, eh);  // W' e^ (W is symmetric)
+    const Scalar nu2 = n.squaredNorm();
+    if (!(nu2 > Scalar(0))) return false;
+    const Scalar inv_nu = Scalar(1) / std::sqrt(nu2);
+    const Scalar rho = m - field;
+    r = rho * inv_nu;
+    if (jac) {
+      const Vector t = mul(w, n);
+      const Vector q = mul(w, t - t.dot(eh) * eh) * inv_m;
+      const Scalar c = r * inv_nu;  // rho / nu^2
+      jac->template head<Dim>() = (c * q - n) * inv_nu;
+      jac->template tail<Q>() =
+          (c * (Par::forms(t, n) + Par::forms(q, e)) - Par::forms(n, e)) * inv_nu;
+    }
+    return std::isfinite(r);
+  }
+
+  struct Eval {
+    bool valid = false;        // A positive definite, every sum finite
+    Scalar cost = Scalar(0);   // sum of rho(r)
+    PMatrix h = PMatrix::Zero();   // sum w j j'
+    Theta g = Theta::Zero();       // sum w r j
+    PMatrix h0 = PMatrix::Zero();  // sum j j' (covariance)
+    Scalar psi2 = Scalar(0), dpsi = Scalar(0);
+    std::int64_t used = 0, outliers = 0;
+  };
+
+  /// SIMD lanes of the evaluation: one sample per lane (Eigen's packet width; 1 without SIMD).
+  static constexpr int L = Eigen::internal::packet_traits<Scalar>::size;
+  /// Samples per chunk: the Jacobians of a chunk are formed a lane group at a time and the
+  /// normal equations updated from them at once.
+  static constexpr int B = L > 32 ? L : 32;
+  using Lane = Eigen::Array<Scalar, L, 1>;
+
+  /// The cost (and, when `jac`, the normal equations) at theta.
+  ///
+  /// Vectorised across samples: a chunk of B samples is centred and transposed (one contiguous
+  /// row per axis), the residuals and Jacobians are formed L samples at a time in SIMD lanes
+  /// (the same operations as residual(), so the same values to rounding: the sums run in
+  /// another order, and FMA contraction may differ), the samples residual() would
+  /// reject are marked, and J J' and J' r of the chunk are dot products of contiguous rows.
+  /// 2.7-3x faster per sample than residual() with a rank-one update each (measured with SSE2,
+  /// 3-D double, axis and full). Stack: about (2 P + Dim + 3) B scalars (6 kB for the full
+  /// model in double).
+  static Eval evaluate(const Eigen::Ref<const Samples>& samples, const Theta& theta, Scalar field,
+                       Loss loss, Scalar cs, bool jac) noexcept {
+    Eval out;
+    Matrix w;
+    if (!correction(theta, w)) return out;
+    const Vector b = theta.template head<Dim>();
+    const bool robust = loss != Loss::None && cs > Scalar(0);
+    const Loss l = robust ? loss : Loss::None;
+    const Scalar outlier_at = robust ? Scalar(3) * cs / loss_constant<Scalar>(loss) : Scalar(0);
+
+    Eigen::Array<Scalar, B, Dim> xt;                    // the chunk, centred, transposed
+    Eigen::Matrix<Scalar, P, B, Eigen::RowMajor> jb;    // its Jacobians, a row per parameter
+    Eigen::Matrix<Scalar, P, B, Eigen::RowMajor> wjb;   // weighted (robust only)
+    Eigen::Array<Scalar, B, 1> rb, wr, ok;              // residuals, weight x residual, valid
+    const Eigen::Index n = samples.cols();
+    for (Eigen::Index first = 0; first < n; first += B) {
+      const int nb = static_cast<int>(std::min<Eigen::Index>(B, n - first));
+      const int ng = (nb + L - 1) / L * L;  // whole lane groups
+      for (int k = 0; k < nb; ++k)
+        for (int d = 0; d < Dim; ++d) xt(k, d) = samples(d, first + k) - b(d);
+      for (int k = nb; k < ng; ++k) xt.row(k).setZero();  // marked invalid below
+      for (int g = 0; g < ng; g += L) lanes(xt, g, w, field, jac, rb, ok, jb);
+      for (int k = nb; k < ng; ++k) ok(k) = Scalar(0);
+      // Per sample, in order: the loss, the cost, the counts.
+      for (int k = 0; k < ng; ++k) {
+        if (!(ok(k) > Scalar(0))) {
+          rb(k) = Scalar(0);
+          wr(k) = Scalar(0);
+          if (jac) {
+            jb.col(k).setZero();
+            if (robust) wjb.col(k).setZero();
+          }
+          continue;
+        }
+        const Scalar r = rb(k);
+        const LossTerms<Scalar> lt = loss_terms(l, r, cs);
+        out.cost += lt.rho;
+        ++out.used;
+        if (robust && std::abs(r) > outlier_at) ++out.outliers;
+        wr(k) = lt.weight * r;
+        if (jac && robust) {
+          wjb.col(k) = lt.weight * jb.col(k);
+          out.psi2 += wr(k) * wr(k);
+          out.dpsi += lt.dpsi;
+        }
+      }
+      if (!jac) continue;
+      if (!robust) out.psi2 += (wr.head(ng) * wr.head(ng)).sum();  // psi' = 1: dpsi is `used`
+      // The lower triangle of J W J' (symmetrised at the end) and J' W r.
+      for (int a = 0; a < P; ++a) {
+        out.g(a) += jb.row(a).head(ng).dot(wr.head(ng).matrix().transpose());
+        for (int c = 0; c <= a; ++c) {
+          if (robust) {
+            out.h(a, c) += wjb.row(a).head(ng).dot(jb.row(c).head(ng));
+            out.h0(a, c) += jb.row(a).head(ng).dot(jb.row(c).head(ng));
+          } else {
+            out.h(a, c) += jb.row(a).head(ng).dot(jb.row(c).head(ng));
+          }
+        }
+      }
+    }
+    if (jac) {
+      // Exactly symmetric (the dot products round sum (w j_a) j_b and sum (w j_b) j_a apart).
+      out.h = out.h.template selfadjointView<Eigen::Lower>();
+      if (robust) out.h0 = out.h0.template selfadjointView<Eigen::Lower>();
+      else out.h0 = out.h;
+      if (!robust) out.dpsi = Scalar(out.used);
+    }
+    out.valid = std::isfinite(out.cost) && (!jac || (out.h.allFinite() && out.g.allFinite()));
+    return out;
+  }
+
+ private:
+  /// residual() for the L samples in rows g .. g + L - 1 of the centred chunk `xt`: r into
+  /// `rb`, 1 into `ok` where residual() would return true (else 0), and, when `jac`, the
+  /// Jacobians into the columns of `jb`.
+  template <typename Xt, typename Rb, typename Jb>
+  EIGEN_ALWAYS_INLINE static void lanes(const Xt& xt, int g, const Matrix& w, Scalar field, bool jac,
+                                        Rb& rb, Rb& ok, Jb& jb) noexcept {
+    using V = std::array<Lane, Dim>;
+    auto mul_lanes = [&](const V& v) {
+      V o;
+      for (int i = 0; i < Dim; ++i) {
+        if constexpr (std::is_same_v<Model, model::Full>) {
+          o[i] = w(i, 0) * v[0];
+          for (int c = 1; c < Dim; ++c) o[i] += w(i, c) * v[c];
+        } else {
+          o[i] = w(i, i) * v[i];
+        }
+      }
+      return o;
+    };
+    auto dot_lanes = [](const V& x, const V& y) {
+      Lane d = x[0] * y[0];
+      for (int i = 1; i < Dim; ++i) d += x[i] * y[i];
+      return d;
+    };
+    V x;
+    for (int d = 0; d < Dim; ++d) x[d] = xt.col(d).template segment<L>(g);
+    Lane finite = Lane::Ones();
+    for (int d = 0; d < Dim; ++d) finite = ((x[d] - x[d]) == Lane::Zero()).select(finite, Lane::Zero());
+    const V e = mul_lanes(x);
+    const Lane m = dot_lanes(e, e).sqrt();
+    const Lane inv_m = Lane::Ones() / m;
+    V eh;
+    for (int i = 0; i < Dim; ++i) eh[i] = e[i] * inv_m;
+    const V nv = mul_lanes(eh);
+    const Lane nu2 = dot_lanes(nv, nv);
+    const Lane inv_nu = Lane::Ones() / nu2.sqrt();
+    const Lane rho = m - field;
+    const Lane r = rho * inv_nu;
+    rb.template segment<L>(g) = r;
+    const auto valid = (finite > Scalar(0)) && (m > Scalar(0)) && ((m - m) == Scalar(0)) &&
+                       (nu2 > Scalar(0)) && ((r - r) == Scalar(0));
+    ok.template segment<L>(g) = valid.select(Lane::Ones(), Lane::Zero());
+    if (!jac) return;
+    const V t = mul_lanes(nv);
+    const Lane te = dot_lanes(t, eh);
+    V u;
+    for (int i = 0; i < Dim; ++i) u[i] = t[i] - te * eh[i];
+    V q = mul_lanes(u);
+    for (int i = 0; i < Dim; ++i) q[i] = q[i] * inv_m;
+    const Lane c = r * inv_nu;  // rho / nu^2
+    for (int i = 0; i < Dim; ++i)
+      jb.row(i).template segment<L>(g) = ((c * q[i] - nv[i]) * inv_nu).matrix().transpose();
+    std::array<Lane, Q> f1, f2, f3;
+    Par::forms_into(t, nv, f1);
+    Par::forms_into(q, e, f2);
+    Par::forms_into(nv, e, f3);
+    for (int p = 0; p < Q; ++p)
+      jb.row(Dim + p).template segment<L>(g) = ((c * (f1[p] + f2[p]) - f3[p]) * inv_nu).matrix().transpose();
+  }
+};
+
+/// A view of Dim x N samples in a non-deduced context (Scalar and Dim come from the start).
+template <typename Scalar, int Dim>
+struct SamplesView {
+  using type = Eigen::Ref<const Eigen::Matrix<Scalar, Dim, Eigen::Dynamic>>;
+};
+
+template <typename Scalar>
+int check_refine_options(const RefineOptions<Scalar>& o, Scalar& value) noexcept {
+  auto bad = [&](bool ok, Scalar v) {
+    value = v;
+    return !ok;
+  };
+  if (bad(o.max_iterations >= 1, Scalar(o.max_iterations))) return 0;
+  if (bad(std::isfinite(o.cost_tolerance) && o.cost_tolerance >= Scalar(0), o.cost_tolerance))
+    return 1;
+  if (bad(std::isfinite(o.step_tolerance) && o.step_tolerance >= Scalar(0), o.step_tolerance))
+    return 2;
+  if (bad(std::isfinite(o.gradient_tolerance) && o.gradient_tolerance >= Scalar(0),
+          o.gradient_tolerance))
+    return 3;
+  if (bad(std::isfinite(o.initial_damping) && o.initial_damping > Scalar(0), o.initial_damping))
+    return 4;
+  if (bad(std::isfinite(o.loss_scale) && o.loss_scale >= Scalar(0), o.loss_scale)) return 5;
+  if (bad(o.loss == Loss::None || o.loss == Loss::Huber || o.loss == Loss::Cauchy,
+          Scalar(static_cast<int>(o.loss))))
+    return 6;
+  if (bad(o.robust_start_iterations >= 0, Scalar(o.robust_start_iterations))) return 7;
+  if (bad(o.restart_sigma >= Scalar(0), o.restart_sigma)) return 8;  // NaN fails, infinity not
+  return -1;
+}
+
+}  // namespace detail
+
+template <typename Model, typename Scalar, int Dim>
+FitResult<Scalar, Dim, Model> robust_two_step(
+    const typename detail::SamplesView<Scalar, Dim>::type& samples,
+    const FitResult<Scalar, Dim, Model>& start, const TwoStepOptions<Scalar>& options,
+    int iterations);
+
+namespace detail {
+
+/// One Levenberg-Marquardt run of refine() from `start` (options already checked).
+template <typename Model, typename Scalar, int Dim>
+FitResult<Scalar, Dim, Model> refine_once(const typename SamplesView<Scalar, Dim>::type& samples,
+                                          const FitResult<Scalar, Dim, Model>& start,
+                                          const RefineOptions<Scalar>& options) {
+  using R = detail::Refinement<Model, Scalar, Dim>;
+  using Par = typename R::Par;
+  using Theta = typename R::Theta;
+  using PMatrix = typename R::PMatrix;
+  using Vector = typename R::Vector;
+  using Matrix = typename R::Matrix;
+  constexpr int P = R::P;
+  constexpr Scalar eps = std::numeric_limits<Scalar>::epsilon();
+
+  FitResult<Scalar, Dim, Model> out = start;
+  out.refinement = RefineSummary<Scalar>{};
+  out.refinement.loss = options.loss;
+  out.refinement.starts = 1;
+  const Scalar field = start.field_strength;
+  Theta theta = Par::theta(start.calibration.hard_iron(), start.calibration.distortion());
+
+  // Robust scale from the start's residuals.
+  Scalar cs = Scalar(0);
+  if (options.loss != Loss::None) {
+    Scalar scale = options.loss_scale;
+    if (!(scale > Scalar(0))) {
+      Matrix w;
+      if (R::correction(theta, w)) {
+        const Vector b = theta.template head<Dim>();
+        scale = Scalar(1.4826) *
+                detail::median_abs<Scalar>(samples.cols(), [&](Eigen::Index k, Scalar& v) {
+                  return R::residual(samples.col(k), b, w, field, v, nullptr);
+                });
+      }
+    }
+    out.refinement.scale = scale;
+    cs = detail::loss_constant<Scalar>(options.loss) * scale;
+  }
+
+  auto ev = R::evaluate(samples, theta, field, options.loss, cs, true);
+  if (!ev.valid || ev.used <= P) {
+    out.set(Status::NumericalFailure,
+            Reason<Scalar>::make(ReasonCode::RefineNoResiduals).counts(ev.used, P));
+    return out;
+  }
+  out.refinement.refined = true;
+  out.refinement.initial_cost = ev.cost;
+  const Scalar dof = Scalar(ev.used - P);
+
+  Scalar mu = options.initial_damping;
+  Scalar nu_growth = Scalar(2);  // Nielsen's damping update (Madsen, Nielsen & Tingleff, 2004)
+  Termination term = Termination::MaxIterations;
+  int it = 0;
+  while (true) {
+    // Scaled gradient: the largest cosine between the (weighted) residuals and a column of J.
+    Scalar gmax = Scalar(0);
+    for (int p = 0; p < P; ++p) {
+      const Scalar d = std::sqrt(ev.h(p, p) * std::max(ev.cost, std::numeric_limits<Scalar>::min()));
+      if (d > Scalar(0)) gmax = std::max(gmax, std::abs(ev.g(p)) / d);
+    }
+    if (gmax <= options.gradient_tolerance) {
+      term = Termination::GradientTolerance;
+      break;
+    }
+    if (it >= options.max_iterations) {
+      term = Termination::MaxIterations;
+      break;
+    }
+    bool accepted = false, converged = false;
+    const Scalar variance = ev.cost / dof;
+    for (int tries = 0; tries < 40 && !accepted; ++tries) {
+      PMatrix a = ev.h;
+      const Scalar floor = eps * ev.h.diagonal().maxCoeff();
+      for (int p = 0; p < P; ++p) a(p, p) += mu * std::max(ev.h(p, p), floor);
+      const detail::SmallLdlt<Scalar> ldlt(a);
+      const Theta step = -ldlt.solve(ev.g);
+      if (ldlt.info() != Eigen::Success || !step.allFinite()) {
+        mu *= Scalar(10);
+        continue;
+      }
+      // The step in its own standard deviations; below the tolerance the estimate is at the
+      // minimum to within that fraction of its uncertainty, and no evaluation is spent on it.
+      const Scalar step_sd =
+          variance > Scalar(0) ? std::sqrt(std::max(Scalar(0), step.dot(ev.h * step)) / variance)
+                               : Scalar(0);
+      if (step_sd <= options.step_tolerance && mu <= Scalar(1e-2)) {  // an undamped step
+        converged = true;
+        break;
+      }
+      const Theta trial = theta + step;
+      auto ev2 = R::evaluate(samples, trial, field, options.loss, cs, true);
+      if (ev2.valid && ev2.used == ev.used && ev2.cost < ev.cost) {
+        const Scalar decrease = (ev.cost - ev2.cost) / ev.cost;
+        // Gain ratio against the Gauss-Newton model's decrease -2 g'd - d'Hd.
+        const Scalar predicted = -Scalar(2) * ev.g.dot(step) - step.dot(ev.h * step);
+        const Scalar gain = predicted > Scalar(0) ? (ev.cost - ev2.cost) / predicted : Scalar(1);
+        const Scalar c = Scalar(2) * gain - Scalar(1);
+        theta = trial;
+        ev = ev2;
+        accepted = true;
+        ++it;
+        mu = std::max(mu * std::max(Scalar(1) / Scalar(3), Scalar(1) - c * c * c), Scalar(1e-12));
+        nu_growth = Scalar(2);
+        if (decrease <= options.cost_tolerance) term = Termination::CostTolerance;
+      } else {
+        mu *= nu_growth;
+        nu_growth *= Scalar(2);
+        if (mu > Scalar(1e16)) break;
+      }
+    }
+    if (converged) {
+      term = Termination::StepTolerance;
+      break;
+    }
+    if (!accepted) {
+      term = Termination::NoDescent;
+      break;
+    }
+    if (term == Termination::CostTolerance) break;
+    term = Termination::MaxIterations;
+  }
+  out.refinement.iterations = it;
+  out.refinement.final_cost = ev.cost;
+  out.refinement.termination = term;
+  out.refinement.outliers = ev.outliers;
+
+  // Covariance at the solution.
+  Scalar variance = ev.cost / dof;
+  if (options.loss != Loss::None && cs > Scalar(0)) {
+    const Scalar mean_dpsi = ev.dpsi / Scalar(ev.used);
+    variance = mean_dpsi > Scalar(0) ? (ev.psi2 / dof) / (mean_dpsi * mean_dpsi)
+                                     : std::numeric_limits<Scalar>::infinity();
+  }
+  out.refinement.noise_sigma = std::sqrt(variance);
+  if (options.loss == Loss::None) out.refinement.scale = out.refinement.noise_sigma;
+  const Theta d = ev.h0.diagonal();
+  PMatrix cov = PMatrix::Zero();
+  bool singular = !(d.minCoeff() > Scalar(0)) || !d.allFinite();
+  Scalar pivot_ratio = Scalar(0);
+  if (!singular) {
+    const Theta dinv = d.cwiseSqrt().cwiseInverse();
+    const PMatrix scaled = dinv.asDiagonal() * ev.h0 * dinv.asDiagonal();
+    const detail::SmallLdlt<Scalar> ldlt(scaled);
+    const Eigen::Matrix<Scalar, P, 1> piv = ldlt.template vectorD<P>();
+    pivot_ratio = piv.maxCoeff() > Scalar(0) ? piv.minCoeff() / piv.maxCoeff() : Scalar(0);
+    const Scalar resolvable = Scalar(P) * eps * std::sqrt(Scalar(ev.used));
+    singular = ldlt.info() != Eigen::Success || !(pivot_ratio > resolvable);
+    if (!singular)
+      cov = variance * (dinv.asDiagonal() * ldlt.solve(PMatrix::Identity()) * dinv.asDiagonal());
+  }
+
+  // Field estimated: renormalise to det(A) = 1 (A R u unchanged), and the covariance with it.
+  Scalar field_out = field;
+  if (start.field_estimated) {
+    const Matrix a = Par::distortion(theta);
+    const Scalar det = a.determinant();
+    if (det > Scalar(0)) {
+      const Scalar c = std::pow(det, Scalar(1) / Scalar(Dim));
+      Matrix w;
+      R::correction(theta, w);
+      PMatrix t = PMatrix::Identity();
+      for (int p = 0; p < R::Q; ++p) {
+        // dA'/dtheta_p = (E_p - tr(W E_p) A / Dim) / c, in parameter coordinates.
+        const Matrix ep = Par::direction(p);
+        const Matrix da = (ep - (w * ep).trace() / Scalar(Dim) * a) / c;
+        t.template block<R::Q, 1>(Dim, Dim + p) = Par::distortion_parameters(da);
+      }
+      theta.template tail<R::Q>() = Par::distortion_parameters(a / c);
+      field_out = field * c;
+      cov = (t * cov * t.transpose()).eval();
+    }
+  }
+  cov = (Scalar(0.5) * (cov + cov.transpose())).eval();
+
+  Matrix w;
+  if (!R::correction(theta, w) || !theta.allFinite()) {
+    out = start;
+    out.refinement.refined = false;
+    return out;
+  }
+  const Vector b = theta.template head<Dim>();
+  if constexpr (std::is_same_v<Model, model::Axis>) {
+    out.calibration = Calibration<Scalar, Dim>::from_scale_factors(b, Par::distortion(theta).diagonal());
+  } else {
+    out.calibration = Calibration<Scalar, Dim>(b, w, Model::kind);
+  }
+  out.field_strength = field_out;
+  out.covariance = cov;
+  out.covariance_known = !singular && cov.allFinite();
+  const auto stats = detail::magnitude_residuals<Scalar, Dim>(
+      samples, field_out, [&](const auto& h) { return (w * (h - b)).squaredNorm(); }, true);
+  out.residual_rms = stats.rms;
+  out.residual_max = stats.max;
+  out.residual_max_known = true;
+
+  if (singular) {
+    out.set(Status::Degenerate,
+            Reason<Scalar>::make(ReasonCode::RefineSingular).values(pivot_ratio));
+  } else if (term == Termination::MaxIterations) {
+    out.set(Status::NotConverged, Reason<Scalar>::make(ReasonCode::RefineNotConverged)
+                                      .counts(it)
+                                      .values(out.refinement.initial_cost, ev.cost));
+  } else {
+    out.set(Status::Ok, Reason<Scalar>::make(ReasonCode::OkRefined).counts(it, ev.outliers));
+  }
+  return out;
+}
+
+}  // namespace detail
+
+/// Refines `start` (an Ok fit of the same model on these or other samples) on `samples` (one
+/// reading per column, sensor frame, data's unit) by maximum likelihood; see the header comment
+/// (and its second start, for the axis and full models). Returns the refined FitResult with
+/// `covariance_known`, its `refinement` summary, and the residual statistics of the refined
+/// calibration (calibrated unit, as the two-step reports them). A start that is not Ok is
+/// returned unchanged (refinement.refined false). Non-finite samples are skipped. Does not
+/// allocate.
+template <typename Model, typename Scalar, int Dim>
+FitResult<Scalar, Dim, Model> refine(
+    const typename detail::SamplesView<Scalar, Dim>::type& samples,
+    const FitResult<Scalar, Dim, Model>& start, const RefineOptions<Scalar>& options = {}) {
+  if (!start.ok()) {
+    FitResult<Scalar, Dim, Model> out = start;
+    out.refinement = RefineSummary<Scalar>{};
+    out.refinement.loss = options.loss;
+    return out;
+  }
+  Scalar bad_value = Scalar(0);
+  const int bad = detail::check_refine_options(options, bad_value);
+  if (bad >= 0) {
+    FitResult<Scalar, Dim, Model> out = start;
+    out.refinement = RefineSummary<Scalar>{};
+    out.refinement.loss = options.loss;
+    out.set(Status::InvalidOption,
+            Reason<Scalar>::make(ReasonCode::RefineInvalidOption).counts(bad).values(bad_value));
+    return out;
+  }
+  auto first = detail::refine_once<Model>(samples, start, options);
+  if constexpr (std::is_same_v<Model, model::Sphere>) {
+    return first;
+  } else {
+    const Scalar field = start.field_strength;
+    const Scalar rs = options.restart_sigma;
+    const bool well_determined = first.ok() && first.refinement.refined && first.covariance_known &&
+                                 rs > Scalar(0) &&
+                                 first.hard_iron_sigma().norm() <= rs * field;
+    if (!(field > Scalar(0)) || std::isinf(rs) || well_determined) return first;
+    // With a robust loss the two runs' costs compare only at one scale: the first run's.
+    const bool robust = options.loss != Loss::None;
+    if (robust && !(first.refinement.refined && first.refinement.scale > Scalar(0))) return first;
+    TwoStepOptions<Scalar> so;
+    so.min_coverage = Scalar(0);  // the start was accepted already
+    if (!start.field_estimated) so.field_strength = field;
+    auto sphere = TwoStep<Scalar, Dim, model::Sphere>().fit(samples, so);
+    if (sphere.ok() && robust && options.robust_start_iterations > 0)
+      sphere = robust_two_step<model::Sphere>(samples, sphere, so, options.robust_start_iterations);
+    if (!sphere.ok() || !(sphere.field_strength > Scalar(0))) return first;
+    // The sphere model's fit (offset and common scale) at this refinement's R: its corrected
+    // radius is sphere.field_strength, so W = (R / R_s) W_s.
+    FitResult<Scalar, Dim, Model> second_start = start;
+    second_start.calibration = Calibration<Scalar, Dim>(
+        sphere.calibration.hard_iron(),
+        (field / sphere.field_strength) * sphere.calibration.correction(), Model::kind);
+    RefineOptions<Scalar> o2 = options;
+    if (robust) o2.loss_scale = first.refinement.scale;
+    auto second = detail::refine_once<Model>(samples, second_start, o2);
+    auto usable = [](const FitResult<Scalar, Dim, Model>& r) {
+      return r.refinement.refined && (r.ok() || r.status == Status::NotConverged);
+    };
+    // The lower cost is kept when it is not less determined: the second result needs a
+    // covariance, and a hard-iron sigma no larger than the first's (a barely determined fit's
+    // likelihood can keep falling along ever larger ellipsoids, its sigma growing with them).
+    // After a first run that failed (singular, or no estimate) only an Ok second is taken, and
+    // never at a cost above the given start's (the first run's initial cost).
+    bool take = false;
+    if (usable(second) && second.covariance_known) {
+      if (usable(first))
+        take = second.refinement.final_cost < first.refinement.final_cost &&
+               (!first.covariance_known ||
+                second.hard_iron_sigma().norm() <= first.hard_iron_sigma().norm());
+      else
+        take = second.ok() && (!first.refinement.refined ||
+                               second.refinement.final_cost <= first.refinement.initial_cost);
+    }
+    FitResult<Scalar, Dim, Model>& kept = take ? second : first;
+    kept.refinement.starts = 2;
+    kept.refinement.second_start_kept = take;
+    if (take && first.refinement.refined) {
+      // The cost the refinement started from is the given start's.
+      kept.refinement.initial_cost = first.refinement.initial_cost;
+      if (kept.status == Status::NotConverged)
+        kept.set(Status::NotConverged, Reason<Scalar>::make(ReasonCode::RefineNotConverged)
+                                           .counts(kept.refinement.iterations)
+                                           .values(kept.refinement.initial_cost,
+                                                   kept.refinement.final_cost));
+    }
+    return kept;
+  }
+}
+
+/// The two-step fit, protected against spikes: starting from `start` (an Ok two-step fit of
+/// these samples), refits the linear step `iterations` times with the streaming accumulator and
+/// Cauchy weights 1 / (1 + (r_k / (2.3849 s))^2) on the calibrated residuals r_k of the previous
+/// fit (s = 1.4826 x their median |r_k|). Returns the last Ok fit (the start if none was), with
+/// refinement.start_reweightings set. No allocation.
+template <typename Model, typename Scalar, int Dim>
+FitResult<Scalar, Dim, Model> robust_two_step(
+    const typename detail::SamplesView<Scalar, Dim>::type& samples,
+    const FitResult<Scalar, Dim, Model>& start, const TwoStepOptions<Scalar>& options,
+    int iterations) {
+  using Vector = Eigen::Matrix<Scalar, Dim, 1>;
+  FitResult<Scalar, Dim, Model> best = start;
+  if (!start.ok()) return best;
+  int done = 0;
+  for (int i = 0; i < iterations; ++i) {
+    const auto& cal = best.calibration;
+    const Scalar field = best.field_strength;
+    auto resid = [&](Eigen::Index k, Scalar& v) {
+      const Vector h = samples.col(k);
+      if (!h.allFinite()) return false;
+      v = cal.apply(h).norm() - field;
+      return std::isfinite(v);
+    };
+    const Scalar s = Scalar(1.4826) * detail::median_abs<Scalar>(samples.cols(), resid);
+    if (!(s > Scalar(0))) break;
+    const Scalar cs = detail::loss_constant<Scalar>(Loss::Cauchy) * s;
+    TwoStepAccumulator<Scalar, Dim, Model> acc;
+    Scalar v = Scalar(0);
+    for (Eigen::Index k = 0; k < samples.cols(); ++k) {
+      if (!resid(k, v)) continue;
+      acc.add(samples.col(k), Scalar(1) / (Scalar(1) + (v / cs) * (v / cs)));
+    }
+    auto trial = acc.solve(options);
+    if (!trial.ok()) break;
+    best = trial;
+    ++done;
+  }
+  best.refinement.start_reweightings = done;
+  return best;
+}
+
+/// The two-step fit of `Model`, made robust when options.loss asks for it (robust_two_step()),
+/// then refined (refine()). A two-step refusal is returned as it is. `samples`: a Dim x N
+/// matrix (or Map) of readings, one per column, viewed without a copy.
+template <typename Model = model::Axis, typename Derived>
+FitResult<typename Derived::Scalar, Derived::RowsAtCompileTime, Model> refined_fit(
+    const Eigen::MatrixBase<Derived>& samples_in,
+    const TwoStepOptions<typename Derived::Scalar>& fit_options = {},
+    const RefineOptions<typename Derived::Scalar>& refine_options = {}) {
+  using Scalar = typename Derived::Scalar;
+  constexpr int Dim = Derived::RowsAtCompileTime;
+  static_assert(Dim == 2 || Dim == 3, "magcal: samples must have 2 or 3 rows");
+  const typename detail::SamplesView<Scalar, Dim>::type samples(samples_in.derived());
+  FitResult<Scalar, Dim, Model> start = TwoStep<Scalar, Dim, Model>().fit(samples, fit_options);
+  if (!start.ok()) return start;
+  int reweighted = 0;
+  if (refine_options.loss != Loss::None && refine_options.robust_start_iterations > 0) {
+    start = robust_two_step<Model>(samples, start, fit_options,
+                                   refine_options.robust_start_iterations);
+    reweighted = start.refinement.start_reweightings;
+  }
+  auto out = refine<Model>(samples, start, refine_options);
+  out.refinement.start_reweightings = reweighted;
+  return out;
+}
+
+}  // namespace magcal
