@@ -21,6 +21,14 @@ if(DEFINED Eigen3_VERSION AND Eigen3_VERSION VERSION_LESS 3.4)
   message(FATAL_ERROR "magcal needs Eigen 3.4 or newer, found ${Eigen3_VERSION}")
 endif()
 
+# include/magcal/core/version.hpp carries the same version as project().
+file(STRINGS "${CMAKE_CURRENT_SOURCE_DIR}/include/magcal/core/version.hpp" _magcal_version_line
+     REGEX "^#define MAGCAL_VERSION_STRING ")
+if(NOT _magcal_version_line MATCHES "\"${PROJECT_VERSION}\"")
+  message(FATAL_ERROR "include/magcal/core/version.hpp (${_magcal_version_line}) and project(VERSION ${PROJECT_VERSION}) differ")
+endif()
+unset(_magcal_version_line)
+
 # The core: header-only, Eigen only.
 add_library(magcal INTERFACE)
 add_library(magcal::magcal ALIAS magcal)

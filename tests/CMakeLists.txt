@@ -95,8 +95,13 @@ endif()
 # it to the test preset (MAGCAL_TEST_HEADERS=OFF).
 option(MAGCAL_TEST_HEADERS "Build tests/test_headers_{a,b}.cpp" ON)
 if(MAGCAL_TEST_HEADERS)
-  magcal_add_test(test_headers SOURCES test_headers_a.cpp test_headers_b.cpp)
+  magcal_add_test(test_headers SOURCES test_headers_a.cpp test_headers_b.cpp test_headers_moved.cpp)
 endif()
+# The layout rule (a folder of include/magcal includes only the folders beneath it), checked on
+# the source tree by cmake/check_layout.cmake, which prints the include graph by folder.
+add_test(NAME test_layout
+         COMMAND ${CMAKE_COMMAND} -DMAGCAL_INCLUDE_DIR=${PROJECT_SOURCE_DIR}/include
+                 -P ${PROJECT_SOURCE_DIR}/cmake/check_layout.cmake)
 # The heading and the refinement: the armhf cross preset leaves them to x86-64 and aarch64 for
 # CI's time (MAGCAL_TEST_HEADING=OFF, MAGCAL_TEST_REFINE=OFF; docs/reliability.md, section 5).
 # Under an emulator (the cross presets) the refinement's Monte Carlo case ([montecarlo], 300
@@ -135,6 +140,38 @@ if(MAGCAL_BUILD_COMPILE_CHECKS)
   if(CMAKE_CXX_COMPILER_ID MATCHES "GNU|Clang")
     target_compile_options(magcal_noexcept_check PRIVATE -fno-exceptions -fno-rtti -O0)
   endif()
+  # Each header alone, twice (it includes what it uses, and its guard holds), in a translation
+  # unit of its own; compile-only, unoptimised, like the check above.
+  file(GLOB_RECURSE _magcal_headers RELATIVE "${PROJECT_SOURCE_DIR}/include" CONFIGURE_DEPENDS
+       "${PROJECT_SOURCE_DIR}/include/magcal/*.hpp")
+  set(_magcal_alone_sources "")
+  foreach(_h IN LISTS _magcal_headers)
+    if(_h MATCHES "^magcal/geomag" AND NOT TARGET magcal::geomag)
+      continue()
+    endif()
+    string(MAKE_C_IDENTIFIER "${_h}" _id)
+    set(_src "${CMAKE_CURRENT_BINARY_DIR}/header_alone/${_id}.cpp")
+    set(_text "#include <${_h}>\n#include <${_h}>\n")
+    if(EXISTS "${_src}")
+      file(READ "${_src}" _old)
+    else()
+      set(_old "")
+    endif()
+    if(NOT _old STREQUAL _text)
+      file(WRITE "${_src}" "${_text}")
+    endif()
+    list(APPEND _magcal_alone_sources "${_src}")
+  endforeach()
+  add_library(magcal_header_alone_check OBJECT ${_magcal_alone_sources})
+  target_link_libraries(magcal_header_alone_check PRIVATE magcal::magcal magcal_warnings)
+  if(TARGET magcal::geomag)
+    target_link_libraries(magcal_header_alone_check PRIVATE magcal::geomag)
+  endif()
+  if(CMAKE_CXX_COMPILER_ID MATCHES "GNU|Clang")
+    target_compile_options(magcal_header_alone_check PRIVATE -O0)
+  endif()
+  unset(_magcal_headers)
+  unset(_magcal_alone_sources)
 endif()
 
 include(${CMAKE_CURRENT_SOURCE_DIR}/cli.cmake OPTIONAL)
