@@ -82,10 +82,12 @@ def cover(dim, deg):
 
 # ---------------------------------------------------------------- the tables
 
-def models_table(doc):
+def models_table(doc, dims=(3, 2)):
     mo = doc["models"]
     rows = []
     for r in mo["rows"]:
+        if r["dim"] not in dims:
+            continue
         picks = [r["pick_sphere"], r["pick_axis"], r["pick_full"]]
         n = sum(picks)
         pct = [f(100.0 * k / n, "%.1f") if n else "n/a" for k in picks]
@@ -133,9 +135,11 @@ def frag_models(doc):
 
 
 def frag_models_readme(doc):
-    """The README's accuracy table: the random-pole grid, 3-D rows and the targets."""
-    prov, body, targets = models_table(doc)
-    return "\n\n".join([prov, body, targets])
+    """The README's accuracy table: the random-pole grid's 3-D cells, with every target."""
+    prov, body, targets = models_table(doc, dims=(3,))
+    return "\n\n".join([prov, body, targets.replace(
+        "Targets:", "Targets (over the 3-D and 2-D cells; the 2-D arcs are in "
+        "[docs/results/accuracy.md](docs/results/accuracy.md)):")])
 
 
 def frag_refine(doc):
