@@ -407,7 +407,7 @@ def frag_embedded(doc):
     parts = []
     if doc.get("sizes"):
         s = doc["sizes"]
-        parts.append("Object sizes: `magcal_sizes` (imported with `--sizes`), %s." % s.get("target", ""))
+        parts.append("Object sizes in bytes, `magcal_sizes` (%s):" % s.get("target", ""))
         parts.append("\n".join(s["lines"]))
     else:
         parts.append("Object sizes: not imported. `magcal_sizes` (built with the tools, run as a CTest test) "
@@ -420,7 +420,8 @@ def frag_embedded(doc):
                      "`gcc-arm-none-eabi`, newlib-nano) prints flash and RAM per model and checks the axis image "
                      "against 12,000 B; `scripts/results.py import --baremetal FILE` takes that output.")
     p = doc.get("provenance", {})
-    head = "> Imported at commit `%s` on %s." % (p.get("commit", "?"), p.get("date", "?")) if p else ""
+    head = "> Measured at commit `%s` on %s with %s." % (p.get("commit", "?"), p.get("date", "?"),
+                                                       p.get("command", "?")) if p else ""
     return "\n\n".join(([head] if head else []) + parts)
 
 
