@@ -66,7 +66,7 @@ def provenance(doc, study, extra):
     m = doc.get("machine", {})
     machine = "%s, %s hardware threads, %s, `%s` (%s), Eigen %s (SIMD: %s)" % (
         m.get("cpu", "?"), m.get("hardware_threads", "?"), m.get("compiler", "?"),
-        m.get("flags", "?"), m.get("build_type", "?"), m.get("eigen", "?"),
+        str(m.get("flags", "?")).strip(), m.get("build_type", "?"), m.get("eigen", "?"),
         m.get("eigen_simd", "?"))
     lines = ["Measured at commit `%s` on %s with `%s` (%s mode, study `%s`)." % (
         p.get("commit", "?"), p.get("date", "?"), p.get("command", "?"), doc.get("mode", "?"), study),
@@ -107,7 +107,7 @@ def models_table(doc, dims=(3, 2)):
              % (samples(doc), "/".join(str(x) for x in trials)))
     head = ["truth", "cover", "noise %F", "CRLB_b mG", "axis b/CR", "full b/CR", "auto b/CR",
             "auto: %sphere", "%axis", "%full", "auto/best"]
-    body = table(head, rows)
+    body = table(head, rows, "ll" + "r" * (len(head) - 2))
     targets = "\n".join([
         "Targets:",
         "",
@@ -169,7 +169,8 @@ def frag_refine(doc):
             pm(t["failures"] == 0), t["failures"]),
         "- refined full model on full and 90-degree coverage <= 1.1x: %s (worst %s)" % (
             pm(t["full_worst"] <= 1.1), f(t["full_worst"]))])
-    return "\n\n".join([provenance(doc, "refine", extra), table(head, rows), targets])
+    return "\n\n".join([provenance(doc, "refine", extra), table(head, rows, "lrll" + "r" * (len(head) - 4)),
+                        targets])
 
 
 def frag_spikes(doc):
@@ -200,7 +201,8 @@ def frag_spikes(doc):
             pm(t["spiky_worst"] <= 2.0), f(t["spiky_worst"])),
         "- robust fits on clean samples within 10 %% of the plain one: %s (worst %s)" % (
             pm(t["clean_worst"] <= 1.1), f(t["clean_worst"]))])
-    return "\n\n".join([provenance(doc, "refine", extra), table(head, rows), targets])
+    return "\n\n".join([provenance(doc, "refine", extra), table(head, rows, "ll" + "r" * (len(head) - 2)),
+                        targets])
 
 
 def frag_buffer(doc):
