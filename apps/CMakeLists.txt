@@ -11,10 +11,13 @@ add_library(magcal_cli_core STATIC csv.cpp calibration_file.cpp plot_svg.cpp)
 target_include_directories(magcal_cli_core PUBLIC ${CMAKE_CURRENT_SOURCE_DIR})
 target_link_libraries(magcal_cli_core PUBLIC magcal::magcal PRIVATE nlohmann_json::nlohmann_json magcal_warnings)
 
-add_executable(magcal_cli main.cpp cmd_fit.cpp cmd_apply.cpp cmd_heading.cpp)
+# magcal fit is three translation units: the command (cmd_fit.cpp), the JSON of its results
+# (fit_json.cpp) and its alignment step (fit_alignment.cpp); they compile in parallel.
+add_executable(magcal_cli main.cpp cmd_fit.cpp fit_json.cpp fit_alignment.cpp cmd_apply.cpp
+                          cmd_heading.cpp)
 set_target_properties(magcal_cli PROPERTIES OUTPUT_NAME magcal)
 # magcal_instances_double: TwoStep, diagnose and auto_fit in double, compiled in their own
-# translation units (instances/) in parallel with cmd_fit.cpp instead of inside it.
+# translation units (instances/) in parallel with the fit's instead of inside them.
 target_link_libraries(magcal_cli PRIVATE magcal_cli_core magcal::magcal magcal_instances_double
                                          CLI11::CLI11 nlohmann_json::nlohmann_json magcal_warnings)
 if(TARGET magcal::geomag)
