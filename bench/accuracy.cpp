@@ -358,11 +358,9 @@ void figure3(const Settings& s, nlohmann::json& j) {
        {"noise_sigma", sigma}};
 }
 
-}  // namespace
-
-nlohmann::json run_accuracy(const Settings& s, bool& ok) {
-  const auto t0 = std::chrono::steady_clock::now();
-  const int trials = default_trials(s);
+/// The grid: every coverage, noise and hard-iron range, `trials` trials per cell; the seed of
+/// cell k is s.seed + 1000 k.
+std::vector<Cell> run_grid(const Settings& s, int trials) {
   std::vector<Cell> cells;
   std::uint64_t cell_index = 0;
   for (const Coverage& c : kCoverages)
@@ -381,9 +379,11 @@ nlohmann::json run_accuracy(const Settings& s, bool& ok) {
         cell.crlb_s = std::sqrt(cs / (trials * c.dim));
         cells.push_back(cell);
       }
-  const double secs = std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
+  return cells;
+}
 
-  // ---- Table 1: RMSE / CRLB and divergence.
+/// Table 1: RMSE / CRLB and divergence.
+void print_ratio_table(const Settings& s, int trials, const std::vector<Cell>& cells) {
   std::printf("\n== Accuracy: RMSE / CRLB (hard iron b, scale factor s) and divergence rate ==\n");
   std::printf("F = %.1f G; %d samples per trial; %d trials per cell; seed of cell k = %llu + 1000 k\n",
               kField, s.samples, trials, static_cast<unsigned long long>(s.seed));
@@ -401,8 +401,10 @@ nlohmann::json run_accuracy(const Settings& s, bool& ok) {
       std::printf(" %6.2f %6.2f %6.1f |", a.ratio_b(), a.ratio_s(), 100 * a.div_rate());
     std::printf("\n");
   }
+}
 
-  // ---- Table 2: errors as a user sees them.
+/// Table 2: errors as a user sees them.
+void print_error_table(const std::vector<Cell>& cells) {
   std::printf("\n== Accuracy: errors after calibration (non-diverged trials) ==\n");
   std::printf("b_rmse: per-axis RMS hard-iron error; s_rmse: per-axis RMS scale-factor error;\n"
               "s_bias: mean signed scale-factor error; resid: RMS |W(h-b)| - F over the fit's own\n"
@@ -428,175 +430,215 @@ nlohmann::json run_accuracy(const Settings& s, bool& ok) {
                   1000 * a.mag_err_rms(), a.hdg_level(), tilt, 100 * a.div_rate());
     }
   }
-  std::printf("\n(accuracy grid: %.1f s)\n", secs);
+}
 
-  // ---- CSV and JSON of every figure.
+/// Every cell's figures: accuracy.csv, and the same as JSON (returned). `ok` turns false when
+/// the bound, or the two-step on full coverage, is not finite (the smoke check).
+nlohmann::json write_cells(const Settings& s, const std::vector<Cell>& cells, bool& ok) {
   nlohmann::json jcells = nlohmann::json::array();
-  {
-    std::ofstream csv(out_path(s, "accuracy.csv"));
-    csv << "coverage,dim,coverage_deg,noise_frac,hard_iron_F,seed,trials,samples,method,"
-           "crlb_b_sd,crlb_s_sd,rmse_b,rmse_s,ratio_b,ratio_s,rmse_b_all_ok,rmse_s_all_ok,"
-           "bias_s,failed,diverged,divergence_rate,residual_rms,mag_err_rms,heading_level_rms_deg,"
-           "heading_tilt30_rms_deg\n";
-    for (const Cell& c : cells) {
-      const int d = c.coverage.dim;
-      for (int m = 0; m < kMethods; ++m) {
-        const Aggregate& a = c.agg[m];
-        const double tilt = d == 3 ? a.hdg_tilt() : std::numeric_limits<double>::quiet_NaN();
-        csv << c.coverage.name << "," << d << "," << c.coverage.deg << "," << c.noise << ","
-            << c.hi << "," << c.seed << "," << c.trials << "," << s.samples << ","
-            << kMethodNames[m] << "," << c.crlb_b << "," << c.crlb_s << "," << a.rmse_b(d) << ","
-            << a.rmse_s(d) << "," << a.ratio_b() << "," << a.ratio_s() << "," << a.rmse_b_all(d)
-            << "," << a.rmse_s_all(d) << "," << a.bias_s(d) << "," << a.failed << ","
-            << a.diverged << "," << a.div_rate() << "," << a.residual_mean() << ","
-            << a.mag_err_rms() << "," << a.hdg_level() << "," << tilt << "\n";
-        auto num = [](double x) { return std::isfinite(x) ? nlohmann::json(x) : nlohmann::json(); };
-        jcells.push_back({{"coverage", c.coverage.name}, {"dim", d}, {"coverage_deg", c.coverage.deg},
-                          {"noise_frac", c.noise}, {"hard_iron_F", c.hi}, {"seed", c.seed},
-                          {"trials", c.trials}, {"samples", s.samples}, {"method", kMethodNames[m]},
-                          {"crlb_b_sd", num(c.crlb_b)}, {"crlb_s_sd", num(c.crlb_s)},
-                          {"rmse_b", num(a.rmse_b(d))}, {"rmse_s", num(a.rmse_s(d))},
-                          {"ratio_b", num(a.ratio_b())}, {"ratio_s", num(a.ratio_s())},
-                          {"rmse_b_all_ok", num(a.rmse_b_all(d))}, {"rmse_s_all_ok", num(a.rmse_s_all(d))},
-                          {"bias_s", num(a.bias_s(d))}, {"failed", a.failed},
-                          {"diverged", a.diverged}, {"divergence_rate", num(a.div_rate())},
-                          {"residual_rms", num(a.residual_mean())}, {"mag_err_rms", num(a.mag_err_rms())},
-                          {"heading_level_rms_deg", num(a.hdg_level())},
-                          {"heading_tilt30_rms_deg", num(tilt)}});
-      }
-      // The smoke check: the bound and the two-step on full coverage must be finite.
-      if (!finite(c.crlb_b) || !finite(c.crlb_s)) ok = false;
-      if ((c.coverage.deg >= 180.0) && !finite(c.agg[0].rmse_b(d))) ok = false;
+  std::ofstream csv(out_path(s, "accuracy.csv"));
+  csv << "coverage,dim,coverage_deg,noise_frac,hard_iron_F,seed,trials,samples,method,"
+         "crlb_b_sd,crlb_s_sd,rmse_b,rmse_s,ratio_b,ratio_s,rmse_b_all_ok,rmse_s_all_ok,"
+         "bias_s,failed,diverged,divergence_rate,residual_rms,mag_err_rms,heading_level_rms_deg,"
+         "heading_tilt30_rms_deg\n";
+  for (const Cell& c : cells) {
+    const int d = c.coverage.dim;
+    for (int m = 0; m < kMethods; ++m) {
+      const Aggregate& a = c.agg[m];
+      const double tilt = d == 3 ? a.hdg_tilt() : std::numeric_limits<double>::quiet_NaN();
+      csv << c.coverage.name << "," << d << "," << c.coverage.deg << "," << c.noise << ","
+          << c.hi << "," << c.seed << "," << c.trials << "," << s.samples << ","
+          << kMethodNames[m] << "," << c.crlb_b << "," << c.crlb_s << "," << a.rmse_b(d) << ","
+          << a.rmse_s(d) << "," << a.ratio_b() << "," << a.ratio_s() << "," << a.rmse_b_all(d)
+          << "," << a.rmse_s_all(d) << "," << a.bias_s(d) << "," << a.failed << ","
+          << a.diverged << "," << a.div_rate() << "," << a.residual_mean() << ","
+          << a.mag_err_rms() << "," << a.hdg_level() << "," << tilt << "\n";
+      auto num = [](double x) { return std::isfinite(x) ? nlohmann::json(x) : nlohmann::json(); };
+      jcells.push_back({{"coverage", c.coverage.name}, {"dim", d}, {"coverage_deg", c.coverage.deg},
+                        {"noise_frac", c.noise}, {"hard_iron_F", c.hi}, {"seed", c.seed},
+                        {"trials", c.trials}, {"samples", s.samples}, {"method", kMethodNames[m]},
+                        {"crlb_b_sd", num(c.crlb_b)}, {"crlb_s_sd", num(c.crlb_s)},
+                        {"rmse_b", num(a.rmse_b(d))}, {"rmse_s", num(a.rmse_s(d))},
+                        {"ratio_b", num(a.ratio_b())}, {"ratio_s", num(a.ratio_s())},
+                        {"rmse_b_all_ok", num(a.rmse_b_all(d))}, {"rmse_s_all_ok", num(a.rmse_s_all(d))},
+                        {"bias_s", num(a.bias_s(d))}, {"failed", a.failed},
+                        {"diverged", a.diverged}, {"divergence_rate", num(a.div_rate())},
+                        {"residual_rms", num(a.residual_mean())}, {"mag_err_rms", num(a.mag_err_rms())},
+                        {"heading_level_rms_deg", num(a.hdg_level())},
+                        {"heading_tilt30_rms_deg", num(tilt)}});
     }
+    // The smoke check: the bound and the two-step on full coverage must be finite.
+    if (!finite(c.crlb_b) || !finite(c.crlb_s)) ok = false;
+    if ((c.coverage.deg >= 180.0) && !finite(c.agg[0].rmse_b(d))) ok = false;
   }
-  // RMSE/CRLB (hard iron) against noise, one block per coverage (gnuplot `index`), hi = 0.1 F.
-  {
-    std::ofstream dat(out_path(s, "ratio_vs_noise.dat"));
-    for (const Coverage& cov : kCoverages) {
-      dat << "# " << cov.name << "\n# noise_pct ratio_b:two_step ekf_zero ekf_good refined "
-          << "ratio_s:two_step ekf_zero ekf_good refined\n";
-      for (const Cell& c : cells) {
-        if (std::string(c.coverage.name) != cov.name || c.hi != 0.1) continue;
-        dat << 100 * c.noise;
-        for (const Aggregate& a : c.agg) dat << " " << a.ratio_b();
-        for (const Aggregate& a : c.agg) dat << " " << a.ratio_s();
-        dat << "\n";
-      }
-      dat << "\n\n";
-    }
-  }
+  return jcells;
+}
 
-  // ---- The paper's claims, with a verdict.
-  auto find = [&](const char* cov, double noise, double hi) -> const Cell& {
+/// RMSE/CRLB (hard iron) against noise, one block per coverage (gnuplot `index`), hi = 0.1 F.
+void write_ratio_vs_noise(const Settings& s, const std::vector<Cell>& cells) {
+  std::ofstream dat(out_path(s, "ratio_vs_noise.dat"));
+  for (const Coverage& cov : kCoverages) {
+    dat << "# " << cov.name << "\n# noise_pct ratio_b:two_step ekf_zero ekf_good refined "
+        << "ratio_s:two_step ekf_zero ekf_good refined\n";
+    for (const Cell& c : cells) {
+      if (std::string(c.coverage.name) != cov.name || c.hi != 0.1) continue;
+      dat << 100 * c.noise;
+      for (const Aggregate& a : c.agg) dat << " " << a.ratio_b();
+      for (const Aggregate& a : c.agg) dat << " " << a.ratio_s();
+      dat << "\n";
+    }
+    dat << "\n\n";
+  }
+}
+
+/// The paper's claims, each with the cell it is judged on, the figure measured and a verdict
+/// (printed as they are judged).
+struct Claims {
+  const std::vector<Cell>& cells;
+  nlohmann::json list = nlohmann::json::array();
+
+  /// The cell of a coverage, noise and hard-iron range (the first cell if there is none).
+  const Cell& find(const char* cov, double noise, double hi) const {
     for (const Cell& c : cells)
       if (std::string(c.coverage.name) == cov && c.noise == noise && c.hi == hi) return c;
     return cells.front();
-  };
-  nlohmann::json claims = nlohmann::json::array();
+  }
+  void add(const std::string& text, const std::string& measured, bool holds, const std::string& criterion) {
+    std::printf("%-62s %-30s %s\n", text.c_str(), measured.c_str(), holds ? "HOLDS" : "DOES NOT HOLD");
+    list.push_back({{"claim", text}, {"measured", measured}, {"criterion", criterion},
+                    {"verdict", holds ? "holds" : "does not hold"}});
+  }
+};
+
+/// The residual of a low-cost sensor: 0.5 % of 0.5 G = 2.5 mG per axis.
+void claim_residual(Claims& claims) {
+  char buf[128];
+  const Cell& c = claims.find("sphere", 0.005, 1.0);
+  const double r = c.agg[0].residual_mean();
+  std::snprintf(buf, sizeof buf, "resid %.2f mG (noise 2.5 mG)", 1000 * r);
+  claims.add("residual < 5 mG on 0.5 G, noise 0.5% F (sphere, hi 1F)", buf, r < 0.005,
+             "two-step RMS magnitude residual < 0.005 G");
+  const Cell& c2 = claims.find("sphere", 0.02, 1.0);
+  const double r2 = c2.agg[0].residual_mean();
+  std::snprintf(buf, sizeof buf, "resid %.2f mG (noise 10 mG)", 1000 * r2);
+  claims.add("  same at 2% F noise (10 mG per axis)", buf, r2 < 0.005, "two-step RMS magnitude residual < 0.005 G");
+}
+
+/// Heading errors of about a degree or better.
+void claim_heading(Claims& claims) {
+  char buf[128];
+  const Cell& c = claims.find("arc360", 0.005, 1.0);
+  const double hd = c.agg[0].hdg_level();
+  std::snprintf(buf, sizeof buf, "%.3f deg RMS", hd);
+  claims.add("heading error ~1 deg or better: 2-D level, 360 arc, 0.5% F", buf, hd <= 1.0,
+             "two-step RMS heading error <= 1 deg");
+  const Cell& c3 = claims.find("sphere", 0.005, 1.0);
+  const double ht = c3.agg[0].hdg_tilt();
+  std::snprintf(buf, sizeof buf, "%.3f deg RMS", ht);
+  claims.add("heading error ~1 deg or better: 3-D sphere, 30 deg tilt", buf, ht <= 1.0,
+             "two-step RMS heading error <= 1 deg");
+  const Cell& c4 = claims.find("arc360", 0.02, 1.0);
+  const double h4 = c4.agg[0].hdg_level();
+  std::snprintf(buf, sizeof buf, "%.3f deg RMS", h4);
+  claims.add("  same, 2-D 360 arc at 2% F noise", buf, h4 <= 1.0, "two-step RMS heading error <= 1 deg");
+}
+
+/// The two-step against the EKF.
+void claim_ekf(Claims& claims) {
+  char buf[128];
+  // "Beats": in a cell, the two-step diverges no more often than the EKF and, where both have
+  // non-diverged trials, its hard-iron RMSE is no larger (within 5 %).
+  for (int m : {1, 2}) {
+    int wins = 0, n = 0;
+    for (const Cell& c : claims.cells) {
+      const Aggregate &t = c.agg[0], &e = c.agg[m];
+      const bool fewer_div = t.div_rate() <= e.div_rate();
+      const bool smaller = !(e.good() > 0) || (t.good() > 0 && t.rmse_b(c.coverage.dim) <=
+                                                                   1.05 * e.rmse_b(c.coverage.dim));
+      if (fewer_div && smaller) ++wins;
+      ++n;
+    }
+    std::snprintf(buf, sizeof buf, "better in %d of %d cells", wins, n);
+    claims.add(std::string("two-step beats the EKF from a ") + (m == 1 ? "zero/unit guess" : "good guess"),
+               buf, 2 * wins > n, "two-step divergence rate <= EKF's and b RMSE <= 1.05 x EKF's, in most cells");
+  }
+  // Tolerates more noise: divergence at 2 % noise, over all coverages.
+  int dts = 0, dek = 0, tot = 0;
+  for (const Cell& c : claims.cells)
+    if (c.noise == 0.02) {
+      dts += c.agg[0].diverged;
+      dek += c.agg[1].diverged;
+      tot += c.agg[0].trials;
+    }
+  std::snprintf(buf, sizeof buf, "div %.1f%% vs EKF(0) %.1f%%", 100.0 * dts / tot, 100.0 * dek / tot);
+  claims.add("two-step tolerates more noise (2% F, all coverages)", buf, dts <= dek,
+             "two-step divergence rate <= EKF(zero guess) at 2% noise");
+}
+
+/// A partial arc suffices: the two-step still works (< 5 % divergence) and the level heading
+/// error stays <= 1 deg at 0.5 % noise, hard iron 1 F.
+void claim_partial_arc(Claims& claims) {
+  char buf[128];
+  for (const char* cov : {"cap90", "cap45", "arc120"}) {
+    const Cell& c = claims.find(cov, 0.005, 1.0);
+    const Aggregate& a = c.agg[0];
+    std::snprintf(buf, sizeof buf, "div %.1f%%, hdg0 %.2f deg", 100 * a.div_rate(), a.hdg_level());
+    claims.add(std::string("a partial arc suffices: ") + cov + ", 0.5% F, hi 1F", buf,
+               a.div_rate() < 0.05 && a.hdg_level() <= 1.0,
+               "two-step divergence < 5% and RMS level heading error <= 1 deg");
+  }
+}
+
+/// Judges the paper's claims on the grid (printed, claims.csv); returns them as JSON.
+nlohmann::json judge_claims(const Settings& s, const std::vector<Cell>& cells) {
+  Claims claims{cells};
   std::printf("\n== The paper's claims ==\n");
   std::printf("%-62s %-30s %s\n", "claim (and the cell it is judged on)", "measured", "verdict");
-  auto claim = [&](const std::string& text, const std::string& measured, bool holds,
-                   const std::string& criterion) {
-    std::printf("%-62s %-30s %s\n", text.c_str(), measured.c_str(), holds ? "HOLDS" : "DOES NOT HOLD");
-    claims.push_back({{"claim", text}, {"measured", measured}, {"criterion", criterion},
-                      {"verdict", holds ? "holds" : "does not hold"}});
-  };
-  char buf[128];
-  {
-    // Low-cost sensor: 0.5 % of 0.5 G = 2.5 mG per axis.
-    const Cell& c = find("sphere", 0.005, 1.0);
-    const double r = c.agg[0].residual_mean();
-    std::snprintf(buf, sizeof buf, "resid %.2f mG (noise 2.5 mG)", 1000 * r);
-    claim("residual < 5 mG on 0.5 G, noise 0.5% F (sphere, hi 1F)", buf, r < 0.005,
-          "two-step RMS magnitude residual < 0.005 G");
-    const Cell& c2 = find("sphere", 0.02, 1.0);
-    const double r2 = c2.agg[0].residual_mean();
-    std::snprintf(buf, sizeof buf, "resid %.2f mG (noise 10 mG)", 1000 * r2);
-    claim("  same at 2% F noise (10 mG per axis)", buf, r2 < 0.005,
-          "two-step RMS magnitude residual < 0.005 G");
-  }
-  {
-    const Cell& c = find("arc360", 0.005, 1.0);
-    const double hd = c.agg[0].hdg_level();
-    std::snprintf(buf, sizeof buf, "%.3f deg RMS", hd);
-    claim("heading error ~1 deg or better: 2-D level, 360 arc, 0.5% F", buf, hd <= 1.0,
-          "two-step RMS heading error <= 1 deg");
-    const Cell& c3 = find("sphere", 0.005, 1.0);
-    const double ht = c3.agg[0].hdg_tilt();
-    std::snprintf(buf, sizeof buf, "%.3f deg RMS", ht);
-    claim("heading error ~1 deg or better: 3-D sphere, 30 deg tilt", buf, ht <= 1.0,
-          "two-step RMS heading error <= 1 deg");
-    const Cell& c4 = find("arc360", 0.02, 1.0);
-    const double h4 = c4.agg[0].hdg_level();
-    std::snprintf(buf, sizeof buf, "%.3f deg RMS", h4);
-    claim("  same, 2-D 360 arc at 2% F noise", buf, h4 <= 1.0, "two-step RMS heading error <= 1 deg");
-  }
-  {
-    // "Beats": in a cell, the two-step diverges no more often than the EKF and, where both have
-    // non-diverged trials, its hard-iron RMSE is no larger (within 5 %).
-    for (int m : {1, 2}) {
-      int wins = 0, n = 0;
-      for (const Cell& c : cells) {
-        const Aggregate &t = c.agg[0], &e = c.agg[m];
-        const bool fewer_div = t.div_rate() <= e.div_rate();
-        const bool smaller = !(e.good() > 0) || (t.good() > 0 && t.rmse_b(c.coverage.dim) <=
-                                                                     1.05 * e.rmse_b(c.coverage.dim));
-        if (fewer_div && smaller) ++wins;
-        ++n;
-      }
-      std::snprintf(buf, sizeof buf, "better in %d of %d cells", wins, n);
-      claim(std::string("two-step beats the EKF from a ") + (m == 1 ? "zero/unit guess" : "good guess"),
-            buf, 2 * wins > n,
-            "two-step divergence rate <= EKF's and b RMSE <= 1.05 x EKF's, in most cells");
-    }
-    // Tolerates more noise: divergence at 2 % noise, over all coverages.
-    int dts = 0, dek = 0, tot = 0;
-    for (const Cell& c : cells)
-      if (c.noise == 0.02) {
-        dts += c.agg[0].diverged;
-        dek += c.agg[1].diverged;
-        tot += c.agg[0].trials;
-      }
-    std::snprintf(buf, sizeof buf, "div %.1f%% vs EKF(0) %.1f%%", 100.0 * dts / tot, 100.0 * dek / tot);
-    claim("two-step tolerates more noise (2% F, all coverages)", buf, dts <= dek,
-          "two-step divergence rate <= EKF(zero guess) at 2% noise");
-  }
-  {
-    // A partial arc suffices: the two-step still works (< 5 % divergence) and the level heading
-    // error stays <= 1 deg at 0.5 % noise, hard iron 1 F.
-    for (const char* cov : {"cap90", "cap45", "arc120"}) {
-      const Cell& c = find(cov, 0.005, 1.0);
-      const Aggregate& a = c.agg[0];
-      std::snprintf(buf, sizeof buf, "div %.1f%%, hdg0 %.2f deg", 100 * a.div_rate(), a.hdg_level());
-      claim(std::string("a partial arc suffices: ") + cov + ", 0.5% F, hi 1F", buf,
-            a.div_rate() < 0.05 && a.hdg_level() <= 1.0,
-            "two-step divergence < 5% and RMS level heading error <= 1 deg");
-    }
-  }
-  {
-    std::ofstream csv(out_path(s, "claims.csv"));
-    csv << "claim,measured,criterion,verdict\n";
-    for (const auto& c : claims)
-      csv << '"' << c["claim"].get<std::string>() << "\",\"" << c["measured"].get<std::string>()
-          << "\",\"" << c["criterion"].get<std::string>() << "\"," << c["verdict"].get<std::string>()
-          << "\n";
-  }
+  claim_residual(claims);
+  claim_heading(claims);
+  claim_ekf(claims);
+  claim_partial_arc(claims);
+  std::ofstream csv(out_path(s, "claims.csv"));
+  csv << "claim,measured,criterion,verdict\n";
+  for (const auto& c : claims.list)
+    csv << '"' << c["claim"].get<std::string>() << "\",\"" << c["measured"].get<std::string>()
+        << "\",\"" << c["criterion"].get<std::string>() << "\"," << c["verdict"].get<std::string>()
+        << "\n";
+  return claims.list;
+}
 
-  // ---- Divergence against the initial-guess error, and Figure 3.
+/// Divergence against the initial-guess error, 3-D and 2-D (printed, divergence.csv).
+nlohmann::json divergence_vs_guess(const Settings& s) {
   nlohmann::json div = nlohmann::json::array();
-  {
-    const int dtrials = s.mode == Mode::Smoke ? 3 : (s.mode == Mode::Full ? 400 : 100);
-    std::ofstream csv(out_path(s, "divergence.csv"));
-    csv << "dim,guess_error_F,trials,seed,ekf_divergence_rate,two_step_divergence_rate\n";
-    divergence_sweep<3>(s, dtrials, s.seed + 7, div, csv);
-    divergence_sweep<2>(s, dtrials, s.seed + 8, div, csv);
-    std::printf("\n== EKF divergence against initial-guess error (sphere / circle, noise 0.5%% F, "
-                "hi 1F, %d trials, guess b0 = b + e F d, s0 = 1) ==\n", dtrials);
-    std::printf("%4s %8s %10s %12s\n", "dim", "e [F]", "EKF div%", "2-step div%");
-    for (const auto& r : div)
-      std::printf("%4d %8.2f %10.1f %12.1f\n", r["dim"].get<int>(), r["guess_error_F"].get<double>(),
-                  100 * r["ekf_divergence"].get<double>(), 100 * r["two_step_divergence"].get<double>());
-  }
+  const int dtrials = s.mode == Mode::Smoke ? 3 : (s.mode == Mode::Full ? 400 : 100);
+  std::ofstream csv(out_path(s, "divergence.csv"));
+  csv << "dim,guess_error_F,trials,seed,ekf_divergence_rate,two_step_divergence_rate\n";
+  divergence_sweep<3>(s, dtrials, s.seed + 7, div, csv);
+  divergence_sweep<2>(s, dtrials, s.seed + 8, div, csv);
+  std::printf("\n== EKF divergence against initial-guess error (sphere / circle, noise 0.5%% F, "
+              "hi 1F, %d trials, guess b0 = b + e F d, s0 = 1) ==\n", dtrials);
+  std::printf("%4s %8s %10s %12s\n", "dim", "e [F]", "EKF div%", "2-step div%");
+  for (const auto& r : div)
+    std::printf("%4d %8.2f %10.1f %12.1f\n", r["dim"].get<int>(), r["guess_error_F"].get<double>(),
+                100 * r["ekf_divergence"].get<double>(), 100 * r["two_step_divergence"].get<double>());
+  return div;
+}
+
+}  // namespace
+
+nlohmann::json run_accuracy(const Settings& s, bool& ok) {
+  const auto t0 = std::chrono::steady_clock::now();
+  const int trials = default_trials(s);
+  const std::vector<Cell> cells = run_grid(s, trials);
+  const double secs = std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
+
+  print_ratio_table(s, trials, cells);
+  print_error_table(cells);
+  std::printf("\n(accuracy grid: %.1f s)\n", secs);
+  const nlohmann::json jcells = write_cells(s, cells, ok);
+  write_ratio_vs_noise(s, cells);
+  const nlohmann::json claims = judge_claims(s, cells);
+  const nlohmann::json div = divergence_vs_guess(s);
   nlohmann::json fig3;
   figure3(s, fig3);
 

@@ -128,14 +128,29 @@ double best_seconds(int reps, F&& f) {
   return best;
 }
 
-}  // namespace
+const char* pass_or_miss(bool pass) { return pass ? "PASS" : "MISS"; }
 
-nlohmann::json run_refine(const Settings& s, bool& ok) {
-  const int trials = s.trials > 0 ? s.trials : (s.mode == Mode::Smoke ? 3 : (s.mode == Mode::Full ? 400 : 100));
-  auto pm = [](bool pass) { return pass ? "PASS" : "MISS"; };
-  nlohmann::json out;
+/// Trials per cell of the efficiency grid: --trials, else the mode's.
+int refine_trials(const Settings& s) {
+  return s.trials > 0 ? s.trials : (s.mode == Mode::Smoke ? 3 : (s.mode == Mode::Full ? 400 : 100));
+}
 
-  // 1. Efficiency.
+/// One cell of the efficiency grid: model 0 axis, 1 full; 3-D caps or 2-D arcs of `span`.
+EffTally efficiency_of(const Settings& s, int model, int dim, double span, bool about_axis, double noise,
+                       int trials, std::uint64_t seed) {
+  EffTally t;
+  if (model == 0) {
+    if (dim == 3) efficiency_cell<model::Axis, 3>(s.samples, about_axis, span, noise, trials, seed, t);
+    else efficiency_cell<model::Axis, 2>(s.samples, about_axis, span, noise, trials, seed, t);
+  } else {
+    if (dim == 3) efficiency_cell<model::Full, 3>(s.samples, about_axis, span, noise, trials, seed, t);
+    else efficiency_cell<model::Full, 2>(s.samples, about_axis, span, noise, trials, seed, t);
+  }
+  return t;
+}
+
+/// 1. Efficiency: the b/CR table (printed, refine.csv) and its targets.
+nlohmann::json refine_efficiency(const Settings& s, int trials, bool& ok) {
   std::printf("\n== Refinement (refine.hpp) against the Cramer-Rao bound: hard-iron RMSE / CRLB ==\n");
   std::printf("F = %.1f G; %d samples; %d trials per cell; 'pole': caps about random poles (2-D: arcs from a random start), "
               "'axis': about a random sensor axis (2-D: from heading 0)\n", kF, s.samples, trials);
@@ -156,15 +171,8 @@ nlohmann::json run_refine(const Settings& s, bool& ok) {
         const double span = dim == 3 ? spans3[si] : spans2[si];
         for (bool about_axis : {false, true}) {
           for (double noise : {0.001, 0.005, 0.02}) {
-            EffTally t;
             const std::uint64_t seed = s.seed + 880000 + 1000 * k++;
-            if (model == 0) {
-              if (dim == 3) efficiency_cell<model::Axis, 3>(s.samples, about_axis, span, noise, trials, seed, t);
-              else efficiency_cell<model::Axis, 2>(s.samples, about_axis, span, noise, trials, seed, t);
-            } else {
-              if (dim == 3) efficiency_cell<model::Full, 3>(s.samples, about_axis, span, noise, trials, seed, t);
-              else efficiency_cell<model::Full, 2>(s.samples, about_axis, span, noise, trials, seed, t);
-            }
+            const EffTally t = efficiency_of(s, model, dim, span, about_axis, noise, trials, seed);
             const double r2 = ratio(t.e_two, t.ok_two, t.crlb, t.bound_ok);
             const double rr = ratio(t.e_ref, t.ok_ref, t.crlb, t.bound_ok);
             const double rs = ratio(t.sigma_ref, t.ok_ref, t.crlb, t.bound_ok);
@@ -193,186 +201,225 @@ nlohmann::json run_refine(const Settings& s, bool& ok) {
   }
   std::printf("targets: refined axis <= 1.1x CRLB on every cell  %s (worst %.2f), never failing where the two-step "
               "succeeds  %s (%d failures) | refined full on full and 90-degree coverage <= 1.1x  %s (worst %.2f)\n",
-              pm(worst_axis <= 1.1), worst_axis, pm(failed == 0), failed, pm(worst_full <= 1.1), worst_full);
-  out["efficiency"] = {{"rows", rows},
-                       {"targets", {{"axis_worst", worst_axis}, {"full_worst", worst_full}, {"failures", failed}}}};
+              pass_or_miss(worst_axis <= 1.1), worst_axis, pass_or_miss(failed == 0), failed,
+              pass_or_miss(worst_full <= 1.1), worst_full);
+  return {{"rows", rows},
+          {"targets", {{"axis_worst", worst_axis}, {"full_worst", worst_full}, {"failures", failed}}}};
+}
 
-  // 2. Robustness.
-  {
-    const int rtrials = s.mode == Mode::Smoke ? 2 : trials / 2;
-    const int n = 1000;
-    const double noise = 0.005;
-    std::printf("\n== Refinement with spikes: hard-iron RMSE (mG), 3-D axis model, caps about random poles, "
-                "%.1f %% noise, N = %d, %d trials ==\n", 100 * noise, n, rtrials);
-    std::printf("%-6s %6s | %7s %8s %8s %8s %8s | %7s %7s | %9s %9s\n", "cover", "spikes", "clean", "two-step",
-                "refined", "huber", "cauchy", "hub/cln", "cau/cln", "cln hub", "cln cau");
-    nlohmann::json rrows = nlohmann::json::array();
-    double worst_spiky = 0, worst_clean = 0;
-    std::uint64_t kk = 0;
-    for (double span : {180.0, 90.0}) {
-      for (double frac : {0.02, 0.05}) {
-        std::mt19937_64 rng(s.seed + 990000 + 1000 * kk++);
-        double e[6] = {0, 0, 0, 0, 0, 0};  // clean, two-step spiky, refined spiky, huber, cauchy
-        double ec[2] = {0, 0};             // huber, cauchy on the clean samples
-        int used = 0;
-        for (int t = 0; t < rtrials; ++t) {
-          const auto truth = sim::random_axis_truth<3>(kF, 0.85, 1.15, rng);
-          const auto u = sim::cap_directions(n, span, rng, sim::random_unit_vector(rng));
-          const Eigen::Matrix3Xd h = sim::readings<double, 3>(truth, kF, noise * kF, u, rng);
-          Eigen::Matrix3Xd hs = h;
-          std::uniform_real_distribution<double> mag(0.05, 0.2);  // 5,000-20,000 nT in gauss
-          std::uniform_int_distribution<Eigen::Index> which(0, n - 1);
-          const int spikes = int(frac * n);
-          for (int q = 0; q < spikes; ++q) hs.col(which(rng)) += mag(rng) * sim::random_unit_vector(rng);
-          TwoStepOptions<double> o;
-          o.field_strength = kF;
-          RefineOptions<double> plain, hub, cau;
-          hub.loss = Loss::Huber;
-          cau.loss = Loss::Cauchy;
-          const auto c = refined_fit<model::Axis>(h, o, plain);
-          const auto two = TwoStep<double, 3, model::Axis>().fit(hs, o);
-          const auto p = refined_fit<model::Axis>(hs, o, plain);
-          const auto rh = refined_fit<model::Axis>(hs, o, hub);
-          const auto rc = refined_fit<model::Axis>(hs, o, cau);
-          const auto ch = refined_fit<model::Axis>(h, o, hub);
-          const auto cc = refined_fit<model::Axis>(h, o, cau);
-          if (!c.ok() || !two.ok() || !p.ok() || !rh.ok() || !rc.ok() || !ch.ok() || !cc.ok()) continue;
-          ++used;
-          auto err = [&](const auto& f) { return (f.calibration.hard_iron() - truth.hard_iron()).squaredNorm(); };
-          e[0] += err(c);
-          e[1] += err(two);
-          e[2] += err(p);
-          e[3] += err(rh);
-          e[4] += err(rc);
-          ec[0] += err(ch);
-          ec[1] += err(cc);
-        }
-        auto rms = [&](double v) { return used ? 1000 * std::sqrt(v / used) : std::nan(""); };
-        const double hub_ratio = rms(e[3]) / rms(e[0]), cau_ratio = rms(e[4]) / rms(e[0]);
-        const double hub_clean = rms(ec[0]) / rms(e[0]), cau_clean = rms(ec[1]) / rms(e[0]);
-        char cover[16];
-        std::snprintf(cover, sizeof cover, "cap%.0f", span);
-        std::printf("%-6s %5.0f%% | %7.3f %8.3f %8.3f %8.3f %8.3f | %7.2f %7.2f | %9.2f %9.2f\n", cover, 100 * frac,
-                    rms(e[0]), rms(e[1]), rms(e[2]), rms(e[3]), rms(e[4]), hub_ratio, cau_ratio, hub_clean, cau_clean);
-        rrows.push_back({{"coverage_deg", span}, {"spike_frac", frac}, {"trials", used},
-                         {"clean_mG", rms(e[0])}, {"two_step_spiky_mG", rms(e[1])},
-                         {"refined_spiky_mG", rms(e[2])}, {"huber_spiky_mG", rms(e[3])},
-                         {"cauchy_spiky_mG", rms(e[4])}, {"huber_clean_over_plain", hub_clean},
-                         {"cauchy_clean_over_plain", cau_clean}});
-        if (used == 0) ok = false;
-        worst_spiky = std::max({worst_spiky, hub_ratio, cau_ratio});
-        worst_clean = std::max({worst_clean, hub_clean, cau_clean});
-      }
-    }
-    std::printf("targets: robust with spikes within 2x of the clean fit  %s (worst %.2f) | robust on clean samples "
-                "within 10 %% of plain  %s (worst %.2f)\n",
-                pm(worst_spiky <= 2.0), worst_spiky, pm(worst_clean <= 1.1), worst_clean);
-    out["robust"] = {{"rows", rrows}, {"targets", {{"spiky_worst", worst_spiky}, {"clean_worst", worst_clean}}}};
-  }
+/// Squared hard-iron errors summed over the robustness trials of one cell.
+struct SpikeTally {
+  double e[6] = {0, 0, 0, 0, 0, 0};  // clean, two-step spiky, refined spiky, huber, cauchy
+  double ec[2] = {0, 0};             // huber, cauchy on the clean samples
+  int used = 0;
+};
 
-  // 4. Sample buffer.
-  {
-    const int btrials = s.mode == Mode::Smoke ? 2 : std::max(10, trials / 4);
-    const int n = 20000;
-    constexpr int kCap = 300;
-    std::mt19937_64 rng(s.seed + 997000);
-    double e[4] = {0, 0, 0, 0}, bound_sum = 0;
-    int used = 0, cells = 0;
-    for (int t = 0; t < btrials; ++t) {
-      const auto truth = sim::random_axis_truth<3>(kF, 0.85, 1.15, rng);
-      const Eigen::Vector3d pole = sim::random_unit_vector(rng);
-      const int spread = n / 5;
-      Eigen::Matrix3Xd ordered(3, n);
-      ordered.leftCols(spread) = sim::cap_directions(spread, 90.0, rng, pole);
-      // The dwell: within 10 degrees of a direction 60 degrees from the pole.
-      const Eigen::Vector3d side = pole.unitOrthogonal();
-      const Eigen::Vector3d dwell = (std::cos(1.047) * pole + std::sin(1.047) * side).normalized();
-      ordered.rightCols(n - spread) = sim::cap_directions(n - spread, 10.0, rng, dwell);
-      // Interleave: the dwell is spread through the log, not at its end.
-      std::vector<Eigen::Index> order(static_cast<std::size_t>(n));
-      for (Eigen::Index i = 0; i < n; ++i) order[static_cast<std::size_t>(i)] = i;
-      std::shuffle(order.begin(), order.end(), rng);
-      Eigen::Matrix3Xd u(3, n);
-      for (Eigen::Index i = 0; i < n; ++i) u.col(i) = ordered.col(order[static_cast<std::size_t>(i)]);
-      const Eigen::Matrix3Xd h = sim::readings<double, 3>(truth, kF, 0.005 * kF, u, rng);
-      const auto bound = crlb<model::Axis>(truth, kF, 0.005 * kF, u);
-      if (!bound.ok()) continue;
-      TwoStepOptions<double> o;
-      o.field_strength = kF;
-      SampleBuffer<double, 3, kCap> buffer;
-      for (Eigen::Index i = 0; i < n; ++i) buffer.add(h.col(i));
-      std::uniform_int_distribution<Eigen::Index> pick(0, n - 1);
-      Eigen::Matrix3Xd random(3, kCap);
-      for (int i = 0; i < kCap; ++i) random.col(i) = h.col(pick(rng));
-      const Eigen::Matrix3Xd last = h.rightCols(kCap);
-      const Eigen::Matrix3Xd held = buffer.samples();
-      const auto fa = refined_fit<model::Axis>(h, o);
-      const auto fb = refined_fit<model::Axis>(held, o);
-      const auto fl = refined_fit<model::Axis>(last, o);
-      const auto fr = refined_fit<model::Axis>(random, o);
-      auto err = [&](const auto& f) {
-        return f.ok() ? (f.calibration.hard_iron() - truth.hard_iron()).squaredNorm()
-                      : std::numeric_limits<double>::infinity();
-      };
-      e[0] += err(fa);
-      e[1] += err(fb);
-      e[2] += err(fl);
-      e[3] += err(fr);
-      bound_sum += bound.hard_iron_trace();
-      cells += buffer.cells_occupied();
-      ++used;
-    }
-    auto r = [&](double v) { return used ? std::sqrt(v / bound_sum) : std::nan(""); };
-    std::printf("\n== Refinement on a fixed-capacity SampleBuffer<300>: 20,000 samples, 80 %% dwelling within 10 deg of "
-                "one attitude, the rest on a 90-degree cap; 0.5 %% noise, %d trials; b/CR against the bound of all "
-                "samples ==\n", used);
-    std::printf("all samples %.2f | SampleBuffer<300> %.2f (%.1f cells of 72 held) | last 300 %.2f | 300 at random %.2f\n",
-                r(e[0]), r(e[1]), used ? double(cells) / used : 0.0, r(e[2]), r(e[3]));
-    out["buffer"] = {{"trials", used}, {"all", r(e[0])}, {"buffer_300", r(e[1])}, {"last_300", r(e[2])},
-                     {"random_300", r(e[3])}};
-    if (used == 0 || !std::isfinite(r(e[1]))) ok = false;
-  }
-
-  // 3. Cost.
-  if (s.speed) {
-    std::mt19937_64 rng(s.seed + 995000);
-    const int n = 10000;
+/// One robustness cell: `rtrials` trials of N = n samples on caps of `span` about random poles,
+/// a fraction `frac` of them spiked.
+SpikeTally spike_cell(int rtrials, int n, double noise, double span, double frac, std::uint64_t seed) {
+  std::mt19937_64 rng(seed);
+  SpikeTally st;
+  auto& e = st.e;
+  auto& ec = st.ec;
+  int& used = st.used;
+  for (int t = 0; t < rtrials; ++t) {
     const auto truth = sim::random_axis_truth<3>(kF, 0.85, 1.15, rng);
-    const auto soft = sim::random_soft_iron_truth<3>(kF, 0.1, 0.8, 1.2, rng);
-    const auto u = sim::cap_directions(n, 90.0, rng, sim::random_unit_vector(rng));
-    const Eigen::Matrix3Xd ha = sim::readings<double, 3>(truth, kF, 0.005 * kF, u, rng);
-    const Eigen::Matrix3Xd hf = sim::readings<double, 3>(soft, kF, 0.005 * kF, u, rng);
+    const auto u = sim::cap_directions(n, span, rng, sim::random_unit_vector(rng));
+    const Eigen::Matrix3Xd h = sim::readings<double, 3>(truth, kF, noise * kF, u, rng);
+    Eigen::Matrix3Xd hs = h;
+    std::uniform_real_distribution<double> mag(0.05, 0.2);  // 5,000-20,000 nT in gauss
+    std::uniform_int_distribution<Eigen::Index> which(0, n - 1);
+    const int spikes = int(frac * n);
+    for (int q = 0; q < spikes; ++q) hs.col(which(rng)) += mag(rng) * sim::random_unit_vector(rng);
     TwoStepOptions<double> o;
     o.field_strength = kF;
-    const int reps = s.mode == Mode::Smoke ? 1 : (s.mode == Mode::Full ? 30 : 10);
-    std::printf("\n== Refinement cost: 10^4 samples, 3-D double, 90-degree cap, 0.5 %% noise (best of %d) ==\n", reps);
-    nlohmann::json crows = nlohmann::json::array();
-    double worst = 0;
-    auto time_model = [&](auto tag, const Eigen::Matrix3Xd& h, const char* name) {
-      using M = decltype(tag);
-      TwoStep<double, 3, M> solver;
-      FitResult<double, 3, M> start, ref, rob;
-      const double t_two = best_seconds(reps, [&] { start = solver.fit(h, o); });
-      const double t_ref = best_seconds(reps, [&] { ref = refine<M>(h, start); });
-      RefineOptions<double> ro;
-      ro.loss = Loss::Cauchy;
-      const double t_rob = best_seconds(reps, [&] { rob = refined_fit<M>(h, o, ro); });
-      const double x = t_ref / t_two;
-      std::printf("%-5s two-step %7.3f ms | refine %7.3f ms (%d iterations, %s) = %5.2fx | robust refined_fit %7.3f ms "
-                  "(%d reweightings, %d iterations) = %5.2fx\n",
-                  name, 1e3 * t_two, 1e3 * t_ref, ref.refinement.iterations, to_string(ref.refinement.termination), x,
-                  1e3 * t_rob, rob.refinement.start_reweightings, rob.refinement.iterations, t_rob / t_two);
-      crows.push_back({{"model", name}, {"two_step_ms", 1e3 * t_two}, {"refine_ms", 1e3 * t_ref},
-                       {"iterations", ref.refinement.iterations}, {"refine_over_two_step", x},
-                       {"robust_ms", 1e3 * t_rob}});
-      if (!ref.ok() || !rob.ok()) ok = false;
-      worst = std::max(worst, x);
-    };
-    time_model(model::Axis{}, ha, "axis");
-    time_model(model::Full{}, hf, "full");
-    std::printf("target: refinement of 10^4 samples < 5x the two-step's time  %s (worst %.2fx)\n", pm(worst < 5.0), worst);
-    out["cost"] = {{"rows", crows}, {"worst_ratio", worst}};
+    RefineOptions<double> plain, hub, cau;
+    hub.loss = Loss::Huber;
+    cau.loss = Loss::Cauchy;
+    const auto c = refined_fit<model::Axis>(h, o, plain);
+    const auto two = TwoStep<double, 3, model::Axis>().fit(hs, o);
+    const auto p = refined_fit<model::Axis>(hs, o, plain);
+    const auto rh = refined_fit<model::Axis>(hs, o, hub);
+    const auto rc = refined_fit<model::Axis>(hs, o, cau);
+    const auto ch = refined_fit<model::Axis>(h, o, hub);
+    const auto cc = refined_fit<model::Axis>(h, o, cau);
+    if (!c.ok() || !two.ok() || !p.ok() || !rh.ok() || !rc.ok() || !ch.ok() || !cc.ok()) continue;
+    ++used;
+    auto err = [&](const auto& f) { return (f.calibration.hard_iron() - truth.hard_iron()).squaredNorm(); };
+    e[0] += err(c);
+    e[1] += err(two);
+    e[2] += err(p);
+    e[3] += err(rh);
+    e[4] += err(rc);
+    ec[0] += err(ch);
+    ec[1] += err(cc);
   }
+  return st;
+}
+
+/// 2. Robustness: the spikes' table and its targets.
+nlohmann::json refine_robustness(const Settings& s, int trials, bool& ok) {
+  const int rtrials = s.mode == Mode::Smoke ? 2 : trials / 2;
+  const int n = 1000;
+  const double noise = 0.005;
+  std::printf("\n== Refinement with spikes: hard-iron RMSE (mG), 3-D axis model, caps about random poles, "
+              "%.1f %% noise, N = %d, %d trials ==\n", 100 * noise, n, rtrials);
+  std::printf("%-6s %6s | %7s %8s %8s %8s %8s | %7s %7s | %9s %9s\n", "cover", "spikes", "clean", "two-step",
+              "refined", "huber", "cauchy", "hub/cln", "cau/cln", "cln hub", "cln cau");
+  nlohmann::json rrows = nlohmann::json::array();
+  double worst_spiky = 0, worst_clean = 0;
+  std::uint64_t kk = 0;
+  for (double span : {180.0, 90.0}) {
+    for (double frac : {0.02, 0.05}) {
+      const SpikeTally st = spike_cell(rtrials, n, noise, span, frac, s.seed + 990000 + 1000 * kk++);
+      const auto& e = st.e;
+      const auto& ec = st.ec;
+      const int used = st.used;
+      auto rms = [&](double v) { return used ? 1000 * std::sqrt(v / used) : std::nan(""); };
+      const double hub_ratio = rms(e[3]) / rms(e[0]), cau_ratio = rms(e[4]) / rms(e[0]);
+      const double hub_clean = rms(ec[0]) / rms(e[0]), cau_clean = rms(ec[1]) / rms(e[0]);
+      char cover[16];
+      std::snprintf(cover, sizeof cover, "cap%.0f", span);
+      std::printf("%-6s %5.0f%% | %7.3f %8.3f %8.3f %8.3f %8.3f | %7.2f %7.2f | %9.2f %9.2f\n", cover, 100 * frac,
+                  rms(e[0]), rms(e[1]), rms(e[2]), rms(e[3]), rms(e[4]), hub_ratio, cau_ratio, hub_clean, cau_clean);
+      rrows.push_back({{"coverage_deg", span}, {"spike_frac", frac}, {"trials", used},
+                       {"clean_mG", rms(e[0])}, {"two_step_spiky_mG", rms(e[1])},
+                       {"refined_spiky_mG", rms(e[2])}, {"huber_spiky_mG", rms(e[3])},
+                       {"cauchy_spiky_mG", rms(e[4])}, {"huber_clean_over_plain", hub_clean},
+                       {"cauchy_clean_over_plain", cau_clean}});
+      if (used == 0) ok = false;
+      worst_spiky = std::max({worst_spiky, hub_ratio, cau_ratio});
+      worst_clean = std::max({worst_clean, hub_clean, cau_clean});
+    }
+  }
+  std::printf("targets: robust with spikes within 2x of the clean fit  %s (worst %.2f) | robust on clean samples "
+              "within 10 %% of plain  %s (worst %.2f)\n",
+              pass_or_miss(worst_spiky <= 2.0), worst_spiky, pass_or_miss(worst_clean <= 1.1), worst_clean);
+  return {{"rows", rrows}, {"targets", {{"spiky_worst", worst_spiky}, {"clean_worst", worst_clean}}}};
+}
+
+/// The sample buffer's log: 20 % of `n` directions on a 90-degree cap about `pole`, 80 % within
+/// 10 degrees of a direction 60 degrees from it, shuffled together.
+Eigen::Matrix3Xd dwelling_directions(int n, const Eigen::Vector3d& pole, std::mt19937_64& rng) {
+  const int spread = n / 5;
+  Eigen::Matrix3Xd ordered(3, n);
+  ordered.leftCols(spread) = sim::cap_directions(spread, 90.0, rng, pole);
+  // The dwell: within 10 degrees of a direction 60 degrees from the pole.
+  const Eigen::Vector3d side = pole.unitOrthogonal();
+  const Eigen::Vector3d dwell = (std::cos(1.047) * pole + std::sin(1.047) * side).normalized();
+  ordered.rightCols(n - spread) = sim::cap_directions(n - spread, 10.0, rng, dwell);
+  // Interleave: the dwell is spread through the log, not at its end.
+  std::vector<Eigen::Index> order(static_cast<std::size_t>(n));
+  for (Eigen::Index i = 0; i < n; ++i) order[static_cast<std::size_t>(i)] = i;
+  std::shuffle(order.begin(), order.end(), rng);
+  Eigen::Matrix3Xd u(3, n);
+  for (Eigen::Index i = 0; i < n; ++i) u.col(i) = ordered.col(order[static_cast<std::size_t>(i)]);
+  return u;
+}
+
+/// 4. Sample buffer: the refinement on all samples, a SampleBuffer<300>, the last 300 and 300 at
+/// random, against the bound of all samples.
+nlohmann::json refine_buffer(const Settings& s, int trials, bool& ok) {
+  const int btrials = s.mode == Mode::Smoke ? 2 : std::max(10, trials / 4);
+  const int n = 20000;
+  constexpr int kCap = 300;
+  std::mt19937_64 rng(s.seed + 997000);
+  double e[4] = {0, 0, 0, 0}, bound_sum = 0;
+  int used = 0, cells = 0;
+  for (int t = 0; t < btrials; ++t) {
+    const auto truth = sim::random_axis_truth<3>(kF, 0.85, 1.15, rng);
+    const Eigen::Vector3d pole = sim::random_unit_vector(rng);
+    const Eigen::Matrix3Xd u = dwelling_directions(n, pole, rng);
+    const Eigen::Matrix3Xd h = sim::readings<double, 3>(truth, kF, 0.005 * kF, u, rng);
+    const auto bound = crlb<model::Axis>(truth, kF, 0.005 * kF, u);
+    if (!bound.ok()) continue;
+    TwoStepOptions<double> o;
+    o.field_strength = kF;
+    SampleBuffer<double, 3, kCap> buffer;
+    for (Eigen::Index i = 0; i < n; ++i) buffer.add(h.col(i));
+    std::uniform_int_distribution<Eigen::Index> pick(0, n - 1);
+    Eigen::Matrix3Xd random(3, kCap);
+    for (int i = 0; i < kCap; ++i) random.col(i) = h.col(pick(rng));
+    const Eigen::Matrix3Xd last = h.rightCols(kCap);
+    const Eigen::Matrix3Xd held = buffer.samples();
+    const auto fa = refined_fit<model::Axis>(h, o);
+    const auto fb = refined_fit<model::Axis>(held, o);
+    const auto fl = refined_fit<model::Axis>(last, o);
+    const auto fr = refined_fit<model::Axis>(random, o);
+    auto err = [&](const auto& f) {
+      return f.ok() ? (f.calibration.hard_iron() - truth.hard_iron()).squaredNorm()
+                    : std::numeric_limits<double>::infinity();
+    };
+    e[0] += err(fa);
+    e[1] += err(fb);
+    e[2] += err(fl);
+    e[3] += err(fr);
+    bound_sum += bound.hard_iron_trace();
+    cells += buffer.cells_occupied();
+    ++used;
+  }
+  auto r = [&](double v) { return used ? std::sqrt(v / bound_sum) : std::nan(""); };
+  std::printf("\n== Refinement on a fixed-capacity SampleBuffer<300>: 20,000 samples, 80 %% dwelling within 10 deg of "
+              "one attitude, the rest on a 90-degree cap; 0.5 %% noise, %d trials; b/CR against the bound of all "
+              "samples ==\n", used);
+  std::printf("all samples %.2f | SampleBuffer<300> %.2f (%.1f cells of 72 held) | last 300 %.2f | 300 at random %.2f\n",
+              r(e[0]), r(e[1]), used ? double(cells) / used : 0.0, r(e[2]), r(e[3]));
+  if (used == 0 || !std::isfinite(r(e[1]))) ok = false;
+  return {{"trials", used}, {"all", r(e[0])}, {"buffer_300", r(e[1])}, {"last_300", r(e[2])},
+          {"random_300", r(e[3])}};
+}
+
+/// 3. Cost: the two-step, the refinement from it and the robust refined_fit on 10^4 samples.
+nlohmann::json refine_cost(const Settings& s, bool& ok) {
+  std::mt19937_64 rng(s.seed + 995000);
+  const int n = 10000;
+  const auto truth = sim::random_axis_truth<3>(kF, 0.85, 1.15, rng);
+  const auto soft = sim::random_soft_iron_truth<3>(kF, 0.1, 0.8, 1.2, rng);
+  const auto u = sim::cap_directions(n, 90.0, rng, sim::random_unit_vector(rng));
+  const Eigen::Matrix3Xd ha = sim::readings<double, 3>(truth, kF, 0.005 * kF, u, rng);
+  const Eigen::Matrix3Xd hf = sim::readings<double, 3>(soft, kF, 0.005 * kF, u, rng);
+  TwoStepOptions<double> o;
+  o.field_strength = kF;
+  const int reps = s.mode == Mode::Smoke ? 1 : (s.mode == Mode::Full ? 30 : 10);
+  std::printf("\n== Refinement cost: 10^4 samples, 3-D double, 90-degree cap, 0.5 %% noise (best of %d) ==\n", reps);
+  nlohmann::json crows = nlohmann::json::array();
+  double worst = 0;
+  auto time_model = [&](auto tag, const Eigen::Matrix3Xd& h, const char* name) {
+    using M = decltype(tag);
+    TwoStep<double, 3, M> solver;
+    FitResult<double, 3, M> start, ref, rob;
+    const double t_two = best_seconds(reps, [&] { start = solver.fit(h, o); });
+    const double t_ref = best_seconds(reps, [&] { ref = refine<M>(h, start); });
+    RefineOptions<double> ro;
+    ro.loss = Loss::Cauchy;
+    const double t_rob = best_seconds(reps, [&] { rob = refined_fit<M>(h, o, ro); });
+    const double x = t_ref / t_two;
+    std::printf("%-5s two-step %7.3f ms | refine %7.3f ms (%d iterations, %s) = %5.2fx | robust refined_fit %7.3f ms "
+                "(%d reweightings, %d iterations) = %5.2fx\n",
+                name, 1e3 * t_two, 1e3 * t_ref, ref.refinement.iterations, to_string(ref.refinement.termination), x,
+                1e3 * t_rob, rob.refinement.start_reweightings, rob.refinement.iterations, t_rob / t_two);
+    crows.push_back({{"model", name}, {"two_step_ms", 1e3 * t_two}, {"refine_ms", 1e3 * t_ref},
+                     {"iterations", ref.refinement.iterations}, {"refine_over_two_step", x},
+                     {"robust_ms", 1e3 * t_rob}});
+    if (!ref.ok() || !rob.ok()) ok = false;
+    worst = std::max(worst, x);
+  };
+  time_model(model::Axis{}, ha, "axis");
+  time_model(model::Full{}, hf, "full");
+  std::printf("target: refinement of 10^4 samples < 5x the two-step's time  %s (worst %.2fx)\n", pass_or_miss(worst < 5.0),
+              worst);
+  return {{"rows", crows}, {"worst_ratio", worst}};
+}
+
+}  // namespace
+
+nlohmann::json run_refine(const Settings& s, bool& ok) {
+  const int trials = refine_trials(s);
+  nlohmann::json out;
+  out["efficiency"] = refine_efficiency(s, trials, ok);
+  out["robust"] = refine_robustness(s, trials, ok);
+  out["buffer"] = refine_buffer(s, trials, ok);
+  if (s.speed) out["cost"] = refine_cost(s, ok);
   return out;
 }
 
