@@ -16,6 +16,7 @@
 // result) showing what an efficient estimator reaches.
 // The Cramer-Rao bound (crlb.hpp) is computed per trial for its truth and directions.
 #include "bench.hpp"
+#include "grid.hpp"
 #include "magcal_instances.hpp"  // refine, crlb, ekf_fit: compiled once (instances/)
 
 #include "magcal/core/constants.hpp"
@@ -40,23 +41,14 @@
 namespace magcal::bench {
 namespace {
 
-constexpr double kField = 0.5;     // G
+// The grid (grid.hpp): F = 0.5 G, the coverages, noise levels and hard-iron ranges.
+using grid::Coverage;
+using grid::kCoverages;
+using grid::kField;
+using grid::kHardIron;
+using grid::kNoise;
 constexpr double kDipDeg = 60.0;   // inclination of the Earth field for the heading test
 constexpr double kTiltDeg = 30.0;  // tilt of the tilted heading test
-constexpr double kSfMin = 0.85, kSfMax = 1.15;
-
-struct Coverage {
-  const char* name;
-  int dim;
-  double deg;
-};
-constexpr std::array<Coverage, 5> kCoverages{{{"sphere", 3, 180.0},
-                                             {"cap90", 3, 90.0},
-                                             {"cap45", 3, 45.0},
-                                             {"arc360", 2, 360.0},
-                                             {"arc120", 2, 120.0}}};
-constexpr std::array<double, 3> kNoise{{0.001, 0.005, 0.02}};
-constexpr std::array<double, 2> kHardIron{{0.1, 1.0}};
 constexpr int kMethods = 4;
 constexpr std::array<const char*, kMethods> kMethodNames{{"two_step", "ekf_zero", "ekf_good", "refined"}};
 
@@ -204,15 +196,6 @@ TrialOutcome assess(const Calibration<double, Dim>& truth, const Calibration<dou
 }
 
 template <int Dim>
-Eigen::Matrix<double, Dim, Eigen::Dynamic> directions(const Coverage& c, int n, std::mt19937_64& rng) {
-  if constexpr (Dim == 3) {
-    return sim::cap_directions(n, c.deg, rng);
-  } else {
-    return sim::arc_directions(n, c.deg, rng);
-  }
-}
-
-template <int Dim>
 EkfOptions<double, Dim> ekf_options(double sigma) {
   EkfOptions<double, Dim> o;
   o.field_strength = kField;
@@ -225,8 +208,8 @@ template <int Dim>
 void run_trial(const Coverage& c, double noise, double hi, int n, std::mt19937_64& rng,
                std::array<Aggregate, kMethods>& agg, double& crlb_b_all, double& crlb_s_all) {
   const double sigma = noise * kField;
-  const auto truth = sim::random_axis_truth<Dim>(hi * kField, kSfMin, kSfMax, rng);
-  const auto u = directions<Dim>(c, n, rng);
+  const auto truth = grid::axis_truth<Dim>(hi * kField, rng);
+  const auto u = grid::directions<Dim>(c, n, rng);
   const auto h = sim::readings<double, Dim>(truth, kField, sigma, u, rng);
   const auto bound = crlb(truth, kField, sigma, u);
   const double cb = bound.hard_iron_trace(), cs = bound.scale_trace();
@@ -294,8 +277,8 @@ void divergence_sweep(const Settings& s, int trials, std::uint64_t seed, nlohman
     std::mt19937_64 rng(seed);
     int div_ekf = 0, div_ts = 0;
     for (int t = 0; t < trials; ++t) {
-      const auto truth = sim::random_axis_truth<Dim>(kField, kSfMin, kSfMax, rng);
-      const auto u = directions<Dim>(Coverage{"", Dim, Dim == 3 ? 180.0 : 360.0}, s.samples, rng);
+      const auto truth = grid::axis_truth<Dim>(kField, rng);
+      const auto u = grid::directions<Dim>(Coverage{"", Dim, Dim == 3 ? 180.0 : 360.0}, s.samples, rng);
       const auto h = sim::readings<double, Dim>(truth, kField, sigma, u, rng);
       const auto bound = crlb(truth, kField, sigma, u);
       std::normal_distribution<double> g(0.0, 1.0);

@@ -16,6 +16,7 @@
 // truths with coverage of 90 degrees or more it picks full in >= 95 %; auto's hard-iron RMSE
 // never above 1.5x the better of axis and full, per cell.
 #include "bench.hpp"
+#include "grid.hpp"
 
 #include "magcal/fit/auto_fit.hpp"
 #include "magcal/fit/crlb.hpp"
@@ -33,7 +34,7 @@
 namespace magcal::bench {
 namespace {
 
-constexpr double kF = 0.5;
+constexpr double kF = grid::kField;  // 0.5 G
 
 struct Tally {
   int trials = 0, bound_ok = 0;
@@ -46,14 +47,11 @@ template <int Dim>
 void cell(const Settings& s, bool soft, double span, double noise, int trials, std::uint64_t seed,
           Tally& t) {
   std::mt19937_64 rng(seed);
-  std::uniform_real_distribution<double> start(0.0, 360.0);
   for (int k = 0; k < trials; ++k) {
-    const Calibration<double, Dim> truth =
-        soft ? sim::random_soft_iron_truth<Dim>(kF, 0.1, 0.8, 1.2, rng)
-             : sim::random_axis_truth<Dim>(kF, 0.85, 1.15, rng);
+    const Calibration<double, Dim> truth = soft ? grid::soft_truth<Dim>(kF, rng) : grid::axis_truth<Dim>(kF, rng);
     Eigen::Matrix<double, Dim, Eigen::Dynamic> u;
-    if constexpr (Dim == 3) u = sim::cap_directions(s.samples, span, rng, sim::random_unit_vector(rng));
-    else u = sim::arc_directions(s.samples, span, rng, start(rng));
+    if constexpr (Dim == 3) u = grid::cap_about_random_pole(s.samples, span, rng);
+    else u = grid::arc_from_random_start(s.samples, span, rng);
     const auto h = sim::readings<double, Dim>(truth, kF, noise * kF, u, rng);
     AutoOptions<double> opt;
     opt.fit.field_strength = kF;

@@ -25,6 +25,7 @@
 // 3. Cost. 10^4 samples, 3-D double, 90-degree cap, 0.5 % noise: the two-step fit, the
 //    refinement from it, the robust refined_fit; target: refinement < 5x the two-step's time.
 #include "bench.hpp"
+#include "grid.hpp"
 #include "magcal_instances.hpp"  // refine, crlb, ekf_fit: compiled once (instances/)
 
 #include "magcal/fit/crlb.hpp"
@@ -45,15 +46,7 @@
 namespace magcal::bench {
 namespace {
 
-constexpr double kF = 0.5;
-
-Eigen::Vector3d random_sensor_axis(std::mt19937_64& rng) {
-  std::uniform_int_distribution<int> pick(0, 5);
-  const int k = pick(rng);
-  Eigen::Vector3d v = Eigen::Vector3d::Zero();
-  v(k % 3) = k < 3 ? 1.0 : -1.0;
-  return v;
-}
+constexpr double kF = grid::kField;  // 0.5 G
 
 struct EffTally {
   int trials = 0, bound_ok = 0, ok_two = 0, ok_ref = 0, ref_failed_where_two_ok = 0, ok_truth = 0;
@@ -64,17 +57,14 @@ template <typename M, int Dim>
 void efficiency_cell(int samples, bool about_axis, double span, double noise, int trials,
                      std::uint64_t seed, EffTally& t) {
   std::mt19937_64 rng(seed);
-  std::uniform_real_distribution<double> start(0.0, 360.0);
   constexpr bool soft = std::is_same_v<M, model::Full>;
   for (int k = 0; k < trials; ++k) {
-    const Calibration<double, Dim> truth =
-        soft ? sim::random_soft_iron_truth<Dim>(kF, 0.1, 0.8, 1.2, rng)
-             : sim::random_axis_truth<Dim>(kF, 0.85, 1.15, rng);
+    const Calibration<double, Dim> truth = soft ? grid::soft_truth<Dim>(kF, rng) : grid::axis_truth<Dim>(kF, rng);
     Eigen::Matrix<double, Dim, Eigen::Dynamic> u;
     if constexpr (Dim == 3)
-      u = sim::cap_directions(samples, span, rng,
-                              about_axis ? random_sensor_axis(rng) : sim::random_unit_vector(rng));
-    else u = sim::arc_directions(samples, span, rng, about_axis ? 0.0 : start(rng));
+      u = about_axis ? sim::cap_directions(samples, span, rng, grid::random_sensor_axis(rng))
+                     : grid::cap_about_random_pole(samples, span, rng);
+    else u = about_axis ? sim::arc_directions(samples, span, rng) : grid::arc_from_random_start(samples, span, rng);
     const auto h = sim::readings<double, Dim>(truth, kF, noise * kF, u, rng);
     ++t.trials;
     const auto bound = crlb<M>(truth, kF, noise * kF, u);
@@ -170,7 +160,7 @@ nlohmann::json refine_efficiency(const Settings& s, int trials, bool& ok) {
       for (int si = 0; si < nspans; ++si) {
         const double span = dim == 3 ? spans3[si] : spans2[si];
         for (bool about_axis : {false, true}) {
-          for (double noise : {0.001, 0.005, 0.02}) {
+          for (double noise : grid::kNoise) {
             const std::uint64_t seed = s.seed + 880000 + 1000 * k++;
             const EffTally t = efficiency_of(s, model, dim, span, about_axis, noise, trials, seed);
             const double r2 = ratio(t.e_two, t.ok_two, t.crlb, t.bound_ok);
@@ -223,8 +213,8 @@ SpikeTally spike_cell(int rtrials, int n, double noise, double span, double frac
   auto& ec = st.ec;
   int& used = st.used;
   for (int t = 0; t < rtrials; ++t) {
-    const auto truth = sim::random_axis_truth<3>(kF, 0.85, 1.15, rng);
-    const auto u = sim::cap_directions(n, span, rng, sim::random_unit_vector(rng));
+    const auto truth = grid::axis_truth<3>(kF, rng);
+    const auto u = grid::cap_about_random_pole(n, span, rng);
     const Eigen::Matrix3Xd h = sim::readings<double, 3>(truth, kF, noise * kF, u, rng);
     Eigen::Matrix3Xd hs = h;
     std::uniform_real_distribution<double> mag(0.05, 0.2);  // 5,000-20,000 nT in gauss
@@ -327,7 +317,7 @@ nlohmann::json refine_buffer(const Settings& s, int trials, bool& ok) {
   double e[4] = {0, 0, 0, 0}, bound_sum = 0;
   int used = 0, cells = 0;
   for (int t = 0; t < btrials; ++t) {
-    const auto truth = sim::random_axis_truth<3>(kF, 0.85, 1.15, rng);
+    const auto truth = grid::axis_truth<3>(kF, rng);
     const Eigen::Vector3d pole = sim::random_unit_vector(rng);
     const Eigen::Matrix3Xd u = dwelling_directions(n, pole, rng);
     const Eigen::Matrix3Xd h = sim::readings<double, 3>(truth, kF, 0.005 * kF, u, rng);
@@ -373,9 +363,9 @@ nlohmann::json refine_buffer(const Settings& s, int trials, bool& ok) {
 nlohmann::json refine_cost(const Settings& s, bool& ok) {
   std::mt19937_64 rng(s.seed + 995000);
   const int n = 10000;
-  const auto truth = sim::random_axis_truth<3>(kF, 0.85, 1.15, rng);
-  const auto soft = sim::random_soft_iron_truth<3>(kF, 0.1, 0.8, 1.2, rng);
-  const auto u = sim::cap_directions(n, 90.0, rng, sim::random_unit_vector(rng));
+  const auto truth = grid::axis_truth<3>(kF, rng);
+  const auto soft = grid::soft_truth<3>(kF, rng);
+  const auto u = grid::cap_about_random_pole(n, 90.0, rng);
   const Eigen::Matrix3Xd ha = sim::readings<double, 3>(truth, kF, 0.005 * kF, u, rng);
   const Eigen::Matrix3Xd hf = sim::readings<double, 3>(soft, kF, 0.005 * kF, u, rng);
   TwoStepOptions<double> o;

@@ -53,13 +53,13 @@ TEST_CASE("auto picks the axis model on axis truths and the full model on soft i
   // Axis truths: scale factors 0.85-1.15, no off-diagonal: the 1 % test picks full by chance
   // about once in a hundred.
   const auto axis = tally(trials, 800, 0.005, 600,
-                          [](std::mt19937_64& rng) { return sim::random_axis_truth<3>(50000.0, 0.85, 1.15, rng); },
+                          [](std::mt19937_64& rng) { return magcal::test::grid::axis_truth<3>(50000.0, rng); },
                           sphere_dirs);
   CHECK(axis.axis >= trials - 3);
   CHECK(axis.full <= 2);
   // Soft iron with off-diagonals up to 0.1 on a full sphere: full every time.
   const auto soft = tally(trials, 801, 0.005, 600,
-                          [](std::mt19937_64& rng) { return sim::random_soft_iron_truth<3>(50000.0, 0.1, 0.8, 1.2, rng); },
+                          [](std::mt19937_64& rng) { return magcal::test::grid::soft_truth<3>(50000.0, rng); },
                           sphere_dirs);
   CHECK(soft.full >= trials - 1);
   // Equal scale factors: the sphere model suffices and is chosen.
@@ -79,10 +79,10 @@ TEST_CASE("auto does not over-fit a narrow cap: never much worse than the better
   // must not be chosen. Then soft iron on the same caps: auto no worse than the better model.
   const int trials = 30;
   const auto cap = [](Eigen::Index n, std::mt19937_64& rng) {
-    return sim::cap_directions(n, 45.0, rng, sim::random_unit_vector(rng));
+    return magcal::test::grid::cap_about_random_pole(n, 45.0, rng);
   };
   const auto a = tally(trials, 810, 0.005, 600,
-                       [](std::mt19937_64& rng) { return sim::random_axis_truth<3>(50000.0, 0.85, 1.15, rng); },
+                       [](std::mt19937_64& rng) { return magcal::test::grid::axis_truth<3>(50000.0, rng); },
                        cap);
   CHECK(a.full <= trials / 5);
   CHECK(std::sqrt(a.err_auto) <= 1.5 * std::sqrt(std::min(a.err_axis, a.err_full)));
@@ -109,7 +109,7 @@ TEST_CASE("chi-square critical values match the published table", "[auto]") {
 TEST_CASE("the soft-iron test's level follows the hard-iron variance inflation", "[auto]") {
   const double field = 50000.0;
   auto rng = magcal::test::seeded(830, "auto inflation");
-  const auto truth = sim::random_axis_truth<3>(field, 0.85, 1.15, rng);
+  const auto truth = magcal::test::grid::axis_truth<3>(field, rng);
   AutoOptions<double> opt;
   opt.fit.field_strength = field;
   // Full sphere: the full model's hard iron is about as certain as the axis model's.
@@ -125,7 +125,7 @@ TEST_CASE("the soft-iron test's level follows the hard-iron variance inflation",
   CHECK_FALSE(rs.axis_vs_sphere.shift_computed);
   // 45-degree cap: many times less certain, so a stricter level and a larger critical value.
   const auto hc = sim::readings<double, 3>(truth, field, 0.005 * field,
-                                           sim::cap_directions(600, 45.0, rng, sim::random_unit_vector(rng)), rng);
+                                           magcal::test::grid::cap_about_random_pole(600, 45.0, rng), rng);
   const auto rc = auto_fit<double, 3>(hc, opt);
   REQUIRE(rc.ok());
   REQUIRE(rc.full_vs_axis.computed);

@@ -2,10 +2,11 @@
 // within a stated tolerance of the double ones fed the same readings (the double readings
 // rounded to float).
 //
-// Grid, as bench/accuracy.cpp's: F = 0.5 (gauss), noise sigma per axis 0.1 %, 0.5 %, 2 % of F,
-// hard iron up to 0.1 F and 1 F per axis, scale factors in [0.85, 1.15]; 3-D directions on a full
-// sphere, a 90-degree and a 45-degree cap (half-angles), 2-D level swings of 360 and 120 degrees;
-// 300 readings per trial, kTrials trials per cell, seed of cell k = 7700 + 100 k.
+// Grid, bench/accuracy.cpp's (bench/grid.hpp): F = 0.5 (gauss), noise sigma per axis 0.1 %,
+// 0.5 %, 2 % of F, hard iron up to 0.1 F and 1 F per axis, scale factors in [0.85, 1.15]; 3-D
+// directions on a full sphere, a 90-degree and a 45-degree cap (half-angles), 2-D level swings
+// of 360 and 120 degrees; 300 readings per trial, kTrials trials per cell, seed of cell
+// k = 7700 + 100 k.
 //
 // Measured: for each estimator (batch two-step, streaming accumulator, EKF from a "know nothing"
 // start), the largest |b_float - b_double| / F (hard iron, per axis) and |s_float - s_double|
@@ -25,23 +26,14 @@ using namespace magcal;
 
 namespace {
 
-constexpr double kField = 0.5;
-constexpr double kSfMin = 0.85, kSfMax = 1.15;
+// The benchmark's grid (bench/grid.hpp): F, the coverages, noise levels and hard-iron ranges.
+using magcal::test::grid::Coverage;
+using magcal::test::grid::kCoverages;
+using magcal::test::grid::kField;
+using magcal::test::grid::kHardIron;
+using magcal::test::grid::kNoise;
 constexpr int kSamples = 300;
 constexpr int kTrials = 4;
-constexpr std::array<double, 3> kNoise{{0.001, 0.005, 0.02}};
-constexpr std::array<double, 2> kHardIron{{0.1, 1.0}};
-
-struct Coverage {
-  const char* name;
-  int dim;
-  double deg;
-};
-constexpr std::array<Coverage, 5> kCoverages{{{"sphere", 3, 180.0},
-                                              {"cap90", 3, 90.0},
-                                              {"cap45", 3, 45.0},
-                                              {"arc360", 2, 360.0},
-                                              {"arc120", 2, 120.0}}};
 
 enum Estimator { kBatch = 0, kAccumulator = 1, kEkf = 2, kEstimators = 3 };
 constexpr std::array<const char*, kEstimators> kNames{{"batch two-step", "accumulator", "EKF"}};
@@ -78,10 +70,8 @@ template <int Dim>
 void trial(const Coverage& c, double noise, double hi, std::mt19937_64& rng, Diffs& d,
            const char* cell) {
   const double sigma = noise * kField;
-  const auto truth = sim::random_axis_truth<Dim>(hi * kField, kSfMin, kSfMax, rng);
-  Eigen::Matrix<double, Dim, Eigen::Dynamic> u;
-  if constexpr (Dim == 3) u = sim::cap_directions(kSamples, c.deg, rng);
-  else u = sim::arc_directions(kSamples, c.deg, rng);
+  const auto truth = magcal::test::grid::axis_truth<Dim>(hi * kField, rng);
+  const Eigen::Matrix<double, Dim, Eigen::Dynamic> u = magcal::test::grid::directions<Dim>(c, kSamples, rng);
   const Eigen::Matrix<double, Dim, Eigen::Dynamic> h = sim::readings<double, Dim>(truth, kField, sigma, u, rng);
   const Eigen::Matrix<float, Dim, Eigen::Dynamic> hf = h.template cast<float>();
   // The double estimators see exactly the float readings, so only the arithmetic differs.

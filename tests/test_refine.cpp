@@ -431,7 +431,7 @@ TEST_CASE("the second start: a poorly determined fit is refined again from the s
   double e_default = 0, e_off = 0;
   int trials = 0, tried = 0, kept = 0;
   for (int t = 0; t < 150; ++t) {
-    const auto truth = sim::random_axis_truth<3>(field, 0.85, 1.15, rng);
+    const auto truth = magcal::test::grid::axis_truth<3>(field, rng);
     Eigen::Vector3d pole = Eigen::Vector3d::Zero();
     pole(t % 3) = t % 2 ? 1.0 : -1.0;
     const Eigen::Matrix3Xd h = sim::readings<double, 3>(
@@ -466,7 +466,7 @@ TEST_CASE("the second start: a poorly determined fit is refined again from the s
   // first run's robust scale and R, so the costs compare; never a higher one.
   {
     auto rng2 = test::seeded(776, "refine second start, robust and field estimated");
-    const auto truth2 = sim::random_axis_truth<3>(field, 0.85, 1.15, rng2);
+    const auto truth2 = magcal::test::grid::axis_truth<3>(field, rng2);
     const Eigen::Matrix3Xd h2 = sim::readings<double, 3>(
         truth2, field, 0.02 * field, sim::cap_directions(300, 45.0, rng2, Eigen::Vector3d::UnitZ()), rng2);
     RefineOptions<double> huber_off = off, huber_all = always;
@@ -490,7 +490,7 @@ TEST_CASE("the second start: a poorly determined fit is refined again from the s
   }
 
   // A well-determined fit (full sphere, 0.5 % noise) never restarts.
-  const auto truth = sim::random_axis_truth<3>(field, 0.85, 1.15, rng);
+  const auto truth = magcal::test::grid::axis_truth<3>(field, rng);
   const Eigen::Matrix3Xd hs =
       sim::readings<double, 3>(truth, field, 0.005 * field, sim::cap_directions(300, 180.0, rng), rng);
   const auto rs = refine<model::Axis>(hs, fit_of<double, 3, model::Axis>(hs, field));
@@ -536,7 +536,7 @@ TEST_CASE("the histogram median is the median", "[refine]") {
 TEST_CASE("SampleBuffer keeps a long dwell from crowding out the rest of the sphere", "[refine]") {
   auto rng = test::seeded(790, "sample buffer");
   const double field = 50000.0, sigma = 0.005 * field;
-  const auto truth = sim::random_axis_truth<3>(field, 0.85, 1.15, rng);
+  const auto truth = magcal::test::grid::axis_truth<3>(field, rng);
   const Eigen::Vector3d pole(0.0, 0.0, 1.0);
   // 2,000 samples over a 120-degree cap, then 18,000 within 5 degrees of the pole.
   Eigen::Matrix3Xd u(3, 20000);

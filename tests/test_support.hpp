@@ -18,7 +18,13 @@
 #include "magcal_instances.hpp"
 #endif
 
+// The benchmark's Monte Carlo grid (truths, coverages, noise levels), for the tests that check
+// its figures: magcal::test::grid.
+#include "../bench/grid.hpp"
+
 namespace magcal::test {
+
+namespace grid = magcal::bench::grid;
 
 template <typename S, int D>
 struct Case {
