@@ -1,9 +1,9 @@
 // magcal_bench: where the two-step estimator and the EKF stand against the Cramer-Rao bound, the
 // paper's claims with a verdict, and the speed of the streaming and batch paths.
 //
-//   magcal_bench              short run (well under a minute)
+//   magcal_bench              the short run (100 trials per cell)
 //   magcal_bench --full       the long grid (400 trials per cell, longer timing)
-//   magcal_bench --smoke      seconds; checks that it completes with finite numbers (CTest)
+//   magcal_bench --smoke      the smallest run; checks that it completes with finite numbers (CTest)
 //   --out DIR                 where CSV, JSON and plots go (default ./bench-results)
 //   --only speed,swing        only these studies (accuracy, models, refine, swing, speed)
 //

@@ -261,14 +261,13 @@ void bm_solve(benchmark::State& state, std::shared_ptr<Eigen::Matrix<Scalar, Dim
 }
 
 /// Collects the smallest CPU time per iteration over the repetitions, in ns. CPU time, not real
-/// time: on a shared machine real time also counts the time the process waits for a core (seen
-/// at 6x the CPU time with 3 compilers on 2 cores); on an idle one the two agree. The smallest,
-/// not the median: interference only ever adds time. The repetitions of all the benchmarks run
-/// interleaved in random order (Google Benchmark's --benchmark_enable_random_interleaving):
-/// run back to back, a benchmark's repetitions could all fall in one busy spell of a shared
-/// machine (on a 2-core VM, add() of the axis model in 2-D double printed 8.1 ns in a run
-/// where it takes 4.6, while the hand loop beside it was not slowed), and the ratios the
-/// targets compare would measure the neighbours.
+/// time: on a shared machine real time also counts the time the process waits for a core,
+/// several times the CPU time when other builds share the cores; on an idle one the two agree.
+/// The smallest, not the median: interference only ever adds time. The repetitions of all the
+/// benchmarks run interleaved in random order (Google Benchmark's
+/// --benchmark_enable_random_interleaving): run back to back, a benchmark's repetitions could
+/// all fall in one busy spell of a shared machine, slowing one benchmark and not the one beside
+/// it, and the ratios the targets compare would measure the neighbours.
 class Collector : public benchmark::BenchmarkReporter {
  public:
   explicit Collector(int repetitions) : repetitions_(repetitions) {}
