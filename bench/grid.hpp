@@ -8,7 +8,7 @@
 // so every sample is unchanged.
 #pragma once
 
-#include "magcal/simulation.hpp"
+#include "magcal/baseline/simulation.hpp"
 
 #include <Eigen/Core>
 
