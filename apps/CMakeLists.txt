@@ -28,7 +28,7 @@ endif()
 
 # Sanitized builds (the sanitize preset): the commands' own translation units at -O0, which ASan
 # and UBSan instrument no less; the work they call (the instances, the CSV and calibration-file
-# readers of magcal_cli_core) keeps the preset's -O1 (docs/reliability.md, "CI time, ninth pass").
+# readers of magcal_cli_core) keeps the preset's -O1.
 if(MAGCAL_SANITIZED_BUILD)
   target_compile_options(magcal_cli PRIVATE -O0)
 endif()

@@ -7,7 +7,7 @@
 //   --out DIR                 where CSV, JSON and plots go (default ./bench-results)
 //   --only speed,swing        only these studies (accuracy, models, refine, swing, speed)
 //
-// See docs/benchmark.md for what every column means.
+// See docs/guide/benchmark.md for what every column means.
 #include "bench.hpp"
 
 #include <CLI/CLI.hpp>

@@ -9,7 +9,7 @@ set(CMAKE_SYSTEM_NAME Linux)
 
 # The compiler: the triple's g++ (Debian's g++-<triple>), or with -DMAGCAL_CROSS_CLANG=ON (the
 # cross presets) clang++ --target=<triple> on the same target headers, libraries and linker,
-# about 3x quicker to build the tests (CI's time; docs/reliability.md, "CI time, seventh pass").
+# about 3x quicker to build the tests (CI's time).
 # clang contracts a*b+c into a fused multiply-add only within one expression by default, g++ also
 # across statements (-ffp-contract=fast): the cross builds ask clang for g++'s, the stricter test
 # of rounding that depends on FMA.

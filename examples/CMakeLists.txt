@@ -7,7 +7,7 @@ if(TARGET magcal_instances AND CMAKE_CXX_COMPILER_ID MATCHES "GNU|Clang")
   target_compile_options(magcal_demo PRIVATE -include magcal_instances.hpp)
 endif()
 
-# The examples (README "Examples"): small complete programs to copy, each built and run by the
+# The examples (README, "The library"): small complete programs to copy, each built and run by the
 # test suite on the data it simulates (each checks its result against its own truth).
 set(_magcal_examples calibrate_csv streaming alignment)
 if(TARGET magcal::geomag)

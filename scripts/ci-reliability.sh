@@ -52,9 +52,8 @@ fuzz_one() {
 }
 
 step_fuzz() {
-  # -O1 -g1, as the sanitize preset: the instrumented targets build in 80 % of -O2 -g's time
-  # (188 s against 236 on 2 cores), and the run is a fixed number of inputs
-  # (docs/reliability.md, "CI time, eighth pass").
+  # -O1 -g1, as the sanitize preset: the instrumented targets build faster than at -O2 -g, and
+  # the run is a fixed number of inputs.
   cmake -S fuzz -B build/fuzz -G Ninja -DCMAKE_CXX_COMPILER=clang++ -DCMAKE_BUILD_TYPE=RelWithDebInfo \
     "-DCMAKE_CXX_FLAGS_RELWITHDEBINFO=-O1 -g1 -DNDEBUG"
   cmake --build build/fuzz -j2

@@ -28,11 +28,10 @@ target_link_libraries(magcal_test_instances INTERFACE magcal_instances)
 
 # In a sanitized build (the sanitize preset: -fsanitize= in CMAKE_CXX_FLAGS) a test's own
 # translation unit compiles at -O0, which ASan and UBSan instrument no less (every access is
-# kept): the sanitized test sources build in half the time (681 -> 326 s of job time, clang 14),
-# while the code they test, the shared instances (instances/), keeps the preset's -O1. The tests
-# that run long at -O0 (test_broad 33 -> 321 s, test_alignment 141 s, test_refine 44 s,
-# test_tilt 28 s, test_joint 22 s) pass SANITIZE_OPTIMISED and keep -O1 (docs/reliability.md,
-# "CI time, ninth pass"). MAGCAL_SANITIZED_BUILD: the top-level CMakeLists.txt.
+# kept): the sanitized test sources build in about half the time, while the code they test, the
+# shared instances (instances/), keeps the preset's -O1. The tests that run long at -O0
+# (test_broad, test_alignment, test_refine, test_tilt, test_joint) pass SANITIZE_OPTIMISED and
+# keep -O1. MAGCAL_SANITIZED_BUILD: the top-level CMakeLists.txt.
 
 # magcal_add_test(<name> SOURCES <files...> [LIBS <targets...>] [ARGS <args...>] [OWN_INSTANCES]
 #                 [SANITIZE_OPTIMISED])
@@ -97,6 +96,15 @@ option(MAGCAL_TEST_HEADERS "Build tests/test_headers_{a,b}.cpp" ON)
 if(MAGCAL_TEST_HEADERS)
   magcal_add_test(test_headers SOURCES test_headers_a.cpp test_headers_b.cpp test_headers_moved.cpp)
 endif()
+# The published tables (docs/results/*.md and the README's generated blocks) equal what
+# scripts/results.py renders from the committed benchmark results (docs/results/*.json).
+find_package(Python3 COMPONENTS Interpreter)
+if(Python3_Interpreter_FOUND)
+  add_test(NAME test_results_tables
+           COMMAND ${Python3_EXECUTABLE} ${PROJECT_SOURCE_DIR}/scripts/results.py check)
+else()
+  message(STATUS "magcal: no python3, so the published tables are not checked (test_results_tables)")
+endif()
 # The layout rule (a folder of include/magcal includes only the folders beneath it), checked on
 # the source tree by cmake/check_layout.cmake, which prints the include graph by folder.
 add_test(NAME test_layout
@@ -132,7 +140,7 @@ endif()
 # without optimisation: the same instantiations are optimised, with -Werror, in instances/.
 # CI builds it once, in the sanitize preset (clang, -Werror), whose front end takes a quarter of
 # gcc's time on this code; the test and cross presets leave it out
-# (MAGCAL_BUILD_COMPILE_CHECKS=OFF; docs/reliability.md, "CI time, eighth pass"). A plain build
+# (MAGCAL_BUILD_COMPILE_CHECKS=OFF). A plain build
 # has it on.
 if(MAGCAL_BUILD_COMPILE_CHECKS)
   add_library(magcal_noexcept_check OBJECT noexcept_check.cpp)

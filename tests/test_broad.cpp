@@ -412,7 +412,7 @@ TEST_CASE("BROAD: refined full model and magnetometer-to-IMU alignment against t
     }
     // The alignment's targets (issue 12: <= 3.4 deg on 32, <= 3.0 deg on 33) are met with the
     // tilt smoother's gravity (measured 3.32 and 2.88 deg; the gravity carried from rests,
-    // track_gravity(), misses them: docs/alignment.md). Trial 02: no worse than raw plus the
+    // track_gravity(), misses them: docs/theory/alignment.md). Trial 02: no worse than raw plus the
     // measured regression (2.90 against 2.85 deg), 0.1 deg.
     const double smooth = rows[8].heading;
     REQUIRE(std::string(rows[8].name) == "refined full + align (tilt smoother, delay)");

@@ -59,7 +59,7 @@ using LD = long double;
 using M3 = Eigen::Matrix<LD, 3, 3>;
 using V3 = Eigen::Matrix<LD, 3, 1>;
 
-// Elementary rotations, written out (docs/heading.md): v_n = C_nb v_b.
+// Elementary rotations, written out (docs/theory/heading.md): v_n = C_nb v_b.
 M3 rot_x(LD a) {
   M3 r;
   r << 1, 0, 0, 0, std::cos(a), -std::sin(a), 0, std::sin(a), std::cos(a);

@@ -193,7 +193,7 @@ void bind_accumulator(nb::module_& m) {
             if (w && w->shape(0) != a.shape(0))
               throw nb::value_error("weights must have one entry per sample");
             // The block add(): the same sums as one add() per sample, to rounding, vectorised
-            // across the samples (README, "Speed").
+            // across the samples (docs/results/speed.md).
             nb::gil_scoped_release release;
             if (w) {
               const Eigen::Map<const Eigen::Matrix<S, Eigen::Dynamic, 1>> wv(w->data(), h.cols());

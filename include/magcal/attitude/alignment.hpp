@@ -1,12 +1,12 @@
 // magcal: the rotation between the calibrated magnetometer frame and the accelerometer (body)
-// frame, and the dip, from the dip invariant; docs/alignment.md derives what follows.
+// frame, and the dip, from the dip invariant; docs/theory/alignment.md derives what follows.
 //
 // Model. A calibration (two-step or refine.hpp) gives the field in the magnetometer's own
 // calibrated frame, m_k = W (h_k - b), |m_k| = R. Magnetometer data alone cannot see a rotation
 // of that frame (W and Q W fit the same sphere), but the accelerometer can: with u_k the unit
 // specific force in the body (accelerometer) frame, which points UP at rest (heading.hpp's sign:
 // a level sensor at rest reads (0, 0, -g) in NED body axes), and the Earth field pointing down
-// by the dip I (inclination, positive in the northern hemisphere; docs/heading.md), every
+// by the dip I (inclination, positive in the northern hemisphere; docs/theory/heading.md), every
 // attitude gives
 //     u_k . (R_am m_k / |m_k|) = -sin I                                   (1)
 // (the "constant intersection angle" of Liu, Li, Zhang, Feng, "Novel calibration algorithm for a
@@ -25,7 +25,7 @@
 //     dr/dphi = v_k x u_k,   dr/dI = cos I,   dr/d delay = -(du^/dt) . v_k,
 // with du^/dt the slope of the normalised linear interpolant of the gravity track.
 //
-// Observability (docs/alignment.md): row k of the Jacobian is cos I [e_k; 1] (and the delay
+// Observability (docs/theory/alignment.md): row k of the Jacobian is cos I [e_k; 1] (and the delay
 // term), e_k = (v_k x u_k) / |v_k x u_k| the body-frame magnetic east. The rotation and the dip
 // are determined iff the e_k seen do not all lie in one plane a . e = c: a rotation by alpha
 // about the body axis a with the dip changed by -c alpha leaves every residual unchanged. One

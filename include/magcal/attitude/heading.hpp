@@ -1,6 +1,6 @@
 // magcal: magnetic and true heading from a calibrated magnetometer: a level two-axis pair, or a
 // three-axis triad tilt-compensated with roll and pitch or with an accelerometer at rest.
-// Eigen only; docs/heading.md derives the formulas below.
+// Eigen only; docs/theory/heading.md derives the formulas below.
 //
 // Frames and signs:
 //   * navigation frame n: local north-east-down (NED); for a magnetic heading "north" is magnetic

@@ -14,7 +14,7 @@
 // direction it needs (the reduced attitude, S^2). Run forward and backward over a recorded log
 // and averaged, the filter's lag (a first-order filter is late by about tau for a slowly
 // varying acceleration) cancels to first order, as in a Rauch-Tung-Striebel smoother
-// (docs/alignment.md, "The tilt smoother").
+// (docs/theory/alignment.md, "The tilt smoother").
 //
 // Algorithm (smooth_gravity):
 //   1. Gyro bias b_g: the mean rate over the initial rest, the first run of consecutive

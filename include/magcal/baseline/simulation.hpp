@@ -29,8 +29,7 @@ namespace detail {
 /// (w, v) = (s / 2, (z x p) / s), s = sqrt(2 (1 + c)), c = z . p, the same arithmetic, operation
 /// for operation, as Eigen's Quaternion::FromTwoVectors(UnitZ(), pole), so the same bits. Written
 /// out because that function's branch for opposite vectors instantiates a 2x3 JacobiSVD in every
-/// translation unit that includes this header, 5 to 6 s of compile time each (clang 14 and gcc
-/// 12, docs/reliability.md "CI time, eighth pass"). Opposite vectors (c within 1e-12 of -1,
+/// translation unit that includes this header, seconds of compile time each. Opposite vectors (c within 1e-12 of -1,
 /// Eigen's threshold): the half turn about the unit vector along z x p (Eigen's choice up to
 /// sign), about -x when p is exactly on -z (Eigen's choice there).
 inline Eigen::Matrix3d rotation_from_z(const Eigen::Vector3d& pole) {

@@ -3,9 +3,9 @@
 // diagnostics' and alignments' excitation, the compass swing, the model choice).
 //
 // Why: Eigen compiles a decomposition once per fixed size, and each fixed size costs seconds of
-// compile time (SelfAdjointEigenSolver + LDLT of one size: about 5 s in clang 14, 10 s in gcc 12 at
-// -O3); magcal needs them at 3, 4, 5, 6, 9 and 13 rows in every scalar and dimension, so they were
-// a third of every translation unit of instances/ (docs/reliability.md, "CI time, ninth pass").
+// compile time (SelfAdjointEigenSolver + LDLT of one size: seconds at -O3); magcal needs them at
+// 3, 4, 5, 6, 9 and 13 rows in every scalar and dimension, so they were a large part of every
+// translation unit of instances/.
 // Here each is one instantiation per scalar, on a matrix of dynamic size and fixed capacity
 // (Eigen::Matrix<Scalar, Dynamic, Dynamic, ColMajor, kMaxParams, kMaxParams>): no heap, the
 // storage is in the object. The fixed-size types stay where speed or exact reproducibility

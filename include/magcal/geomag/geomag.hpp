@@ -361,7 +361,7 @@ inline GeomagResult<ReferenceField> reference_field(double latitude, double long
 }
 
 /// True heading at a place and date: the magnetic heading plus the model's declination there,
-/// true = magnetic + D (magcal::true_heading_deg in heading.hpp; docs/heading.md).
+/// true = magnetic + D (magcal::true_heading_deg in heading.hpp; docs/theory/heading.md).
 ///
 /// `reference`: a loaded model. `latitude`, `longitude`: geodetic, degrees (WGS84); `height`:
 /// metres above the WGS84 ellipsoid; `year`: decimal year, UTC (as MagneticReference::field).
