@@ -127,6 +127,8 @@ if(MAGCAL_TEST_REFINE)
   magcal_add_test(test_refine SOURCES test_refine.cpp SANITIZE_OPTIMISED ARGS ${_magcal_refine_args})
   unset(_magcal_refine_args)
 endif()
+# The one Levenberg-Marquardt solver (detail/lm.hpp) on small problems of known minimum.
+magcal_add_test(test_lm SOURCES test_lm.cpp OWN_INSTANCES)
 magcal_add_test(test_segments SOURCES test_segments.cpp)
 if(MAGCAL_TEST_CHOICE_ALIGNMENT)
   magcal_add_test(test_alignment SOURCES test_alignment.cpp SANITIZE_OPTIMISED)

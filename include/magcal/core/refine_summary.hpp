@@ -2,6 +2,8 @@
 // in every FitResult (`refinement`) so that the result type stays one type.
 #pragma once
 
+#include "magcal/detail/lm.hpp"
+
 #include <cstdint>
 
 namespace magcal {
@@ -21,43 +23,18 @@ constexpr const char* to_string(Loss l) noexcept {
   return "unknown";
 }
 
-/// Why the refinement stopped.
-enum class Termination : std::uint8_t {
-  NotRun,             ///< not refined (the start was not Ok, or the options were invalid)
-  GradientTolerance,  ///< the scaled gradient fell below its tolerance (converged)
-  StepTolerance,      ///< the step fell below its tolerance, in its own standard deviations
-  CostTolerance,      ///< the relative decrease of the cost fell below its tolerance
-  NoDescent,          ///< no damped step lowers the cost: a minimum to working precision
-  MaxIterations,      ///< the iteration limit came first (Status::NotConverged)
-};
-
-constexpr const char* to_string(Termination t) noexcept {
-  switch (t) {
-    case Termination::NotRun: return "not_run";
-    case Termination::GradientTolerance: return "gradient_tolerance";
-    case Termination::StepTolerance: return "step_tolerance";
-    case Termination::CostTolerance: return "cost_tolerance";
-    case Termination::NoDescent: return "no_descent";
-    case Termination::MaxIterations: return "max_iterations";
-  }
-  return "unknown";
-}
-
-/// The refinement's account of itself. Costs are sums over the samples of the loss of the
+/// The refinement's account of itself: the solver's (LmSummary: iterations, termination,
+/// initial_cost, final_cost) and its own. Costs are sums over the samples of the loss of the
 /// residual in the sensor's own unit (see refine.hpp), so the data's unit squared.
 template <typename Scalar>
-struct RefineSummary {
+struct RefineSummary : LmSummary<Scalar> {
   bool refined = false;  ///< the refinement ran (termination says how it ended)
-  Termination termination = Termination::NotRun;
   Loss loss = Loss::None;
-  int iterations = 0;            ///< iterations that lowered the cost
   int start_reweightings = 0;    ///< reweighted two-step fits of a robust start (0: plain start)
   /// Starts refined: 1, or 2 when the second start was tried (refine.hpp, RefineOptions::
   /// restart_sigma); `second_start_kept` when its lower cost made it the result.
   int starts = 0;
   bool second_start_kept = false;
-  Scalar initial_cost = Scalar(0);
-  Scalar final_cost = Scalar(0);
   /// Residual scale (data's unit): the robust one (1.4826 x the median absolute residual at the
   /// start) when a loss is used, else the residual standard deviation at the solution.
   Scalar scale = Scalar(0);
