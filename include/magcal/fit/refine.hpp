@@ -11,8 +11,8 @@
 // the directions profiled out, and its Gauss-Newton information J'J / sigma^2 is the Fisher
 // information of crlb.hpp (whose g_k / |n_k| is r_k's gradient at the truth). The residual
 // |W (h - b)| - R in calibrated units, unweighted, is not: with R fixed, a full W then shrinks
-// a poorly covered direction to lower the cost (on BROAD trial 32 such a fit ends 70 deg off in
-// heading), which the division by |n_k| prevents.
+// a poorly covered direction to lower the cost (far off in heading on a poorly covered
+// recording), which the division by |n_k| prevents.
 //
 // Parameters theta = [b; distortion of A] in the layout of models/tags.hpp (A = sum theta_p E_p,
 // models/parameters.hpp), R fixed at the start's field strength. When the start estimated R, the
@@ -26,14 +26,13 @@
 //     dr/dA_p   = ( -beta_p(n, e) + (rho / nu^2) (beta_p(t, n) + beta_p(q, e)) ) / nu.
 // (dm = -n' db - beta_p(n, e) dA_p; the rho terms are the derivative of 1 / nu.)
 //
-// Solver: Levenberg-Marquardt with Marquardt's diagonal scaling; a step is kept only when the
-// cost falls, so the result is never worse (in this cost) than its start. Termination on the
-// scaled gradient (max_p |g_p| / sqrt(H_pp cost)), on the next step measured in its own
+// Solver: detail/lm.hpp's Levenberg-Marquardt with Nielsen's damping update; a step is kept only
+// when the cost falls, so the result is never worse (in this cost) than its start. Termination
+// on the scaled gradient (max_p |g_p| / sqrt(H_pp cost)), on the next step measured in its own
 // standard deviations (sqrt(d' H d / (cost / (N - P))), checked before the step is evaluated,
 // so the endgame costs no pass over the samples), on the relative decrease of the cost, when no
 // damped step lowers the cost (a minimum to working precision), or at the iteration limit
-// (Status::NotConverged, the best estimate kept). From the two-step a fit typically takes two
-// or three passes over the samples with the Jacobian. Fixed-size state; the samples are a view the
+// (Status::NotConverged, the best estimate kept). Fixed-size state; the samples are a view the
 // caller owns; nothing in refine() allocates.
 //
 // Robust losses (refine_summary.hpp: Huber, Cauchy) are iteratively reweighted: each Gauss-Newton
@@ -45,20 +44,19 @@
 // accumulator), and refined_fit() uses it whenever a loss is asked for.
 //
 // Second start. Where the motion barely determines the calibration, the likelihood has minima
-// far apart with nearly equal cost, and the two-step can start the refinement in a far one:
-// on 45-degree caps about a sensor axis at 2 % noise (axis model, N = 300, 400 trials; bench
-// refine table) 25 refined fits ended 4-120x the CRLB away with scale factors of 1.5-27 for a
-// truth of 0.85-1.15, and 3 did not converge; refined from the truth, those samples gave minima
-// near it with a cost as low or lower. So when the first result is not Ok, or its hard iron's
-// 1-sigma exceeds restart_sigma (0.1) times the field strength (the calibration is poorly
-// determined anyway), the refinement runs again from the sphere model's two-step fit (offset
-// and common scale; the reweighted robust fit when a loss is set, and the first run's robust
-// scale so the costs compare) and the result of lower cost is kept if it is no less determined
-// (hard-iron sigma no larger: on a 45-degree cap at 2 % noise the full model's likelihood also
-// falls, slowly, along ever larger ellipsoids, and one such start ran off to a hard iron of
-// 10,000x the bound), never one above the given start's cost: on that cell the refined RMS
-// error went from 8.96x to 1.81x the CRLB, the same as refined from the truth. A
-// well-determined fit never pays for it.
+// far apart with nearly equal cost, and the two-step can start the refinement in a far one: on
+// narrow caps about a sensor axis at a few per cent noise (the benchmark's refine table) some
+// refined fits end many times the CRLB away with scale factors far from the truth, or do not
+// converge, while refined from the truth the same samples give minima near it with a cost as
+// low or lower. So when the first result is not Ok, or its hard iron's 1-sigma exceeds
+// restart_sigma (0.1) times the field strength (the calibration is poorly determined anyway),
+// the refinement runs again from the sphere model's two-step fit (offset and common scale; the
+// reweighted robust fit when a loss is set, and the first run's robust scale so the costs
+// compare) and the result of lower cost is kept if it is no less determined (hard-iron sigma no
+// larger: on such a cap the full model's likelihood also falls, slowly, along ever larger
+// ellipsoids, and a start can run off to a hard iron far beyond the bound), never one above the
+// given start's cost. On those cells the second start brings the refined error to that of a fit
+// refined from the truth; a well-determined fit never pays for it.
 //
 // Covariance at the solution: plain loss, sigma^2 (J'J)^-1 with sigma^2 = cost / (N - P);
 // robust loss, the M-estimator's [sum psi^2 / (N - P)] / [mean psi']^2 (J'J)^-1 (Huber, Robust
@@ -70,6 +68,7 @@
 #include "magcal/core/reason.hpp"
 #include "magcal/core/refine_summary.hpp"
 #include "magcal/core/status.hpp"
+#include "magcal/detail/lm.hpp"
 #include "magcal/detail/robust.hpp"
 #include "magcal/detail/small_dense.hpp"
 #include "magcal/fit/fit_result.hpp"
@@ -240,8 +239,7 @@ struct Refinement {
   /// (the same operations as residual(), so the same values to rounding: the sums run in
   /// another order, and FMA contraction may differ), the samples residual() would
   /// reject are marked, and J J' and J' r of the chunk are dot products of contiguous rows.
-  /// 2.7-3x faster per sample than residual() with a rank-one update each (measured with SSE2,
-  /// 3-D double, axis and full). Stack: about (2 P + Dim + 3) B scalars (6 kB for the full
+  /// Faster per sample than residual() with a rank-one update each. Stack: about (2 P + Dim + 3) B scalars (6 kB for the full
   /// model in double).
   static Eval evaluate(const Eigen::Ref<const Samples>& samples, const Theta& theta, Scalar field,
                        Loss loss, Scalar cs, bool jac) noexcept {
@@ -418,7 +416,110 @@ FitResult<Scalar, Dim, Model> robust_two_step(
 
 namespace detail {
 
-/// One Levenberg-Marquardt run of refine() from `start` (options already checked).
+/// The refinement as lm_minimise() sees it: theta, and the samples' normal equations at it.
+template <typename Model, typename Scalar, int Dim>
+struct RefineProblem {
+  using R = Refinement<Model, Scalar, Dim>;
+  using State = typename R::Theta;
+  using Eval = typename R::Eval;
+  const typename SamplesView<Scalar, Dim>::type& samples;
+  Scalar field;  // R, data's unit
+  Loss loss;
+  Scalar cs;     // the loss's threshold c s (0: plain least squares)
+
+  Eval evaluate(const State& theta) const noexcept {
+    return R::evaluate(samples, theta, field, loss, cs, true);
+  }
+  static State plus(const State& theta, const State& step) noexcept { return theta + step; }
+  /// The same samples took part (a changed set changes the cost's meaning).
+  static bool accept(State&, const Eval& trial, const Eval& current) noexcept {
+    return trial.used == current.used;
+  }
+};
+
+/// The robust scale s of refine_once() (data's unit): options.loss_scale when > 0, else 1.4826
+/// times the median |r_k| at theta (0 when theta's A is not positive definite).
+template <typename Model, typename Scalar, int Dim>
+Scalar refine_loss_scale(const typename SamplesView<Scalar, Dim>::type& samples,
+                         const typename Refinement<Model, Scalar, Dim>::Theta& theta, Scalar field,
+                         const RefineOptions<Scalar>& options) noexcept {
+  using R = Refinement<Model, Scalar, Dim>;
+  Scalar scale = options.loss_scale;
+  if (!(scale > Scalar(0))) {
+    typename R::Matrix w;
+    if (R::correction(theta, w)) {
+      const typename R::Vector b = theta.template head<Dim>();
+      scale = Scalar(1.4826) *
+              detail::median_abs<Scalar>(samples.cols(), [&](Eigen::Index k, Scalar& v) {
+                return R::residual(samples.col(k), b, w, field, v, nullptr);
+              });
+    }
+  }
+  return scale;
+}
+
+/// The covariance of theta at the solution (header comment) and what decided it.
+template <typename Scalar, int P>
+struct RefineCovariance {
+  Eigen::Matrix<Scalar, P, P> cov = Eigen::Matrix<Scalar, P, P>::Zero();  ///< zero when singular
+  Scalar variance = Scalar(0);     ///< the noise variance it is scaled by (data's unit squared)
+  Scalar pivot_ratio = Scalar(0);  ///< of the equilibrated information's LDLT
+  bool singular = true;
+};
+
+/// sigma^2 (J'J)^-1 (plain loss) or its M-estimator equivalent (robust loss; header comment) at
+/// the evaluation `ev`; singular when the equilibrated J'J's pivots are not resolvable.
+template <typename Scalar, int P, typename Eval>
+RefineCovariance<Scalar, P> refine_covariance(const Eval& ev, Scalar dof, Loss loss,
+                                              Scalar cs) noexcept {
+  constexpr Scalar eps = std::numeric_limits<Scalar>::epsilon();
+  RefineCovariance<Scalar, P> out;
+  out.variance = ev.cost / dof;
+  if (loss != Loss::None && cs > Scalar(0)) {
+    const Scalar mean_dpsi = ev.dpsi / Scalar(ev.used);
+    out.variance = mean_dpsi > Scalar(0) ? (ev.psi2 / dof) / (mean_dpsi * mean_dpsi)
+                                         : std::numeric_limits<Scalar>::infinity();
+  }
+  const auto inv = equilibrated_inverse(ev.h0);
+  out.pivot_ratio = inv.pivot_ratio;
+  const Scalar resolvable = Scalar(P) * eps * std::sqrt(Scalar(ev.used));
+  out.singular = !inv.factored || !(out.pivot_ratio > resolvable);
+  if (!out.singular) out.cov = out.variance * inv.inverse;
+  return out;
+}
+
+/// For a start that estimated R: renormalises theta to det(A) = 1 (A R u unchanged), `field`
+/// to R c and `cov` with them (to first order), c = det(A)^(1/Dim). Unchanged when det(A) <= 0
+/// or A is not positive definite.
+template <typename Model, typename Scalar, int Dim>
+void refine_renormalise(typename Refinement<Model, Scalar, Dim>::Theta& theta,
+                        typename Refinement<Model, Scalar, Dim>::PMatrix& cov,
+                        Scalar& field) noexcept {
+  using R = Refinement<Model, Scalar, Dim>;
+  using Par = typename R::Par;
+  using Matrix = typename R::Matrix;
+  const Matrix a = Par::distortion(theta);
+  const Scalar det = a.determinant();
+  if (!(det > Scalar(0))) return;
+  const Scalar c = std::pow(det, Scalar(1) / Scalar(Dim));
+  Matrix w;
+  if (!R::correction(theta, w)) return;  // not positive definite: refine_once() refuses it
+  typename R::PMatrix t = R::PMatrix::Identity();
+  for (int p = 0; p < R::Q; ++p) {
+    // dA'/dtheta_p = (E_p - tr(W E_p) A / Dim) / c, in parameter coordinates.
+    const Matrix ep = Par::direction(p);
+    const Matrix da = (ep - (w * ep).trace() / Scalar(Dim) * a) / c;
+    t.template block<R::Q, 1>(Dim, Dim + p) = Par::distortion_parameters(da);
+  }
+  theta.template tail<R::Q>() = Par::distortion_parameters(a / c);
+  field = field * c;
+  cov = (t * cov * t.transpose()).eval();
+}
+
+/// One Levenberg-Marquardt run of refine() from `start` (options already checked): the robust
+/// scale, lm_minimise() with Nielsen's damping, the covariance, the renormalisation, and the
+/// result with its residual statistics and status (NumericalFailure without residuals,
+/// Degenerate when singular, NotConverged at the iteration limit).
 template <typename Model, typename Scalar, int Dim>
 FitResult<Scalar, Dim, Model> refine_once(const typename SamplesView<Scalar, Dim>::type& samples,
                                           const FitResult<Scalar, Dim, Model>& start,
@@ -426,11 +527,9 @@ FitResult<Scalar, Dim, Model> refine_once(const typename SamplesView<Scalar, Dim
   using R = detail::Refinement<Model, Scalar, Dim>;
   using Par = typename R::Par;
   using Theta = typename R::Theta;
-  using PMatrix = typename R::PMatrix;
   using Vector = typename R::Vector;
   using Matrix = typename R::Matrix;
   constexpr int P = R::P;
-  constexpr Scalar eps = std::numeric_limits<Scalar>::epsilon();
 
   FitResult<Scalar, Dim, Model> out = start;
   out.refinement = RefineSummary<Scalar>{};
@@ -439,158 +538,38 @@ FitResult<Scalar, Dim, Model> refine_once(const typename SamplesView<Scalar, Dim
   const Scalar field = start.field_strength;
   Theta theta = Par::theta(start.calibration.hard_iron(), start.calibration.distortion());
 
-  // Robust scale from the start's residuals.
   Scalar cs = Scalar(0);
   if (options.loss != Loss::None) {
-    Scalar scale = options.loss_scale;
-    if (!(scale > Scalar(0))) {
-      Matrix w;
-      if (R::correction(theta, w)) {
-        const Vector b = theta.template head<Dim>();
-        scale = Scalar(1.4826) *
-                detail::median_abs<Scalar>(samples.cols(), [&](Eigen::Index k, Scalar& v) {
-                  return R::residual(samples.col(k), b, w, field, v, nullptr);
-                });
-      }
-    }
-    out.refinement.scale = scale;
-    cs = detail::loss_constant<Scalar>(options.loss) * scale;
+    out.refinement.scale = refine_loss_scale<Model, Scalar, Dim>(samples, theta, field, options);
+    cs = detail::loss_constant<Scalar>(options.loss) * out.refinement.scale;
   }
 
-  auto ev = R::evaluate(samples, theta, field, options.loss, cs, true);
+  const RefineProblem<Model, Scalar, Dim> problem{samples, field, options.loss, cs};
+  auto ev = problem.evaluate(theta);
   if (!ev.valid || ev.used <= P) {
     out.set(Status::NumericalFailure,
             Reason<Scalar>::make(ReasonCode::RefineNoResiduals).counts(ev.used, P));
     return out;
   }
   out.refinement.refined = true;
-  out.refinement.initial_cost = ev.cost;
   const Scalar dof = Scalar(ev.used - P);
-
-  Scalar mu = options.initial_damping;
-  Scalar nu_growth = Scalar(2);  // Nielsen's damping update (Madsen, Nielsen & Tingleff, 2004)
-  Termination term = Termination::MaxIterations;
-  int it = 0;
-  while (true) {
-    // Scaled gradient: the largest cosine between the (weighted) residuals and a column of J.
-    Scalar gmax = Scalar(0);
-    for (int p = 0; p < P; ++p) {
-      const Scalar d = std::sqrt(ev.h(p, p) * std::max(ev.cost, std::numeric_limits<Scalar>::min()));
-      if (d > Scalar(0)) gmax = std::max(gmax, std::abs(ev.g(p)) / d);
-    }
-    if (gmax <= options.gradient_tolerance) {
-      term = Termination::GradientTolerance;
-      break;
-    }
-    if (it >= options.max_iterations) {
-      term = Termination::MaxIterations;
-      break;
-    }
-    bool accepted = false, converged = false;
-    const Scalar variance = ev.cost / dof;
-    for (int tries = 0; tries < 40 && !accepted; ++tries) {
-      PMatrix a = ev.h;
-      const Scalar floor = eps * ev.h.diagonal().maxCoeff();
-      for (int p = 0; p < P; ++p) a(p, p) += mu * std::max(ev.h(p, p), floor);
-      const detail::SmallLdlt<Scalar> ldlt(a);
-      const Theta step = -ldlt.solve(ev.g);
-      if (ldlt.info() != Eigen::Success || !step.allFinite()) {
-        mu *= Scalar(10);
-        continue;
-      }
-      // The step in its own standard deviations; below the tolerance the estimate is at the
-      // minimum to within that fraction of its uncertainty, and no evaluation is spent on it.
-      const Scalar step_sd =
-          variance > Scalar(0) ? std::sqrt(std::max(Scalar(0), step.dot(ev.h * step)) / variance)
-                               : Scalar(0);
-      if (step_sd <= options.step_tolerance && mu <= Scalar(1e-2)) {  // an undamped step
-        converged = true;
-        break;
-      }
-      const Theta trial = theta + step;
-      auto ev2 = R::evaluate(samples, trial, field, options.loss, cs, true);
-      if (ev2.valid && ev2.used == ev.used && ev2.cost < ev.cost) {
-        const Scalar decrease = (ev.cost - ev2.cost) / ev.cost;
-        // Gain ratio against the Gauss-Newton model's decrease -2 g'd - d'Hd.
-        const Scalar predicted = -Scalar(2) * ev.g.dot(step) - step.dot(ev.h * step);
-        const Scalar gain = predicted > Scalar(0) ? (ev.cost - ev2.cost) / predicted : Scalar(1);
-        const Scalar c = Scalar(2) * gain - Scalar(1);
-        theta = trial;
-        ev = ev2;
-        accepted = true;
-        ++it;
-        mu = std::max(mu * std::max(Scalar(1) / Scalar(3), Scalar(1) - c * c * c), Scalar(1e-12));
-        nu_growth = Scalar(2);
-        if (decrease <= options.cost_tolerance) term = Termination::CostTolerance;
-      } else {
-        mu *= nu_growth;
-        nu_growth *= Scalar(2);
-        if (mu > Scalar(1e16)) break;
-      }
-    }
-    if (converged) {
-      term = Termination::StepTolerance;
-      break;
-    }
-    if (!accepted) {
-      term = Termination::NoDescent;
-      break;
-    }
-    if (term == Termination::CostTolerance) break;
-    term = Termination::MaxIterations;
-  }
-  out.refinement.iterations = it;
-  out.refinement.final_cost = ev.cost;
-  out.refinement.termination = term;
+  LmOptions<Scalar> lm;
+  lm.max_iterations = options.max_iterations;
+  lm.gradient_tolerance = options.gradient_tolerance;
+  lm.step_tolerance = options.step_tolerance;
+  lm.cost_tolerance = options.cost_tolerance;
+  lm.initial_damping = options.initial_damping;
+  lm.damping = Damping::Nielsen;
+  lm.step_test = StepTest::Proposed;
+  static_cast<LmSummary<Scalar>&>(out.refinement) = lm_minimise<P>(problem, theta, ev, lm, dof);
   out.refinement.outliers = ev.outliers;
 
-  // Covariance at the solution.
-  Scalar variance = ev.cost / dof;
-  if (options.loss != Loss::None && cs > Scalar(0)) {
-    const Scalar mean_dpsi = ev.dpsi / Scalar(ev.used);
-    variance = mean_dpsi > Scalar(0) ? (ev.psi2 / dof) / (mean_dpsi * mean_dpsi)
-                                     : std::numeric_limits<Scalar>::infinity();
-  }
-  out.refinement.noise_sigma = std::sqrt(variance);
+  auto cv = refine_covariance<Scalar, P>(ev, dof, options.loss, cs);
+  out.refinement.noise_sigma = std::sqrt(cv.variance);
   if (options.loss == Loss::None) out.refinement.scale = out.refinement.noise_sigma;
-  const Theta d = ev.h0.diagonal();
-  PMatrix cov = PMatrix::Zero();
-  bool singular = !(d.minCoeff() > Scalar(0)) || !d.allFinite();
-  Scalar pivot_ratio = Scalar(0);
-  if (!singular) {
-    const Theta dinv = d.cwiseSqrt().cwiseInverse();
-    const PMatrix scaled = dinv.asDiagonal() * ev.h0 * dinv.asDiagonal();
-    const detail::SmallLdlt<Scalar> ldlt(scaled);
-    const Eigen::Matrix<Scalar, P, 1> piv = ldlt.template vectorD<P>();
-    pivot_ratio = piv.maxCoeff() > Scalar(0) ? piv.minCoeff() / piv.maxCoeff() : Scalar(0);
-    const Scalar resolvable = Scalar(P) * eps * std::sqrt(Scalar(ev.used));
-    singular = ldlt.info() != Eigen::Success || !(pivot_ratio > resolvable);
-    if (!singular)
-      cov = variance * (dinv.asDiagonal() * ldlt.solve(PMatrix::Identity()) * dinv.asDiagonal());
-  }
-
-  // Field estimated: renormalise to det(A) = 1 (A R u unchanged), and the covariance with it.
   Scalar field_out = field;
-  if (start.field_estimated) {
-    const Matrix a = Par::distortion(theta);
-    const Scalar det = a.determinant();
-    if (det > Scalar(0)) {
-      const Scalar c = std::pow(det, Scalar(1) / Scalar(Dim));
-      Matrix w;
-      R::correction(theta, w);
-      PMatrix t = PMatrix::Identity();
-      for (int p = 0; p < R::Q; ++p) {
-        // dA'/dtheta_p = (E_p - tr(W E_p) A / Dim) / c, in parameter coordinates.
-        const Matrix ep = Par::direction(p);
-        const Matrix da = (ep - (w * ep).trace() / Scalar(Dim) * a) / c;
-        t.template block<R::Q, 1>(Dim, Dim + p) = Par::distortion_parameters(da);
-      }
-      theta.template tail<R::Q>() = Par::distortion_parameters(a / c);
-      field_out = field * c;
-      cov = (t * cov * t.transpose()).eval();
-    }
-  }
-  cov = (Scalar(0.5) * (cov + cov.transpose())).eval();
+  if (start.field_estimated) refine_renormalise<Model, Scalar, Dim>(theta, cv.cov, field_out);
+  cv.cov = (Scalar(0.5) * (cv.cov + cv.cov.transpose())).eval();
 
   Matrix w;
   if (!R::correction(theta, w) || !theta.allFinite()) {
@@ -605,23 +584,25 @@ FitResult<Scalar, Dim, Model> refine_once(const typename SamplesView<Scalar, Dim
     out.calibration = Calibration<Scalar, Dim>(b, w, Model::kind);
   }
   out.field_strength = field_out;
-  out.covariance = cov;
-  out.covariance_known = !singular && cov.allFinite();
+  out.covariance = cv.cov;
+  out.covariance_known = !cv.singular && cv.cov.allFinite();
   const auto stats = detail::magnitude_residuals<Scalar, Dim>(
       samples, field_out, [&](const auto& h) { return (w * (h - b)).squaredNorm(); }, true);
   out.residual_rms = stats.rms;
   out.residual_max = stats.max;
   out.residual_max_known = true;
 
-  if (singular) {
+  const auto& sum = out.refinement;
+  if (cv.singular) {
     out.set(Status::Degenerate,
-            Reason<Scalar>::make(ReasonCode::RefineSingular).values(pivot_ratio));
-  } else if (term == Termination::MaxIterations) {
+            Reason<Scalar>::make(ReasonCode::RefineSingular).values(cv.pivot_ratio));
+  } else if (sum.termination == Termination::MaxIterations) {
     out.set(Status::NotConverged, Reason<Scalar>::make(ReasonCode::RefineNotConverged)
-                                      .counts(it)
-                                      .values(out.refinement.initial_cost, ev.cost));
+                                      .counts(sum.iterations)
+                                      .values(sum.initial_cost, sum.final_cost));
   } else {
-    out.set(Status::Ok, Reason<Scalar>::make(ReasonCode::OkRefined).counts(it, ev.outliers));
+    out.set(Status::Ok,
+            Reason<Scalar>::make(ReasonCode::OkRefined).counts(sum.iterations, sum.outliers));
   }
   return out;
 }
