@@ -35,8 +35,10 @@
 // rotation about that axis traded against the dip. Rotations about two different axes determine
 // all four. The delay is seen only while the sensor rotates.
 //
-// Solver: Levenberg-Marquardt with Marquardt's scaling and the terminations of refine.hpp (a step
-// is kept only when the cost falls). Start: the 24 right-angle rotations (signed axis
+// Solver: detail/lm.hpp's Levenberg-Marquardt (x10 / /10 damping; a step is kept only when the
+// cost falls), stopping on the scaled gradient (0.01 sqrt(epsilon)), on a step taken that was
+// smaller than step_tolerance of its own standard deviations, on the relative decrease of the
+// cost, or when no damped step lowers it. Start: the 24 right-angle rotations (signed axis
 // permutations) are tried with the dip at its best value for each, and the cheapest starts the
 // iteration, so a board mounted at a multiple of 90 degrees needs no hint. Covariance:
 // sigma^2 (J'J)^-1, sigma^2 = cost / (N - P), the residuals' variance as refine.hpp scales it.
@@ -53,6 +55,7 @@
 #include "magcal/core/refine_summary.hpp"
 #include "magcal/core/status.hpp"
 #include "magcal/detail/gravity.hpp"
+#include "magcal/detail/lm.hpp"
 #include "magcal/detail/robust.hpp"
 #include "magcal/detail/small_dense.hpp"
 #include "magcal/detail/so3.hpp"
@@ -176,9 +179,10 @@ constexpr const char* to_string(AlignmentCode c) noexcept {
 /// The alignment's estimate, its uncertainty and its account of itself. Numbers are meaningful
 /// only when ok() (NotConverged keeps the best estimate found; Degenerate keeps the estimate,
 /// with its covariance for codes Uncertain, DipImplausible and NearPole, without it for
-/// Degenerate; covariance_known says which).
+/// Degenerate; covariance_known says which). The solver's account (LmSummary): iterations,
+/// termination, initial_cost and final_cost (sums of r_k^2, unitless).
 template <typename Scalar>
-struct AlignmentResult {
+struct AlignmentResult : LmSummary<Scalar> {
   using Vector3 = Eigen::Matrix<Scalar, 3, 1>;
   using Matrix3 = Eigen::Matrix<Scalar, 3, 3>;
   /// Parameters of the covariance: [phi_x, phi_y, phi_z (rad, body frame), dip (rad), delay (s)].
@@ -203,14 +207,11 @@ struct AlignmentResult {
   Calibration<Scalar, 3> calibration;
   std::int64_t samples = 0;   ///< samples with a residual
   std::int64_t rejected = 0;  ///< samples skipped (non-finite, zero field or gravity, ends)
-  int iterations = 0;
-  Termination termination = Termination::NotRun;
   /// The Gauss-Newton step from the estimate, in its own standard deviations (sqrt(d' H d /
   /// sigma^2)): how far the estimate may be from the cost's minimum. Ok needs it <=
   /// kAlignmentConvergedSigma (0.1); 0 when the information was not factored (Degenerate by
   /// excitation, TooFewSamples, ...).
   Scalar newton_step_sigma = Scalar(0);
-  Scalar initial_cost = Scalar(0), final_cost = Scalar(0);
   /// RMS of r_k at the solution (unitless: a cosine; about the angular noise in radians).
   Scalar residual_rms = Scalar(0);
   /// sqrt(lambda_min / lambda_max) of the equilibrated information (0: undetermined, 1: ideal).
@@ -651,6 +652,235 @@ StaticSelection<Scalar> track_gravity(const detail::View3X<Scalar>& accel,
   return s;
 }
 
+namespace detail {
+
+/// The alignment as lm_minimise() sees it: x = (R_am, dip, delay), steps [phi; dip; delay] with
+/// phi a left increment of the rotation. Without the delay its row and column of J'J are the
+/// identity's and its step zero.
+template <typename Scalar>
+struct AlignmentLm {
+  using Problem = AlignmentProblem<Scalar>;
+  using Matrix3 = typename Problem::Matrix3;
+  using Row = typename Problem::Row;
+  using Eval = typename Problem::Eval;
+  struct State {
+    Matrix3 rot;
+    Scalar dip, delay;
+  };
+  const Problem& prob;
+
+  Eval evaluate(const State& x) const noexcept {
+    Eval e = prob.evaluate(x.rot, x.dip, x.delay, true);
+    if (!prob.with_delay) {  // a unit, unused pivot
+      e.h.row(4).setZero();
+      e.h.col(4).setZero();
+      e.h(4, 4) = Scalar(1);
+      e.g(4) = Scalar(0);
+    }
+    return e;
+  }
+  State plus(const State& x, const Row& step) const noexcept {
+    return {so3_exp<Scalar>(step.template head<3>()) * x.rot, x.dip + step(3),
+            prob.with_delay ? x.delay + step(4) : Scalar(0)};
+  }
+  /// The same samples, the delay and the dip within their ranges; the rotation kept is
+  /// re-orthonormalised.
+  bool accept(State& x, const Eval& trial, const Eval& current) const noexcept {
+    if (!(trial.used == current.used && std::abs(x.delay) <= prob.max_delay &&
+          std::abs(x.dip) <= pi<Scalar> / Scalar(2)))
+      return false;
+    x.rot = reorthonormalize<Scalar>(x.rot);
+    return true;
+  }
+};
+
+/// align()'s input checks: false with `out` set to the refusal (InvalidOption, SizeMismatch,
+/// CalibrationNotFinite, NoTime).
+template <typename Scalar>
+bool check_align_inputs(const Calibration<Scalar, 3>& calibration, const View3X<Scalar>& mag,
+                        const View3X<Scalar>& up, const AlignmentOptions<Scalar>& options,
+                        const ViewX<Scalar>& time, AlignmentResult<Scalar>& out) noexcept {
+  Scalar bad_value = Scalar(0);
+  const int bad = check_alignment_options(options, bad_value);
+  if (bad >= 0) {
+    out.count = bad;
+    out.values[0] = bad_value;
+    out.set(Status::InvalidOption, AlignmentCode::InvalidOption);
+    return false;
+  }
+  if (up.cols() != mag.cols()) {
+    out.count = mag.cols();
+    out.total = up.cols();
+    out.set(Status::InvalidOption, AlignmentCode::SizeMismatch);
+    return false;
+  }
+  if (!calibration.hard_iron().allFinite() || !calibration.correction().allFinite()) {
+    out.set(Status::NonFiniteInput, AlignmentCode::CalibrationNotFinite);
+    return false;
+  }
+  if (options.estimate_delay) {
+    bool increasing = time.size() == mag.cols() && mag.cols() > 1;
+    for (Eigen::Index k = 0; increasing && k < time.size(); ++k)
+      increasing = std::isfinite(time(k)) && (k == 0 || time(k) > time(k - 1));
+    if (!increasing) {
+      out.count = mag.cols();
+      out.total = time.size();
+      out.set(Status::InvalidOption, AlignmentCode::NoTime);
+      return false;
+    }
+  }
+  return true;
+}
+
+/// The start of align(): the cheapest of the 24 right-angle rotations (options.search_start),
+/// else options.initial_rotation re-orthonormalised; the dip profiled for it, the delay zero.
+template <typename Scalar>
+typename AlignmentLm<Scalar>::State align_start(const AlignmentProblem<Scalar>& prob,
+                                                const AlignmentOptions<Scalar>& options) noexcept {
+  typename AlignmentLm<Scalar>::State x{options.initial_rotation, Scalar(0), Scalar(0)};
+  if (options.search_start) {
+    Scalar best = std::numeric_limits<Scalar>::infinity();
+    for (int i = 0; i < 24; ++i) {
+      const Eigen::Matrix<Scalar, 3, 3> q = right_angle_rotation<Scalar>(i);
+      Scalar d = Scalar(0);
+      const Scalar c = prob.profiled(q, d);
+      if (c < best) {
+        best = c;
+        x.rot = q;
+        x.dip = d;
+      }
+    }
+  } else {
+    x.rot = reorthonormalize(options.initial_rotation);
+    prob.profiled(x.rot, x.dip);
+  }
+  return x;
+}
+
+/// Observability and covariance of align()'s solution on the information `h` equilibrated by its
+/// diagonal: sets out.excitation, out.weakest and (when determined) out.covariance; fills
+/// `inv` (the equilibrated inverse) and `dinv` (D^-1/2) for the Newton step. False with `out`
+/// refused (Degenerate, NumericalFailure) when the attitudes do not determine the estimate.
+template <typename Scalar>
+bool align_covariance(const typename AlignmentProblem<Scalar>::Eval& ev, int P, Scalar dof,
+                      const AlignmentOptions<Scalar>& options, AlignmentResult<Scalar>& out,
+                      typename AlignmentProblem<Scalar>::Info& inv,
+                      typename AlignmentProblem<Scalar>::Row& dinv) noexcept {
+  using Row = typename AlignmentProblem<Scalar>::Row;
+  using Info = typename AlignmentProblem<Scalar>::Info;
+  constexpr Scalar eps = std::numeric_limits<Scalar>::epsilon();
+  const Row d = ev.h.diagonal();
+  if (!(d.minCoeff() > Scalar(0)) || !d.allFinite()) {
+    out.excitation = Scalar(0);
+    out.weakest.setZero();
+    for (int p = 0; p < P; ++p)
+      if (!(d(p) > Scalar(0))) out.weakest(p) = Scalar(1);
+    out.values[0] = Scalar(0);
+    out.values[1] = options.min_excitation;
+    out.set(Status::Degenerate, AlignmentCode::Degenerate);
+    return false;
+  }
+  dinv = d.cwiseSqrt().cwiseInverse();
+  const Info scaled = dinv.asDiagonal() * ev.h * dinv.asDiagonal();
+  const SmallSymmetricEigen<Scalar> es(scaled, true);
+  if (es.info() != Eigen::Success) {
+    out.set(Status::NumericalFailure, AlignmentCode::NumericalFailure);
+    return false;
+  }
+  constexpr int kP = Info::RowsAtCompileTime;
+  const Row lambda = es.template eigenvalues<kP>();  // ascending
+  const Info vectors = es.template eigenvectors<kP>();
+  out.excitation = lambda(4) > Scalar(0) ? std::sqrt(std::max(Scalar(0), lambda(0)) / lambda(4))
+                                         : Scalar(0);
+  Row weak = dinv.asDiagonal() * vectors.col(0);
+  if (weak.norm() > Scalar(0)) weak.normalize();
+  const int big = [&] {
+    int i = 0;
+    weak.cwiseAbs().maxCoeff(&i);
+    return i;
+  }();
+  if (weak(big) < Scalar(0)) weak = -weak;
+  out.weakest = weak;
+  if (!(out.excitation >= options.min_excitation) || !(lambda(0) > Scalar(P) * eps * Scalar(ev.used))) {
+    out.values[0] = out.excitation;
+    out.values[1] = options.min_excitation;
+    out.set(Status::Degenerate, AlignmentCode::Degenerate);
+    return false;
+  }
+  const Scalar variance = ev.cost / dof;
+  inv = vectors * lambda.cwiseInverse().asDiagonal() * vectors.transpose();
+  Info cov = variance * (dinv.asDiagonal() * inv * dinv.asDiagonal());
+  if (P < 5) {
+    cov.row(4).setZero();
+    cov.col(4).setZero();
+  }
+  cov = (Scalar(0.5) * (cov + cov.transpose())).eval();
+  out.covariance = cov;
+  out.covariance_known = cov.allFinite();
+  if (!out.covariance_known) out.covariance.setZero();
+  return true;
+}
+
+/// align()'s verdict once the covariance is known: the Newton step left (out.newton_step_sigma),
+/// then Degenerate (Uncertain, DipImplausible, NearPole), NotConverged or Ok.
+template <typename Scalar>
+void align_guards(const typename AlignmentProblem<Scalar>::Eval& ev,
+                  const typename AlignmentProblem<Scalar>::Info& inv,
+                  const typename AlignmentProblem<Scalar>::Row& dinv, Scalar dof,
+                  const AlignmentOptions<Scalar>& options, AlignmentResult<Scalar>& out) noexcept {
+  using Row = typename AlignmentProblem<Scalar>::Row;
+  const Scalar variance = ev.cost / dof;
+  out.count = out.iterations;
+  // The Gauss-Newton step from the estimate in its own standard deviations: a fit that stopped
+  // because no damped step lowered the cost, or because the last (heavily damped) step was tiny,
+  // is not at a minimum unless it is small too.
+  const Row newton = -(inv * (dinv.asDiagonal() * ev.g)).cwiseProduct(dinv);
+  out.newton_step_sigma =
+      variance > Scalar(0) ? std::sqrt(std::max(Scalar(0), newton.dot(ev.h * newton)) / variance)
+                           : Scalar(0);
+  const Scalar worst_sigma = out.rotation_sigma_rad().maxCoeff();
+  const Scalar dip = out.dip_rad;
+  if (out.covariance_known && !(worst_sigma <= options.max_angle_sigma_rad)) {
+    out.values[0] = worst_sigma;
+    out.values[1] = options.max_angle_sigma_rad;
+    const auto c3 = out.covariance.template topLeftCorner<3, 3>();
+    Eigen::Index i = 0;
+    c3.diagonal().maxCoeff(&i);
+    Eigen::SelfAdjointEigenSolver<Eigen::Matrix<Scalar, 3, 3>> ec(c3);
+    out.weakest.setZero();
+    out.weakest.template head<3>() = ec.eigenvectors().col(2);
+    if (out.weakest(i) < Scalar(0)) out.weakest = -out.weakest;
+    out.set(Status::Degenerate, AlignmentCode::Uncertain);
+    return;
+  }
+  if (!std::isnan(options.expected_dip_rad) &&
+      !(std::abs(dip - options.expected_dip_rad) <= options.max_dip_error_rad)) {
+    out.values[0] = dip;
+    out.values[1] = options.expected_dip_rad;
+    out.values[2] = options.max_dip_error_rad;
+    out.set(Status::Degenerate, AlignmentCode::DipImplausible);
+    return;
+  }
+  if (std::isnan(options.expected_dip_rad) && !(std::abs(dip) <= options.max_dip_unreferenced_rad)) {
+    out.values[0] = dip;
+    out.values[1] = options.max_dip_unreferenced_rad;
+    out.set(Status::Degenerate, AlignmentCode::NearPole);
+    return;
+  }
+  // Ok only at the minimum: the Gauss-Newton step left (above) within kAlignmentConvergedSigma.
+  if (out.termination == Termination::MaxIterations ||
+      !(out.newton_step_sigma <= kAlignmentConvergedSigma<Scalar>)) {
+    out.values[0] = out.initial_cost;
+    out.values[1] = ev.cost;
+    out.values[2] = out.newton_step_sigma;
+    out.set(Status::NotConverged, AlignmentCode::NotConverged);
+  } else {
+    out.set(Status::Ok, AlignmentCode::Ok);
+  }
+}
+
+}  // namespace detail
+
 /// Estimates R_am, the dip and (options.estimate_delay) the magnetometer's delay from the dip
 /// invariant (see the header comment).
 ///
@@ -671,69 +901,19 @@ AlignmentResult<Scalar> align(const Calibration<Scalar, 3>& calibration,
                               const detail::ViewX<Scalar>& time =
                                   Eigen::Matrix<Scalar, Eigen::Dynamic, 1>()) {
   using Problem = detail::AlignmentProblem<Scalar>;
-  using Matrix3 = typename Problem::Matrix3;
-  using Row = typename Problem::Row;
-  using Info = typename Problem::Info;
-  constexpr Scalar eps = std::numeric_limits<Scalar>::epsilon();
+  using Lm = detail::AlignmentLm<Scalar>;
 
   AlignmentResult<Scalar> out;
   out.calibration = Calibration<Scalar, 3>(calibration.hard_iron(), calibration.correction(),
                                            calibration.model());
-  Scalar bad_value = Scalar(0);
-  const int bad = detail::check_alignment_options(options, bad_value);
-  if (bad >= 0) {
-    out.count = bad;
-    out.values[0] = bad_value;
-    out.set(Status::InvalidOption, AlignmentCode::InvalidOption);
-    return out;
-  }
-  if (up.cols() != mag.cols()) {
-    out.count = mag.cols();
-    out.total = up.cols();
-    out.set(Status::InvalidOption, AlignmentCode::SizeMismatch);
-    return out;
-  }
-  if (!calibration.hard_iron().allFinite() || !calibration.correction().allFinite()) {
-    out.set(Status::NonFiniteInput, AlignmentCode::CalibrationNotFinite);
-    return out;
-  }
+  if (!detail::check_align_inputs(calibration, mag, up, options, time, out)) return out;
   const bool with_delay = options.estimate_delay;
-  if (with_delay) {
-    bool increasing = time.size() == mag.cols() && mag.cols() > 1;
-    for (Eigen::Index k = 0; increasing && k < time.size(); ++k)
-      increasing = std::isfinite(time(k)) && (k == 0 || time(k) > time(k - 1));
-    if (!increasing) {
-      out.count = mag.cols();
-      out.total = time.size();
-      out.set(Status::InvalidOption, AlignmentCode::NoTime);
-      return out;
-    }
-  }
   const int P = with_delay ? 5 : 4;
   const Problem prob{calibration, mag, up, time, with_delay, options.max_delay_s};
+  const Lm lm{prob};
 
-  // Start: the best right-angle rotation (or the one given), the dip profiled.
-  Matrix3 rot = options.initial_rotation;
-  Scalar dip = Scalar(0);
-  if (options.search_start) {
-    Scalar best = std::numeric_limits<Scalar>::infinity();
-    for (int i = 0; i < 24; ++i) {
-      const Matrix3 q = detail::right_angle_rotation<Scalar>(i);
-      Scalar d = Scalar(0);
-      const Scalar c = prob.profiled(q, d);
-      if (c < best) {
-        best = c;
-        rot = q;
-        dip = d;
-      }
-    }
-  } else {
-    rot = detail::reorthonormalize(options.initial_rotation);
-    prob.profiled(rot, dip);
-  }
-  Scalar delay = Scalar(0);
-
-  auto ev = prob.evaluate(rot, dip, delay, true);
+  typename Lm::State x = detail::align_start(prob, options);
+  auto ev = lm.evaluate(x);
   out.samples = ev.used;
   out.rejected = mag.cols() - ev.used;
   if (!ev.valid || ev.used <= P + 1) {
@@ -742,189 +922,30 @@ AlignmentResult<Scalar> align(const Calibration<Scalar, 3>& calibration,
     out.set(Status::TooFewSamples, AlignmentCode::TooFewSamples);
     return out;
   }
-  // With the delay fixed, its row and column stay the identity (a unit, unused pivot).
-  auto fix = [&](Info& h, Row& g) {
-    if (!with_delay) {
-      h.row(4).setZero();
-      h.col(4).setZero();
-      h(4, 4) = Scalar(1);
-      g(4) = Scalar(0);
-    }
-  };
-  fix(ev.h, ev.g);
-  out.initial_cost = ev.cost;
   const Scalar dof = Scalar(ev.used - P);
-
-  Scalar mu = options.initial_damping;
-  Termination term = Termination::MaxIterations;
-  int it = 0;
-  while (true) {
-    Scalar gmax = Scalar(0);
-    for (int p = 0; p < P; ++p) {
-      const Scalar d = std::sqrt(ev.h(p, p) * std::max(ev.cost, std::numeric_limits<Scalar>::min()));
-      if (d > Scalar(0)) gmax = std::max(gmax, std::abs(ev.g(p)) / d);
-    }
-    if (gmax <= Scalar(0.01) * std::sqrt(eps)) {
-      term = Termination::GradientTolerance;
-      break;
-    }
-    if (it >= options.max_iterations) {
-      term = Termination::MaxIterations;
-      break;
-    }
-    bool accepted = false;
-    for (int tries = 0; tries < 40 && !accepted; ++tries) {
-      Info a = ev.h;
-      const Scalar floor = eps * ev.h.diagonal().maxCoeff();
-      for (int p = 0; p < P; ++p) a(p, p) += mu * std::max(ev.h(p, p), floor);
-      const detail::SmallLdlt<Scalar> ldlt(a);
-      const Row step = -ldlt.solve(ev.g);
-      if (ldlt.info() != Eigen::Success || !step.allFinite()) {
-        mu *= Scalar(10);
-        if (mu > Scalar(1e16)) break;
-        continue;
-      }
-      const Matrix3 rot2 = detail::so3_exp<Scalar>(step.template head<3>()) * rot;
-      const Scalar dip2 = dip + step(3);
-      const Scalar delay2 = with_delay ? delay + step(4) : Scalar(0);
-      auto ev2 = prob.evaluate(rot2, dip2, delay2, true);
-      if (ev2.valid && ev2.used == ev.used && ev2.cost < ev.cost &&
-          std::abs(delay2) <= options.max_delay_s && std::abs(dip2) <= pi<Scalar> / Scalar(2)) {
-        fix(ev2.h, ev2.g);
-        const Scalar decrease = (ev.cost - ev2.cost) / ev.cost;
-        const Scalar variance = ev.cost / dof;
-        const Scalar step_sd =
-            variance > Scalar(0) ? std::sqrt(std::max(Scalar(0), step.dot(ev.h * step)) / variance)
-                                 : Scalar(0);
-        rot = detail::reorthonormalize<Scalar>(rot2);
-        dip = dip2;
-        delay = delay2;
-        ev = ev2;
-        accepted = true;
-        ++it;
-        mu = std::max(mu / Scalar(10), Scalar(1e-12));
-        if (step_sd <= options.step_tolerance) term = Termination::StepTolerance;
-        else if (decrease <= options.cost_tolerance) term = Termination::CostTolerance;
-      } else {
-        mu *= Scalar(10);
-        if (mu > Scalar(1e16)) break;
-      }
-    }
-    if (!accepted) {
-      term = Termination::NoDescent;
-      break;
-    }
-    if (term == Termination::StepTolerance || term == Termination::CostTolerance) break;
-    term = Termination::MaxIterations;
-  }
-  out.iterations = it;
-  out.termination = term;
-  out.final_cost = ev.cost;
+  detail::LmOptions<Scalar> lo;
+  lo.max_iterations = options.max_iterations;
+  lo.gradient_tolerance = Scalar(0.01) * std::sqrt(std::numeric_limits<Scalar>::epsilon());
+  lo.step_tolerance = options.step_tolerance;
+  lo.cost_tolerance = options.cost_tolerance;
+  lo.initial_damping = options.initial_damping;
+  lo.damping = detail::Damping::Tenfold;
+  lo.step_test = detail::StepTest::Taken;
+  static_cast<LmSummary<Scalar>&>(out) = detail::lm_minimise<5>(lm, x, ev, lo, dof, P);
   out.residual_rms = std::sqrt(ev.cost / Scalar(ev.used));
-  out.rotation = rot;
-  const Eigen::AngleAxis<Scalar> aa(rot);
+  out.rotation = x.rot;
+  const Eigen::AngleAxis<Scalar> aa(x.rot);
   out.rotation_vector = aa.angle() * aa.axis();
   if (!out.rotation_vector.allFinite()) out.rotation_vector.setZero();
-  out.dip_rad = dip;
-  out.delay_s = delay;
-  out.calibration = Calibration<Scalar, 3>(calibration.hard_iron(), rot * calibration.correction(),
+  out.dip_rad = x.dip;
+  out.delay_s = x.delay;
+  out.calibration = Calibration<Scalar, 3>(calibration.hard_iron(), x.rot * calibration.correction(),
                                            Model::Aligned);
 
-  // Observability and covariance, on the information equilibrated by its diagonal.
-  const Row d = ev.h.diagonal();
-  if (!(d.minCoeff() > Scalar(0)) || !d.allFinite()) {
-    out.excitation = Scalar(0);
-    out.weakest.setZero();
-    for (int p = 0; p < P; ++p)
-      if (!(d(p) > Scalar(0))) out.weakest(p) = Scalar(1);
-    out.values[0] = Scalar(0);
-    out.values[1] = options.min_excitation;
-    out.set(Status::Degenerate, AlignmentCode::Degenerate);
-    return out;
-  }
-  const Row dinv = d.cwiseSqrt().cwiseInverse();
-  const Info scaled = dinv.asDiagonal() * ev.h * dinv.asDiagonal();
-  const detail::SmallSymmetricEigen<Scalar> es(scaled, true);
-  if (es.info() != Eigen::Success) {
-    out.set(Status::NumericalFailure, AlignmentCode::NumericalFailure);
-    return out;
-  }
-  constexpr int kP = Info::RowsAtCompileTime;
-  const Row lambda = es.template eigenvalues<kP>();  // ascending
-  const Info vectors = es.template eigenvectors<kP>();
-  out.excitation = lambda(4) > Scalar(0) ? std::sqrt(std::max(Scalar(0), lambda(0)) / lambda(4))
-                                         : Scalar(0);
-  Row weak = dinv.asDiagonal() * vectors.col(0);
-  if (weak.norm() > Scalar(0)) weak.normalize();
-  const int big = [&] {
-    int i = 0;
-    weak.cwiseAbs().maxCoeff(&i);
-    return i;
-  }();
-  if (weak(big) < Scalar(0)) weak = -weak;
-  out.weakest = weak;
-  if (!(out.excitation >= options.min_excitation) || !(lambda(0) > Scalar(P) * eps * Scalar(ev.used))) {
-    out.values[0] = out.excitation;
-    out.values[1] = options.min_excitation;
-    out.set(Status::Degenerate, AlignmentCode::Degenerate);
-    return out;
-  }
-  const Scalar variance = ev.cost / dof;
-  Info inv = vectors * lambda.cwiseInverse().asDiagonal() * vectors.transpose();
-  Info cov = variance * (dinv.asDiagonal() * inv * dinv.asDiagonal());
-  if (!with_delay) {
-    cov.row(4).setZero();
-    cov.col(4).setZero();
-  }
-  cov = (Scalar(0.5) * (cov + cov.transpose())).eval();
-  out.covariance = cov;
-  out.covariance_known = cov.allFinite();
-  if (!out.covariance_known) out.covariance.setZero();
-
-  out.count = it;
-  // The Gauss-Newton step from the estimate in its own standard deviations: a fit that stopped
-  // because no damped step lowered the cost, or because the last (heavily damped) step was tiny,
-  // is not at a minimum unless it is small too.
-  const Row newton = -(inv * (dinv.asDiagonal() * ev.g)).cwiseProduct(dinv);
-  out.newton_step_sigma =
-      variance > Scalar(0) ? std::sqrt(std::max(Scalar(0), newton.dot(ev.h * newton)) / variance)
-                           : Scalar(0);
-  const Scalar worst_sigma = out.rotation_sigma_rad().maxCoeff();
-  if (out.covariance_known && !(worst_sigma <= options.max_angle_sigma_rad)) {
-    out.values[0] = worst_sigma;
-    out.values[1] = options.max_angle_sigma_rad;
-    Eigen::Index i = 0;
-    cov.template topLeftCorner<3, 3>().diagonal().maxCoeff(&i);
-    Eigen::SelfAdjointEigenSolver<Eigen::Matrix<Scalar, 3, 3>> ec(cov.template topLeftCorner<3, 3>());
-    out.weakest.setZero();
-    out.weakest.template head<3>() = ec.eigenvectors().col(2);
-    if (out.weakest(i) < Scalar(0)) out.weakest = -out.weakest;
-    out.set(Status::Degenerate, AlignmentCode::Uncertain);
-    return out;
-  }
-  if (!std::isnan(options.expected_dip_rad) &&
-      !(std::abs(dip - options.expected_dip_rad) <= options.max_dip_error_rad)) {
-    out.values[0] = dip;
-    out.values[1] = options.expected_dip_rad;
-    out.values[2] = options.max_dip_error_rad;
-    out.set(Status::Degenerate, AlignmentCode::DipImplausible);
-    return out;
-  }
-  if (std::isnan(options.expected_dip_rad) && !(std::abs(dip) <= options.max_dip_unreferenced_rad)) {
-    out.values[0] = dip;
-    out.values[1] = options.max_dip_unreferenced_rad;
-    out.set(Status::Degenerate, AlignmentCode::NearPole);
-    return out;
-  }
-  // Ok only at the minimum: the Gauss-Newton step left (above) within kAlignmentConvergedSigma.
-  if (term == Termination::MaxIterations || !(out.newton_step_sigma <= kAlignmentConvergedSigma<Scalar>)) {
-    out.values[0] = out.initial_cost;
-    out.values[1] = ev.cost;
-    out.values[2] = out.newton_step_sigma;
-    out.set(Status::NotConverged, AlignmentCode::NotConverged);
-  } else {
-    out.set(Status::Ok, AlignmentCode::Ok);
-  }
+  typename Problem::Info inv;
+  typename Problem::Row dinv;
+  if (!detail::align_covariance(ev, P, dof, options, out, inv, dinv)) return out;
+  detail::align_guards(ev, inv, dinv, dof, options, out);
   return out;
 }
 
