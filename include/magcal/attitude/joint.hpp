@@ -22,18 +22,18 @@
 //     dr_m/dm = v / nu - rho P W' c / (n nu^3),   dr_m/dW'_ij|_m = -rho v_i c_j / nu^3,
 //     dr/db = -W'^T dr/dm,   dr/dW'_ij = (dr/dm)_i d_j (+ the direct term for r_m).
 //
-// Where it helps and where it breaks (BROAD, test_broad.cpp's windows): heading RMS 3.32 -> 3.06
-// deg and 2.88 -> 2.76 deg on two disturbed trials (32, 33), 0.04 deg worse on an undisturbed
-// one (02). With little rotation variety the dip term pulls the soft iron where the magnitude
-// term cannot hold it (the first half of trial 02, excitation 0.09: a singular value of W' moved
-// 32 %, the dip 4.6 deg, the held-out heading RMS 10.7 -> 22.5 deg). Hence the guards of
-// JointOptions: a refused joint estimate returns the sequential one, flagged (`joint` false;
-// `code` and `reason()` say which guard fired).
+// Where it helps and where it breaks (BROAD, test_broad.cpp's windows): on disturbed trials the
+// joint fit lowers the heading error a little, on an undisturbed one it can cost a little. With
+// little rotation variety the dip term pulls the soft iron where the magnitude term cannot hold
+// it (a window with low excitation: a singular value of W' and the dip move far, and the
+// held-out heading error grows). Hence the guards of JointOptions: a refused joint estimate
+// returns the sequential one, flagged (`joint` false; `code` and `reason()` say which guard
+// fired). Solver: detail/lm.hpp's Levenberg-Marquardt, x10 / /10 damping, stopping on the
+// relative decrease of the cost (no gradient or step test).
 //
 // Uncertainty: the 1-sigma values are from the inverse information of (1) at the solution,
 // scaled by cost / (N - 13). The residuals are correlated in time (a slow motion sampled fast,
-// smoothed gravity), so they are optimistic: on BROAD the prototype found the spread about 10x
-// the formal sigma. Exact as a covariance only for white noise, lambda = 1 and sigma_m, sigma_d
+// smoothed gravity), so they are optimistic: on BROAD the spread is well above the formal sigma. Exact as a covariance only for white noise, lambda = 1 and sigma_m, sigma_d
 // right. Nothing here allocates; the samples are views the caller owns.
 #pragma once
 
@@ -42,6 +42,7 @@
 #include "magcal/core/constants.hpp"
 #include "magcal/core/refine_summary.hpp"
 #include "magcal/core/status.hpp"
+#include "magcal/detail/lm.hpp"
 #include "magcal/detail/small_dense.hpp"
 #include "magcal/fit/fit_result.hpp"
 
@@ -171,7 +172,7 @@ constexpr const char* joint_reason(JointCode c) noexcept {
 /// rotation, dip and sigmas the alignment's), with `code` / `reason()` naming the guard or input
 /// problem. `sequential_ok` says whether that sequential estimate is itself usable.
 template <typename Scalar>
-struct JointResult {
+struct JointResult : LmSummary<Scalar> {
   using Vector3 = Eigen::Matrix<Scalar, 3, 1>;
   using Matrix3 = Eigen::Matrix<Scalar, 3, 3>;
   /// Parameters of the covariance: [b (3, data's unit); W' column-major (9, unitless); dip (rad)].
@@ -198,11 +199,9 @@ struct JointResult {
   Vector3 hard_iron_sigma = Vector3::Zero();     ///< data's unit
   Covariance covariance = Covariance::Zero();    ///< joint only (covariance_known)
   bool covariance_known = false;
-  int iterations = 0;
-  Termination termination = Termination::NotRun;
-  /// C of (1), unitless, at the sequential start and at the joint fit's end (after a guard's
-  /// refusal: the refused fit's; iterations and termination are the joint fit's too).
-  Scalar initial_cost = Scalar(0), final_cost = Scalar(0);
+  // iterations, termination, initial_cost, final_cost (LmSummary): C of (1), unitless, at the
+  // sequential start and at the joint fit's end (after a guard's refusal: the refused fit's;
+  // iterations and termination are the joint fit's too).
   std::int64_t magnitude_samples = 0, dip_samples = 0;     ///< residuals of each term
   std::int64_t rejected = 0;  ///< samples with neither residual (non-finite, zero, ends)
   // Guard statistics (zero when not reached).
@@ -395,6 +394,159 @@ bool polar_rotation(const Eigen::Matrix<Scalar, 3, 3>& w, Eigen::Matrix<Scalar, 
 
 }  // namespace detail
 
+namespace detail {
+
+/// The joint problem as lm_minimise() sees it: x = (b, W', dip), steps [b; vec(W'); dip].
+template <typename Scalar>
+struct JointLm {
+  using Problem = JointProblem<Scalar>;
+  using Vector3 = typename Problem::Vector3;
+  using Matrix3 = typename Problem::Matrix3;
+  using Row = typename Problem::Row;
+  using Eval = typename Problem::Eval;
+  struct State {
+    Vector3 b;
+    Matrix3 w;
+    Scalar dip;
+  };
+  const Problem& prob;
+
+  Eval evaluate(const State& x) const noexcept { return prob.evaluate(x.b, x.w, x.dip, true); }
+  static State plus(const State& x, const Row& step) noexcept {
+    State y;
+    y.b = x.b + step.template head<3>();
+    for (int j = 0; j < 3; ++j)
+      for (int i = 0; i < 3; ++i) y.w(i, j) = x.w(i, j) + step(3 + 3 * j + i);
+    y.dip = x.dip + step(12);
+    return y;
+  }
+  /// The same samples in each term, the dip within [-pi/2, pi/2].
+  static bool accept(State& x, const Eval& trial, const Eval& current) noexcept {
+    return trial.used_m == current.used_m && trial.used_d == current.used_d &&
+           std::abs(x.dip) <= pi<Scalar> / Scalar(2);
+  }
+};
+
+/// joint_refine()'s checks of the request: the options, the sequential alignment, the sizes and
+/// the fit. The refusal's code (InvalidOption, SequentialNotOk, SizeMismatch, FitNotOk) or Ok.
+template <typename Scalar, typename FitModel>
+JointCode check_joint_request(const FitResult<Scalar, 3, FitModel>& fit,
+                              const AlignmentResult<Scalar>& sequential, const View3X<Scalar>& mag,
+                              const View3X<Scalar>& up, const JointOptions<Scalar>& o,
+                              const ViewX<Scalar>& time) noexcept {
+  auto fin = [](Scalar v) { return std::isfinite(v); };
+  if (!(fin(o.dip_weight) && o.dip_weight >= Scalar(0)) || o.max_iterations < 1 ||
+      !(fin(o.cost_tolerance) && o.cost_tolerance >= Scalar(0)) ||
+      !(fin(o.initial_damping) && o.initial_damping > Scalar(0)) ||
+      !(fin(o.max_delay_s) && o.max_delay_s > Scalar(0)) ||
+      !(fin(o.min_excitation) && o.min_excitation >= Scalar(0) && o.min_excitation < Scalar(1)) ||
+      !(o.max_dip_change_rad > Scalar(0)) || std::isnan(o.max_dip_change_rad) ||
+      !(o.max_singular_value_change > Scalar(0)) || std::isnan(o.max_singular_value_change) ||
+      !(o.max_spread_ratio > Scalar(0)) || std::isnan(o.max_spread_ratio))
+    return JointCode::InvalidOption;
+  if (!sequential.ok()) return JointCode::SequentialNotOk;
+  if (up.cols() != mag.cols() || (time.size() != 0 && time.size() != mag.cols()))
+    return JointCode::SizeMismatch;
+  // The magnitude term is the plain least-squares one: a robust fit's scale is not a noise
+  // sigma and its outliers would enter unweighted.
+  if (!fit.ok() || !(fit.refinement.noise_sigma > Scalar(0)) || !fin(fit.refinement.noise_sigma) ||
+      !(fit.field_strength > Scalar(0)) || !fin(fit.field_strength) ||
+      fit.refinement.loss != Loss::None)
+    return JointCode::FitNotOk;
+  return JointCode::Ok;
+}
+
+/// joint_refine()'s checks of the start: the sequential estimate finite, the time column and
+/// the delay. The refusal's code (NonFiniteInput, NoTime, InvalidOption) or Ok.
+template <typename Scalar>
+JointCode check_joint_start(const AlignmentResult<Scalar>& sequential, const View3X<Scalar>& mag,
+                            const JointOptions<Scalar>& o, const ViewX<Scalar>& time) noexcept {
+  auto fin = [](Scalar v) { return std::isfinite(v); };
+  if (!sequential.calibration.hard_iron().allFinite() ||
+      !sequential.calibration.correction().allFinite() || !fin(sequential.dip_rad) ||
+      !fin(sequential.delay_s) || !(sequential.residual_rms > Scalar(0)) ||
+      !fin(sequential.residual_rms))
+    return JointCode::NonFiniteInput;
+  const bool with_time = time.size() == mag.cols() && mag.cols() > 0;
+  if (with_time) {
+    bool increasing = mag.cols() > 1;
+    for (Eigen::Index k = 0; increasing && k < time.size(); ++k)
+      increasing = fin(time(k)) && (k == 0 || time(k) > time(k - 1));
+    if (!increasing) return JointCode::NoTime;
+  } else if (sequential.delay_s != Scalar(0)) {
+    return JointCode::NoTime;
+  }
+  // Gravity is interpolated at t_k - delay within the samples kept max_delay_s from the ends:
+  // a larger delay would extrapolate it.
+  if (with_time && !(std::abs(sequential.delay_s) <= o.max_delay_s)) return JointCode::InvalidOption;
+  return JointCode::Ok;
+}
+
+/// The guards of joint_refine() on the joint estimate x (evaluated as `ev`) against the
+/// sequential (b0, w0, dip0): its statistics into `out`, the polar factor of x.w into `rot` and
+/// its derivative into `drot`; the code of the guard that refuses it (NotFinite, DipMoved,
+/// SingularValuesMoved, SpreadIncreased) or Ok.
+template <typename Scalar>
+JointCode joint_guards(const JointProblem<Scalar>& prob, const typename JointLm<Scalar>::State& x,
+                       const typename JointProblem<Scalar>::Eval& ev,
+                       const typename JointLm<Scalar>::State& x0, const JointOptions<Scalar>& o,
+                       JointResult<Scalar>& out, Eigen::Matrix<Scalar, 3, 3>& rot,
+                       Eigen::Matrix<Scalar, 3, 9>& drot) noexcept {
+  using Vector3 = typename JointProblem<Scalar>::Vector3;
+  using Matrix3 = typename JointProblem<Scalar>::Matrix3;
+  auto fin = [](Scalar v) { return std::isfinite(v); };
+  if (!x.b.allFinite() || !x.w.allFinite() || !fin(x.dip) || !(ev.cost < out.initial_cost) ||
+      !polar_rotation<Scalar>(x.w, rot, &drot))
+    return JointCode::NotFinite;
+  const Vector3 s0 = Eigen::JacobiSVD<Matrix3>(x0.w).singularValues();
+  const Vector3 s1 = Eigen::JacobiSVD<Matrix3>(x.w).singularValues();
+  out.singular_value_change = (s1.cwiseQuotient(s0) - Vector3::Ones()).cwiseAbs().maxCoeff();
+  out.dip_change_rad = x.dip - x0.dip;
+  const auto seq = prob.evaluate(x0.b, x0.w, x0.dip, false);
+  auto spread = [](const typename JointProblem<Scalar>::Eval& e) {
+    const Scalar n = Scalar(e.used_m);
+    const Scalar mean = e.sum_n / n;
+    return std::sqrt(std::max(Scalar(0), e.sum_n2 / n - mean * mean));
+  };
+  const Scalar sd0 = spread(seq), sd1 = spread(ev);
+  out.spread_ratio = sd0 > Scalar(0) ? sd1 / sd0 : (sd1 > Scalar(0) ? pi<Scalar> : Scalar(1));
+  if (!fin(out.singular_value_change) || !fin(out.spread_ratio)) {
+    out.singular_value_change = out.spread_ratio = Scalar(0);
+    return JointCode::NotFinite;
+  }
+  if (!(std::abs(out.dip_change_rad) <= o.max_dip_change_rad)) return JointCode::DipMoved;
+  if (!(out.singular_value_change <= o.max_singular_value_change))
+    return JointCode::SingularValuesMoved;
+  if (!(out.spread_ratio <= o.max_spread_ratio)) return JointCode::SpreadIncreased;
+  return JointCode::Ok;
+}
+
+/// The joint estimate's covariance and 1-sigma values into `out` (covariance_known when the
+/// equilibrated information is positive definite), scaled by cost / (N - 13).
+template <typename Scalar>
+void joint_covariance(const typename JointProblem<Scalar>::Eval& ev,
+                      const Eigen::Matrix<Scalar, 3, 9>& drot, JointResult<Scalar>& out) noexcept {
+  using Info = typename JointProblem<Scalar>::Info;
+  out.rotation_sigma_rad.setZero();
+  out.dip_sigma_rad = Scalar(0);
+  out.hard_iron_sigma.setZero();
+  const Scalar dof = Scalar(ev.used_m + ev.used_d - 13);
+  if (!(dof > Scalar(0))) return;
+  const auto inv = equilibrated_inverse<Scalar, 13>(ev.h);
+  if (!(inv.factored && inv.positive)) return;
+  Info cov = (ev.cost / dof) * inv.inverse;
+  cov = (Scalar(0.5) * (cov + cov.transpose())).eval();
+  if (!(cov.allFinite() && cov.diagonal().minCoeff() > Scalar(0))) return;
+  out.covariance = cov;
+  out.covariance_known = true;
+  const Eigen::Matrix<Scalar, 3, 3> crot = drot * cov.template block<9, 9>(3, 3) * drot.transpose();
+  out.rotation_sigma_rad = crot.diagonal().cwiseMax(Scalar(0)).cwiseSqrt();
+  out.dip_sigma_rad = std::sqrt(cov(12, 12));
+  out.hard_iron_sigma = cov.diagonal().template head<3>().cwiseSqrt();
+}
+
+}  // namespace detail
+
 /// Refines the calibration and the alignment jointly (see the header comment), starting from
 /// the sequential estimate, and returns the joint estimate when every guard passes, else the
 /// sequential one flagged (JointResult::joint false).
@@ -417,12 +569,9 @@ JointResult<Scalar> joint_refine(const FitResult<Scalar, 3, FitModel>& fit,
                                  const detail::ViewX<Scalar>& time =
                                      Eigen::Matrix<Scalar, Eigen::Dynamic, 1>()) {
   using Problem = detail::JointProblem<Scalar>;
+  using Lm = detail::JointLm<Scalar>;
   using Vector3 = typename Problem::Vector3;
-  using Matrix3 = typename Problem::Matrix3;
-  using Row = typename Problem::Row;
-  using Info = typename Problem::Info;
   constexpr int P = 13;
-  constexpr Scalar eps = std::numeric_limits<Scalar>::epsilon();
 
   JointResult<Scalar> out;
   // The sequential estimate, returned unless the joint one is taken.
@@ -441,62 +590,34 @@ JointResult<Scalar> joint_refine(const FitResult<Scalar, 3, FitModel>& fit,
     out.joint = false;
     return out;
   };
-
-  auto fin = [](Scalar v) { return std::isfinite(v); };
   const JointOptions<Scalar>& o = options;
-  if (!(fin(o.dip_weight) && o.dip_weight >= Scalar(0)) || o.max_iterations < 1 ||
-      !(fin(o.cost_tolerance) && o.cost_tolerance >= Scalar(0)) ||
-      !(fin(o.initial_damping) && o.initial_damping > Scalar(0)) ||
-      !(fin(o.max_delay_s) && o.max_delay_s > Scalar(0)) ||
-      !(fin(o.min_excitation) && o.min_excitation >= Scalar(0) && o.min_excitation < Scalar(1)) ||
-      !(o.max_dip_change_rad > Scalar(0)) || std::isnan(o.max_dip_change_rad) ||
-      !(o.max_singular_value_change > Scalar(0)) || std::isnan(o.max_singular_value_change) ||
-      !(o.max_spread_ratio > Scalar(0)) || std::isnan(o.max_spread_ratio))
-    return refuse(Status::InvalidOption, JointCode::InvalidOption);
-  if (!sequential.ok()) {
+  const JointCode request = detail::check_joint_request(fit, sequential, mag, up, o, time);
+  if (request == JointCode::SequentialNotOk) {
     out.status = sequential.status;
-    out.code = JointCode::SequentialNotOk;
+    out.code = request;
     return out;
   }
-  if (up.cols() != mag.cols() || (time.size() != 0 && time.size() != mag.cols()))
-    return refuse(Status::InvalidOption, JointCode::SizeMismatch);
-  // The magnitude term is the plain least-squares one: a robust fit's scale is not a noise
-  // sigma and its outliers would enter unweighted.
-  if (!fit.ok() || !(fit.refinement.noise_sigma > Scalar(0)) || !fin(fit.refinement.noise_sigma) ||
-      !(fit.field_strength > Scalar(0)) || !fin(fit.field_strength) ||
-      fit.refinement.loss != Loss::None)
-    return refuse(Status::InvalidOption, JointCode::FitNotOk);
+  if (request != JointCode::Ok) return refuse(Status::InvalidOption, request);
   {  // the sequential hard iron is the fit's: its sigma, until a joint estimate replaces it
     const Vector3 hs = fit.hard_iron_sigma();
     if (hs.allFinite()) out.hard_iron_sigma = hs;
   }
-  const Vector3 b0 = sequential.calibration.hard_iron();
-  const Matrix3 w0 = sequential.calibration.correction();
-  const Scalar dip0 = sequential.dip_rad;
-  if (!b0.allFinite() || !w0.allFinite() || !fin(dip0) || !fin(sequential.delay_s) ||
-      !(sequential.residual_rms > Scalar(0)) || !fin(sequential.residual_rms))
-    return refuse(Status::NonFiniteInput, JointCode::NonFiniteInput);
-  const bool with_time = time.size() == mag.cols() && mag.cols() > 0;
-  if (with_time) {
-    bool increasing = mag.cols() > 1;
-    for (Eigen::Index k = 0; increasing && k < time.size(); ++k)
-      increasing = fin(time(k)) && (k == 0 || time(k) > time(k - 1));
-    if (!increasing) return refuse(Status::InvalidOption, JointCode::NoTime);
-  } else if (sequential.delay_s != Scalar(0)) {
-    return refuse(Status::InvalidOption, JointCode::NoTime);
-  }
-  // Gravity is interpolated at t_k - delay within the samples kept max_delay_s from the ends:
-  // a larger delay would extrapolate it.
-  if (with_time && !(std::abs(sequential.delay_s) <= o.max_delay_s))
-    return refuse(Status::InvalidOption, JointCode::InvalidOption);
+  const JointCode start = detail::check_joint_start(sequential, mag, o, time);
+  if (start != JointCode::Ok)
+    return refuse(start == JointCode::NonFiniteInput ? Status::NonFiniteInput : Status::InvalidOption,
+                  start);
 
+  const bool with_time = time.size() == mag.cols() && mag.cols() > 0;
   const detail::AlignmentProblem<Scalar> ap{sequential.calibration, mag, up, time, with_time,
                                             o.max_delay_s};
   const Problem prob{ap, fit.field_strength, with_time ? sequential.delay_s : Scalar(0),
                      Scalar(1) / fit.refinement.noise_sigma,
                      std::sqrt(o.dip_weight) / sequential.residual_rms};
+  const Lm lm{prob};
+  const typename Lm::State x0{sequential.calibration.hard_iron(), sequential.calibration.correction(),
+                              sequential.dip_rad};
 
-  auto ev = prob.evaluate(b0, w0, dip0, true);
+  auto ev = lm.evaluate(x0);
   out.magnitude_samples = ev.used_m;
   out.dip_samples = ev.used_d;
   out.rejected = mag.cols() - ev.used_any;
@@ -506,129 +627,35 @@ JointResult<Scalar> joint_refine(const FitResult<Scalar, 3, FitModel>& fit,
   out.initial_cost = out.final_cost = ev.cost;
   out.magnitude_rms = std::sqrt(ev.ss_m / Scalar(ev.used_m));
   out.dip_rms = ev.used_d > 0 ? std::sqrt(ev.ss_d / Scalar(ev.used_d)) : Scalar(0);
-  out.excitation = prob.excitation(b0, w0);
+  out.excitation = prob.excitation(x0.b, x0.w);
   if (!(out.excitation >= o.min_excitation))
     return refuse(Status::Degenerate, JointCode::LowExcitation);
 
-  // Levenberg-Marquardt with Marquardt's scaling (as align()); a step is kept only when the
-  // cost falls.
-  Vector3 b = b0;
-  Matrix3 w = w0;
-  Scalar dip = dip0;
-  Scalar mu = o.initial_damping;
-  Termination term = Termination::MaxIterations;
-  int it = 0;
-  while (true) {
-    if (it >= o.max_iterations) {
-      term = Termination::MaxIterations;
-      break;
-    }
-    bool accepted = false;
-    Scalar decrease = Scalar(0);
-    for (int tries = 0; tries < 40 && !accepted; ++tries) {
-      Info a = ev.h;
-      const Scalar floor = eps * ev.h.diagonal().maxCoeff();
-      for (int p = 0; p < P; ++p) a(p, p) += mu * std::max(ev.h(p, p), floor);
-      const detail::SmallLdlt<Scalar> ldlt(a);
-      const Row step = -ldlt.solve(ev.g);
-      if (ldlt.info() != Eigen::Success || !step.allFinite()) {
-        mu *= Scalar(10);
-        if (mu > Scalar(1e16)) break;
-        continue;
-      }
-      const Vector3 b2 = b + step.template head<3>();
-      Matrix3 w2;
-      for (int j = 0; j < 3; ++j)
-        for (int i = 0; i < 3; ++i) w2(i, j) = w(i, j) + step(3 + 3 * j + i);
-      const Scalar dip2 = dip + step(12);
-      auto ev2 = prob.evaluate(b2, w2, dip2, true);
-      if (ev2.valid && ev2.used_m == ev.used_m && ev2.used_d == ev.used_d && ev2.cost < ev.cost &&
-          std::abs(dip2) <= pi<Scalar> / Scalar(2)) {
-        decrease = (ev.cost - ev2.cost) / ev.cost;
-        b = b2;
-        w = w2;
-        dip = dip2;
-        ev = ev2;
-        accepted = true;
-        ++it;
-        mu = std::max(mu / Scalar(10), Scalar(1e-12));
-      } else {
-        mu *= Scalar(10);
-        if (mu > Scalar(1e16)) break;
-      }
-    }
-    if (!accepted) {
-      term = Termination::NoDescent;
-      break;
-    }
-    if (decrease <= o.cost_tolerance) {
-      term = Termination::CostTolerance;
-      break;
-    }
-  }
-  out.iterations = it;
-  out.termination = term;
-  out.final_cost = ev.cost;
-  if (it == 0) return refuse(Status::Degenerate, JointCode::NoDescent);
+  // A step is kept only when the cost falls; no gradient or step test (the cost's).
+  detail::LmOptions<Scalar> lo;
+  lo.max_iterations = o.max_iterations;
+  lo.cost_tolerance = o.cost_tolerance;
+  lo.initial_damping = o.initial_damping;
+  lo.damping = detail::Damping::Tenfold;
+  typename Lm::State x = x0;
+  static_cast<LmSummary<Scalar>&>(out) =
+      detail::lm_minimise<P>(lm, x, ev, lo, Scalar(ev.used_m + ev.used_d - P));
+  if (out.iterations == 0) return refuse(Status::Degenerate, JointCode::NoDescent);
 
-  // Guards.
-  Matrix3 rot;
+  Eigen::Matrix<Scalar, 3, 3> rot;
   Eigen::Matrix<Scalar, 3, 9> drot;
-  if (!b.allFinite() || !w.allFinite() || !fin(dip) || !(ev.cost < out.initial_cost) ||
-      !detail::polar_rotation<Scalar>(w, rot, &drot))
-    return refuse(Status::NumericalFailure, JointCode::NotFinite);
-  const Vector3 s0 = Eigen::JacobiSVD<Matrix3>(w0).singularValues();
-  const Vector3 s1 = Eigen::JacobiSVD<Matrix3>(w).singularValues();
-  out.singular_value_change = (s1.cwiseQuotient(s0) - Vector3::Ones()).cwiseAbs().maxCoeff();
-  out.dip_change_rad = dip - dip0;
-  const auto seq = prob.evaluate(b0, w0, dip0, false);
-  auto spread = [](const typename Problem::Eval& e) {
-    const Scalar n = Scalar(e.used_m);
-    const Scalar mean = e.sum_n / n;
-    return std::sqrt(std::max(Scalar(0), e.sum_n2 / n - mean * mean));
-  };
-  const Scalar sd0 = spread(seq), sd1 = spread(ev);
-  out.spread_ratio = sd0 > Scalar(0) ? sd1 / sd0 : (sd1 > Scalar(0) ? pi<Scalar> : Scalar(1));
-  if (!fin(out.singular_value_change) || !fin(out.spread_ratio)) {
-    out.singular_value_change = out.spread_ratio = Scalar(0);
-    return refuse(Status::NumericalFailure, JointCode::NotFinite);
-  }
-  if (!(std::abs(out.dip_change_rad) <= o.max_dip_change_rad))
-    return refuse(Status::Degenerate, JointCode::DipMoved);
-  if (!(out.singular_value_change <= o.max_singular_value_change))
-    return refuse(Status::Degenerate, JointCode::SingularValuesMoved);
-  if (!(out.spread_ratio <= o.max_spread_ratio))
-    return refuse(Status::Degenerate, JointCode::SpreadIncreased);
+  const JointCode guard = detail::joint_guards(prob, x, ev, x0, o, out, rot, drot);
+  if (guard != JointCode::Ok)
+    return refuse(guard == JointCode::NotFinite ? Status::NumericalFailure : Status::Degenerate,
+                  guard);
 
   // Taken: the joint estimate and its covariance.
-  out.calibration = Calibration<Scalar, 3>(b, w, Model::Aligned);
+  out.calibration = Calibration<Scalar, 3>(x.b, x.w, Model::Aligned);
   out.rotation = rot;
-  out.dip_rad = dip;
+  out.dip_rad = x.dip;
   out.magnitude_rms = std::sqrt(ev.ss_m / Scalar(ev.used_m));
   out.dip_rms = ev.used_d > 0 ? std::sqrt(ev.ss_d / Scalar(ev.used_d)) : Scalar(0);
-  out.rotation_sigma_rad.setZero();
-  out.dip_sigma_rad = Scalar(0);
-  out.hard_iron_sigma.setZero();
-  const Row d = ev.h.diagonal();
-  const Scalar dof = Scalar(ev.used_m + ev.used_d - P);
-  if (d.minCoeff() > Scalar(0) && d.allFinite() && dof > Scalar(0)) {
-    const Row dinv = d.cwiseSqrt().cwiseInverse();
-    const detail::SmallLdlt<Scalar> ldlt(dinv.asDiagonal() * ev.h * dinv.asDiagonal());
-    if (ldlt.info() == Eigen::Success && ldlt.isPositive()) {
-      Info cov = (ev.cost / dof) *
-                 (dinv.asDiagonal() * ldlt.solve(Info::Identity()) * dinv.asDiagonal());
-      cov = (Scalar(0.5) * (cov + cov.transpose())).eval();
-      if (cov.allFinite() && cov.diagonal().minCoeff() > Scalar(0)) {
-        out.covariance = cov;
-        out.covariance_known = true;
-        const Eigen::Matrix<Scalar, 3, 3> crot =
-            drot * cov.template block<9, 9>(3, 3) * drot.transpose();
-        out.rotation_sigma_rad = crot.diagonal().cwiseMax(Scalar(0)).cwiseSqrt();
-        out.dip_sigma_rad = std::sqrt(cov(12, 12));
-        out.hard_iron_sigma = cov.diagonal().template head<3>().cwiseSqrt();
-      }
-    }
-  }
+  detail::joint_covariance(ev, drot, out);
   out.status = Status::Ok;
   out.code = JointCode::Ok;
   out.joint = true;
