@@ -482,6 +482,23 @@ JointCode check_joint_start(const AlignmentResult<Scalar>& sequential, const Vie
   return JointCode::Ok;
 }
 
+/// What joint_refine() returns unless the joint estimate is taken: the sequential estimate
+/// (calibration, rotation, dip, delay, and its sigmas when its covariance is known), not joint.
+template <typename Scalar>
+JointResult<Scalar> sequential_joint_result(const AlignmentResult<Scalar>& sequential) noexcept {
+  JointResult<Scalar> out;
+  out.sequential_ok = sequential.ok();
+  out.calibration = sequential.calibration;
+  out.rotation = sequential.rotation;
+  out.dip_rad = sequential.dip_rad;
+  out.delay_s = sequential.delay_s;
+  if (sequential.covariance_known && sequential.covariance.allFinite()) {
+    out.rotation_sigma_rad = sequential.rotation_sigma_rad();
+    out.dip_sigma_rad = sequential.dip_sigma_rad();
+  }
+  return out;
+}
+
 /// The guards of joint_refine() on the joint estimate x (evaluated as `ev`) against the
 /// sequential (b0, w0, dip0): its statistics into `out`, the polar factor of x.w into `rot` and
 /// its derivative into `drot`; the code of the guard that refuses it (NotFinite, DipMoved,
@@ -573,17 +590,7 @@ JointResult<Scalar> joint_refine(const FitResult<Scalar, 3, FitModel>& fit,
   using Vector3 = typename Problem::Vector3;
   constexpr int P = 13;
 
-  JointResult<Scalar> out;
-  // The sequential estimate, returned unless the joint one is taken.
-  out.sequential_ok = sequential.ok();
-  out.calibration = sequential.calibration;
-  out.rotation = sequential.rotation;
-  out.dip_rad = sequential.dip_rad;
-  out.delay_s = sequential.delay_s;
-  if (sequential.covariance_known && sequential.covariance.allFinite()) {
-    out.rotation_sigma_rad = sequential.rotation_sigma_rad();
-    out.dip_sigma_rad = sequential.dip_sigma_rad();
-  }
+  JointResult<Scalar> out = detail::sequential_joint_result(sequential);
   auto refuse = [&](Status s, JointCode c) {
     out.status = s;
     out.code = c;
