@@ -19,6 +19,7 @@
 #include <magcal/core/reason.hpp>
 #include <magcal/core/refine_summary.hpp>
 #include <magcal/core/status.hpp>
+#include <magcal/core/summary.hpp>
 #include <magcal/core/version.hpp>
 #include <magcal/fit.hpp>
 #include <magcal/fit/auto_fit.hpp>

@@ -10,6 +10,7 @@
 #include "magcal/core/reason.hpp"
 #include "magcal/core/refine_summary.hpp"
 #include "magcal/core/status.hpp"
+#include "magcal/core/summary.hpp"
 #include "magcal/core/version.hpp"
 #include "magcal/fit/auto_fit.hpp"
 #include "magcal/fit/crlb.hpp"

@@ -2,7 +2,7 @@
 // in every FitResult (`refinement`) so that the result type stays one type.
 #pragma once
 
-#include "magcal/detail/lm.hpp"
+#include "magcal/core/summary.hpp"
 
 #include <cstdint>
 

@@ -1,5 +1,5 @@
-// magcal: the one damped Gauss-Newton (Levenberg-Marquardt) solver of refine.hpp, alignment.hpp
-// and joint.hpp, on normal equations summed over the samples in fixed memory.
+// magcal internals: the one damped Gauss-Newton (Levenberg-Marquardt) solver of refine.hpp,
+// alignment.hpp and joint.hpp, on normal equations summed over the samples in fixed memory.
 //
 // A problem of P parameters (fixed at compile time) supplies, for its own State x:
 //     Eval evaluate(const State& x)   the cost sum_k r_k^2 (or a robust loss of r_k) and the
@@ -25,6 +25,7 @@
 // that lowers the cost, the iteration limit.
 #pragma once
 
+#include "magcal/core/summary.hpp"
 #include "magcal/detail/small_dense.hpp"
 
 #include <Eigen/Core>
@@ -35,37 +36,6 @@
 #include <limits>
 
 namespace magcal {
-
-/// Why a damped least-squares solve (refinement, alignment, joint refinement) stopped.
-enum class Termination : std::uint8_t {
-  NotRun,             ///< not refined (the start was not Ok, or the options were invalid)
-  GradientTolerance,  ///< the scaled gradient fell below its tolerance (converged)
-  StepTolerance,      ///< the step fell below its tolerance, in its own standard deviations
-  CostTolerance,      ///< the relative decrease of the cost fell below its tolerance
-  NoDescent,          ///< no damped step lowers the cost: a minimum to working precision
-  MaxIterations,      ///< the iteration limit came first (Status::NotConverged)
-};
-
-constexpr const char* to_string(Termination t) noexcept {
-  switch (t) {
-    case Termination::NotRun: return "not_run";
-    case Termination::GradientTolerance: return "gradient_tolerance";
-    case Termination::StepTolerance: return "step_tolerance";
-    case Termination::CostTolerance: return "cost_tolerance";
-    case Termination::NoDescent: return "no_descent";
-    case Termination::MaxIterations: return "max_iterations";
-  }
-  return "unknown";
-}
-
-/// The solver's account of itself (RefineSummary, AlignmentResult and JointResult carry it).
-/// Costs in the problem's unit (the sum of its squared residuals or of their loss).
-template <typename Scalar>
-struct LmSummary {
-  int iterations = 0;  ///< iterations that lowered the cost (steps taken)
-  Termination termination = Termination::NotRun;
-  Scalar initial_cost = Scalar(0), final_cost = Scalar(0);
-};
 
 namespace detail {
 
