@@ -2,6 +2,8 @@
 // folders (the old flat paths: test_headers_moved.cpp).
 #include <magcal/attitude.hpp>
 #include <magcal/attitude/alignment.hpp>
+#include <magcal/attitude/alignment_result.hpp>
+#include <magcal/attitude/gravity_track.hpp>
 #include <magcal/attitude/heading.hpp>
 #include <magcal/attitude/joint.hpp>
 #include <magcal/attitude/swing.hpp>

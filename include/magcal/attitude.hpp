@@ -3,6 +3,8 @@
 #pragma once
 
 #include "magcal/attitude/alignment.hpp"
+#include "magcal/attitude/alignment_result.hpp"
+#include "magcal/attitude/gravity_track.hpp"
 #include "magcal/attitude/heading.hpp"
 #include "magcal/attitude/joint.hpp"
 #include "magcal/attitude/swing.hpp"
