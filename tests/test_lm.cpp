@@ -131,8 +131,16 @@ TEST_CASE("lm: each stop test fires alone", "[lm]") {
   auto eb = c.evaluate(best);
   detail::lm_minimise<3>(c, best, eb, all_off(Damping::Nielsen), dof);
   REQUIRE(eb.cost > 0.0);
-  // At it the residuals are orthogonal to the Jacobian's columns.
-  CHECK(eb.g.cwiseAbs().maxCoeff() < 1e-12);
+  // At it the residuals are orthogonal to the Jacobian's columns, to working precision: the
+  // scaled gradient max_p |g_p| / sqrt(h_pp cost) (1 for a residual along a column) is at the
+  // rounding floor, which depends on the processor's contraction of products into FMA (x86-64
+  // without FMA about 3e-15, aarch64 about 2e-11); the start's is of order 1.
+  const double scaled_gradient =
+      (eb.g.cwiseAbs().array() / (eb.h.diagonal().array() * eb.cost).sqrt()).maxCoeff();
+  CAPTURE(scaled_gradient);
+  CHECK(scaled_gradient < 1e-9);
+  const auto e0 = c.evaluate(start);
+  CHECK((e0.g.cwiseAbs().array() / (e0.h.diagonal().array() * e0.cost).sqrt()).maxCoeff() > 0.1);
 
   auto run = [&](const LmOptions<double>& o, V3& x) {
     x = start;
