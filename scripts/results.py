@@ -21,8 +21,10 @@ compares them. Python 3 standard library only.
 """
 
 import argparse
+import contextlib
 import datetime
 import difflib
+import io
 import json
 import math
 import os
@@ -650,14 +652,12 @@ def cmd_selftest(args):
         shutil.copy(os.path.join(args.root, "README.md"), tmp)
         shutil.copytree(os.path.join(args.root, "docs", "results"), os.path.join(tmp, "docs", "results"))
         ns = argparse.Namespace(root=tmp)
-        with open(os.devnull, "w") as null:
-            saved = sys.stdout
-            sys.stdout = null
-            try:
-                clean = cmd_check(ns)
-            finally:
-                sys.stdout = saved
-        if clean != 0:
+
+        def quiet_check():
+            with contextlib.redirect_stdout(io.StringIO()):
+                return cmd_check(ns)
+
+        if quiet_check() != 0:
             print("selftest: check fails on the unaltered tree")
             return 1
         path = os.path.join(tmp, "README.md")
@@ -676,14 +676,7 @@ def cmd_selftest(args):
         with open(path, "w", encoding="utf-8") as fh:
             fh.write(text[:i] + new + text[i + len(old):])
         print("selftest: README block 'results:%s': %s -> %s" % (m.group(2), old, new))
-        with open(os.devnull, "w") as null:
-            saved = sys.stdout
-            sys.stdout = null
-            try:
-                altered = cmd_check(ns)
-            finally:
-                sys.stdout = saved
-        if altered != 1:
+        if quiet_check() != 1:
             print("selftest: check did not catch the altered number")
             return 1
         print("selftest: check passes on the tree and fails on the altered README: ok")
