@@ -241,10 +241,6 @@ Eigen::Matrix<Scalar, 3, 3> right_angle_rotation(int index) noexcept {
   return Eigen::Matrix<Scalar, 3, 3>::Identity();
 }
 
-}  // namespace detail
-
-namespace detail {
-
 /// The alignment as lm_minimise() sees it: x = (R_am, dip, delay), steps [phi; dip; delay] with
 /// phi a left increment of the rotation. Without the delay its row and column of J'J are the
 /// identity's and its step zero.

@@ -392,10 +392,6 @@ bool polar_rotation(const Eigen::Matrix<Scalar, 3, 3>& w, Eigen::Matrix<Scalar, 
   return true;
 }
 
-}  // namespace detail
-
-namespace detail {
-
 /// The joint problem as lm_minimise() sees it: x = (b, W', dip), steps [b; vec(W'); dip].
 template <typename Scalar>
 struct JointLm {

@@ -35,9 +35,7 @@
 #include <cstdint>
 #include <limits>
 
-namespace magcal {
-
-namespace detail {
+namespace magcal::detail {
 
 /// How the damping moves after a step.
 enum class Damping : std::uint8_t {
@@ -212,5 +210,4 @@ EquilibratedInverse<Scalar, P> equilibrated_inverse(const Eigen::Matrix<Scalar, 
   return out;
 }
 
-}  // namespace detail
-}  // namespace magcal
+}  // namespace magcal::detail
