@@ -106,7 +106,7 @@ nlohmann::json alignment_json(const magcal::AlignmentResult<double>& r,
                               std::optional<double> expected_dip_deg) {
   nlohmann::json x;
   x["status"] = magcal::to_string(r.status);
-  x["code"] = magcal::to_string(r.code);
+  x["code"] = magcal::to_string(r.why().code);
   x["reason"] = r.reason();
   x["samples"] = r.samples;
   x["iterations"] = r.iterations;

@@ -17,6 +17,7 @@
 #include <magcal/core/assert.hpp>
 #include <magcal/core/calibration.hpp>
 #include <magcal/core/constants.hpp>
+#include <magcal/core/option_check.hpp>
 #include <magcal/core/options.hpp>
 #include <magcal/core/reason.hpp>
 #include <magcal/core/refine_summary.hpp>

@@ -225,7 +225,7 @@ TEST_CASE("motion that does not determine the alignment is refused and the blind
     const auto r = align<double>(cal, s.mag, s.up);
     INFO(r.reason());
     CHECK(r.status == Status::Degenerate);
-    CHECK(r.code == AlignmentCode::Degenerate);
+    CHECK(r.why().code == AlignmentCode::Degenerate);
     CHECK(!r.covariance_known);
     CHECK(r.excitation < 0.05);
     const Eigen::Vector3d up_b = (tilt.transpose() * kUpN).normalized();
@@ -263,7 +263,7 @@ TEST_CASE("motion that does not determine the alignment is refused and the blind
     const auto r = align<double>(cal, s.mag, s.up);
     INFO(r.reason());
     CHECK(r.status == Status::Degenerate);
-    CHECK(r.code == AlignmentCode::Uncertain);
+    CHECK(r.why().code == AlignmentCode::Uncertain);
     CHECK(r.covariance_known);
     CHECK(r.rotation_sigma_rad().maxCoeff() > deg_to_rad(1.0));
     CHECK(std::string(r.reason()).find("determined only to") != std::string::npos);
@@ -449,17 +449,17 @@ TEST_CASE("bad input to the alignment never crashes and never gives NaN", "[alig
     const Mat3X shorter = s.up.leftCols(200);
     const auto r = align<double>(cal, s.mag, shorter);
     CHECK(r.status == Status::InvalidOption);
-    CHECK(r.code == AlignmentCode::SizeMismatch);
+    CHECK(r.why().code == AlignmentCode::SizeMismatch);
     CHECK(finite(r));
     const auto c = align_with_imu<double>(cal, s.mag, shorter, Mat3X(3, 0), Eigen::VectorXd());
-    CHECK(c.code == AlignmentCode::SizeMismatch);
+    CHECK(c.why().code == AlignmentCode::SizeMismatch);
     AlignmentOptions<double> o;
     o.estimate_delay = true;
     const auto d = align<double>(cal, s.mag, s.up, o, Eigen::VectorXd::LinSpaced(10, 0.0, 1.0));
-    CHECK(d.code == AlignmentCode::NoTime);
+    CHECK(d.why().code == AlignmentCode::NoTime);
     Eigen::VectorXd back = Eigen::VectorXd::LinSpaced(300, 0.0, 3.0);
     back(100) = back(99);
-    CHECK(align<double>(cal, s.mag, s.up, o, back).code == AlignmentCode::NoTime);
+    CHECK(align<double>(cal, s.mag, s.up, o, back).why().code == AlignmentCode::NoTime);
   }
   SECTION("a non-finite calibration or option") {
     const Calibration<double, 3> bad(Eigen::Vector3d(nan, 0, 0), Eigen::Matrix3d::Identity());
@@ -468,7 +468,7 @@ TEST_CASE("bad input to the alignment never crashes and never gives NaN", "[alig
     CHECK(finite(r));
     AlignmentOptions<double> o;
     o.min_excitation = 1.0;
-    CHECK(align<double>(cal, s.mag, s.up, o).code == AlignmentCode::InvalidOption);
+    CHECK(align<double>(cal, s.mag, s.up, o).why().code == AlignmentCode::InvalidOption);
     o = {};
     o.gravity = nan;
     CHECK(align<double>(cal, s.mag, s.up, o).status == Status::InvalidOption);
@@ -476,7 +476,7 @@ TEST_CASE("bad input to the alignment never crashes and never gives NaN", "[alig
     o.initial_rotation = 2.0 * Eigen::Matrix3d::Identity();
     o.search_start = false;
     const auto q = align<double>(cal, s.mag, s.up, o);
-    CHECK(q.code == AlignmentCode::InvalidOption);
+    CHECK(q.why().code == AlignmentCode::InvalidOption);
     CHECK(std::string(q.reason()).find("initial_rotation") != std::string::npos);
   }
   SECTION("a zero calibration: every field is zero") {
@@ -492,7 +492,7 @@ TEST_CASE("bad input to the alignment never crashes and never gives NaN", "[alig
     const auto unreferenced = align<double>(cal, p.mag, p.up);
     INFO(unreferenced.reason());
     CHECK(unreferenced.status == Status::Degenerate);
-    CHECK(unreferenced.code == AlignmentCode::NearPole);
+    CHECK(unreferenced.why().code == AlignmentCode::NearPole);
     CHECK(std::abs(rad_to_deg(unreferenced.dip_rad) - 90.0) < 0.5);
     AlignmentOptions<double> o;
     o.expected_dip_rad = pi<double> / 2;  // the place is known to be at the pole
@@ -529,7 +529,7 @@ TEST_CASE("an alignment stopped away from its minimum is not Ok", "[alignment]")
   INFO(early.reason() << "; Newton step " << early.newton_step_sigma << " sigma");
   CHECK(early.termination == Termination::CostTolerance);
   CHECK(early.status == Status::NotConverged);
-  CHECK(early.code == AlignmentCode::NotConverged);
+  CHECK(early.why().code == AlignmentCode::NotConverged);
   CHECK(early.newton_step_sigma > 1.0);
   CHECK(std::string(early.reason()).find("Gauss-Newton step left") != std::string::npos);
 }
@@ -553,7 +553,7 @@ TEST_CASE("a steep dip with no expected dip is refused: a spin about one axis sl
   INFO(r.reason() << "; dip " << rad_to_deg(r.dip_rad) << " deg, excitation " << r.excitation
                   << ", rotation error " << rad_to_deg(rotation_error(r.rotation, r_am).norm()) << " deg");
   CHECK(r.status == Status::Degenerate);
-  CHECK(r.code == AlignmentCode::NearPole);
+  CHECK(r.why().code == AlignmentCode::NearPole);
   CHECK(std::abs(rad_to_deg(r.dip_rad)) > 85.0);
   CHECK(std::string(r.reason()).find("steeper than 85.00 deg") != std::string::npos);
   CHECK(r.rotation.allFinite());
@@ -572,7 +572,7 @@ TEST_CASE("a steep dip with no expected dip is refused: a spin about one axis sl
   // The expected dip refuses it too (DipImplausible), as the CLI does with --location.
   AlignmentOptions<double> placed;
   placed.expected_dip_rad = dip;
-  CHECK(align<double>(cal, s.mag, s.up, placed).code == AlignmentCode::DipImplausible);
+  CHECK(align<double>(cal, s.mag, s.up, placed).why().code == AlignmentCode::DipImplausible);
   // A second rotation axis determines the alignment: the same dip is then accepted (Ok), and the
   // check does not fire at ordinary dips.
   const auto rich = scene(1500, cal, r_am, dip, 0.005, 0.005, rng,
@@ -586,7 +586,7 @@ TEST_CASE("a steep dip with no expected dip is refused: a spin about one axis sl
     AlignmentOptions<double> o;
     o.max_dip_unreferenced_rad = bad;
     const auto q = align<double>(cal, rich.mag, rich.up, o);
-    CHECK(q.code == AlignmentCode::InvalidOption);
+    CHECK(q.why().code == AlignmentCode::InvalidOption);
     CHECK(std::string(q.reason()).find("max_dip_unreferenced_rad") != std::string::npos);
   }
 }
@@ -607,16 +607,16 @@ TEST_CASE("a dip far from the one expected at the place is refused", "[alignment
   const auto far = align<double>(cal, s.mag, s.up, o);
   INFO(far.reason());
   CHECK(far.status == Status::Degenerate);
-  CHECK(far.code == AlignmentCode::DipImplausible);
+  CHECK(far.why().code == AlignmentCode::DipImplausible);
   CHECK(std::string(far.reason()).find("deg from the 50.00 deg expected (more than 5.00)") != std::string::npos);
   CHECK(std::abs(far.dip_rad - near.dip_rad) < 1e-12);  // the estimate is kept, and said to be wrong
   o.max_dip_error_rad = deg_to_rad(20.0);
   CHECK(align<double>(cal, s.mag, s.up, o).ok());
   o.max_dip_error_rad = -1.0;
-  CHECK(align<double>(cal, s.mag, s.up, o).code == AlignmentCode::InvalidOption);
+  CHECK(align<double>(cal, s.mag, s.up, o).why().code == AlignmentCode::InvalidOption);
   o.max_dip_error_rad = deg_to_rad(5.0);
   o.expected_dip_rad = 2.0;  // beyond the vertical
   const auto bad = align<double>(cal, s.mag, s.up, o);
-  CHECK(bad.code == AlignmentCode::InvalidOption);
+  CHECK(bad.why().code == AlignmentCode::InvalidOption);
   CHECK(std::string(bad.reason()).find("expected_dip_rad") != std::string::npos);
 }

@@ -213,3 +213,131 @@ TEMPLATE_TEST_CASE("API: accumulator weights that are negative or not finite are
   check_invariant(rz);
   CHECK(rz.status == Status::TooFewSamples);
 }
+
+namespace {
+template <typename Options>
+struct BadOption {
+  const char* name;
+  void (*spoil)(Options&);
+};
+
+/// The option's reason: status InvalidOption, the table's row named `name`, and its text.
+template <typename Result>
+void check_named(const Result& r, const char* name) {
+  INFO(name << ": " << r.reason());
+  CHECK(r.status == Status::InvalidOption);
+  REQUIRE(r.why().option != nullptr);
+  CHECK(std::string(r.why().option) == name);
+  CHECK(std::string(r.reason()).find(name) != std::string::npos);
+}
+}  // namespace
+
+TEST_CASE("API: every option out of range is refused by its own name", "[bad_input]") {
+  constexpr double nan = std::numeric_limits<double>::quiet_NaN();
+  constexpr double inf = std::numeric_limits<double>::infinity();
+  const auto h = good<double, 3>(300, 5900);
+  TwoStepOptions<double> so;
+  so.field_strength = 1.0;
+  const auto start = two_step_fit<double, 3, model::Axis>(h, so);
+  REQUIRE(start.ok());
+
+  SECTION("refinement, directly and through the model choice") {
+    using O = RefineOptions<double>;
+    const BadOption<O> bad[] = {
+        {"max_iterations", [](O& o) { o.max_iterations = 0; }},
+        {"cost_tolerance", [](O& o) { o.cost_tolerance = -1; }},
+        {"step_tolerance", [](O& o) { o.step_tolerance = nan; }},
+        {"gradient_tolerance", [](O& o) { o.gradient_tolerance = inf; }},
+        {"initial_damping", [](O& o) { o.initial_damping = 0; }},
+        {"loss_scale", [](O& o) { o.loss_scale = -1; }},
+        {"loss", [](O& o) { o.loss = static_cast<Loss>(9); }},
+        {"robust_start_iterations", [](O& o) { o.robust_start_iterations = -1; }},
+        {"restart_sigma", [](O& o) { o.restart_sigma = nan; }},
+    };
+    for (const auto& b : bad) {
+      O o;
+      b.spoil(o);
+      check_named(refine<model::Axis>(h, start, o), b.name);
+      AutoOptions<double> ao;
+      ao.fit = so;
+      ao.refinement = o;
+      const auto a = auto_fit<double, 3>(h, ao);
+      CHECK(a.axis.why().code == ReasonCode::RefineInvalidOption);
+      check_named(a.axis, b.name);
+    }
+    O edge;  // infinity turns the second start off: in range
+    edge.restart_sigma = inf;
+    CHECK_FALSE(invalid_option(edge));
+  }
+  SECTION("model choice levels") {
+    using O = AutoOptions<double>;
+    const BadOption<O> bad[] = {{"alpha", [](O& o) { o.alpha = 0.6; }},
+                                {"alpha_scales", [](O& o) { o.alpha_scales = 0; }}};
+    for (const auto& b : bad) {
+      O o;
+      o.fit = so;
+      b.spoil(o);
+      const auto a = auto_fit<double, 3>(h, o);
+      CHECK(a.full.why().code == ReasonCode::AutoInvalidOption);
+      check_named(a.full, b.name);
+    }
+  }
+  const Eigen::Matrix3Xd up = Eigen::Matrix3Xd::Constant(3, h.cols(), 0.5);
+  SECTION("alignment") {
+    using O = AlignmentOptions<double>;
+    const BadOption<O> bad[] = {
+        {"gravity", [](O& o) { o.gravity = -9.8; }},
+        {"static_accel_tolerance", [](O& o) { o.static_accel_tolerance = 0; }},
+        {"static_rate_max", [](O& o) { o.static_rate_max = inf; }},
+        {"anchor_gain", [](O& o) { o.anchor_gain = 1.5; }},
+        {"max_carry_s", [](O& o) { o.max_carry_s = nan; }},
+        {"max_iterations", [](O& o) { o.max_iterations = 0; }},
+        {"cost_tolerance", [](O& o) { o.cost_tolerance = -1; }},
+        {"step_tolerance", [](O& o) { o.step_tolerance = nan; }},
+        {"initial_damping", [](O& o) { o.initial_damping = 0; }},
+        {"initial_rotation", [](O& o) { o.initial_rotation(0, 0) = 2; }},
+        {"max_delay_s", [](O& o) { o.max_delay_s = 0; }},
+        {"min_excitation", [](O& o) { o.min_excitation = 1; }},
+        {"max_angle_sigma_rad", [](O& o) { o.max_angle_sigma_rad = -1; }},
+        {"expected_dip_rad", [](O& o) { o.expected_dip_rad = 2; }},
+        {"max_dip_error_rad", [](O& o) { o.max_dip_error_rad = 0; }},
+        {"max_dip_unreferenced_rad", [](O& o) { o.max_dip_unreferenced_rad = 2; }},
+    };
+    for (const auto& b : bad) {
+      O o;
+      b.spoil(o);
+      const auto r = align<double>(start.calibration, h, up, o);
+      CHECK(r.why().code == AlignmentCode::InvalidOption);
+      check_named(r, b.name);
+      const auto w = align_with_imu<double>(start.calibration, h, up, Eigen::Matrix3Xd(),
+                                            Eigen::VectorXd(), o);
+      check_named(w, b.name);
+    }
+  }
+  SECTION("joint refinement") {
+    using O = JointOptions<double>;
+    const BadOption<O> bad[] = {
+        {"dip_weight", [](O& o) { o.dip_weight = -1; }},
+        {"max_iterations", [](O& o) { o.max_iterations = 0; }},
+        {"cost_tolerance", [](O& o) { o.cost_tolerance = nan; }},
+        {"initial_damping", [](O& o) { o.initial_damping = 0; }},
+        {"max_delay_s", [](O& o) { o.max_delay_s = inf; }},
+        {"min_excitation", [](O& o) { o.min_excitation = -0.1; }},
+        {"max_dip_change_rad", [](O& o) { o.max_dip_change_rad = nan; }},
+        {"max_singular_value_change", [](O& o) { o.max_singular_value_change = 0; }},
+        {"max_spread_ratio", [](O& o) { o.max_spread_ratio = -1; }},
+    };
+    const AlignmentResult<double> sequential;  // the options are checked first
+    for (const auto& b : bad) {
+      O o;
+      b.spoil(o);
+      const auto r = joint_refine(start, sequential, h, up, o);
+      CHECK(r.why().code == JointCode::InvalidOption);
+      CHECK_FALSE(r.joint);
+      check_named(r, b.name);
+    }
+    O off;  // an infinite guard limit turns the guard off: in range
+    off.max_spread_ratio = inf;
+    CHECK_FALSE(invalid_option(off));
+  }
+}

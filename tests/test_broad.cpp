@@ -379,7 +379,7 @@ TEST_CASE("BROAD: refined full model and magnetometer-to-IMU alignment against t
     }
     std::printf("  joint: %s [%s]; %d iterations, cost %.1f -> %.1f; dip %.3f deg (moved %.3f), "
                 "singular values moved %.4f, |B| sd ratio %.4f, excitation %.3f; angle %.3f deg\n",
-                joint.reason(), to_string(joint.code), joint.iterations, joint.initial_cost,
+                joint.reason(), to_string(joint.why().code), joint.iterations, joint.initial_cost,
                 joint.final_cost, rad_to_deg(joint.dip_rad), rad_to_deg(joint.dip_change_rad),
                 joint.singular_value_change, joint.spread_ratio, joint.excitation,
                 rad_to_deg(Eigen::AngleAxisd(joint.rotation).angle()));

@@ -264,7 +264,7 @@ TEST_CASE("a vanishing dip weight gives back the sequential estimate", "[joint]"
   // Taken (measured: Ok after 1 iteration, 0.0007 sigma from the sequential), not refused: a
   // refusal would return the sequential estimate and pass the next check trivially.
   CHECK(tiny.joint);
-  CHECK(tiny.code == JointCode::Ok);
+  CHECK(tiny.why().code == JointCode::Ok);
   CHECK(finite(tiny));
   CHECK(moved(tiny) < 0.05);
   o.dip_weight = 0.0;
@@ -305,7 +305,7 @@ TEST_CASE("the guards fall back to the sequential estimate and say which fired",
     INFO("alignment: " << p.seq.reason());
     REQUIRE(p.seq.status == Status::Degenerate);
     const auto r = joint_refine(p.fit, p.seq, s.mag, s.up);
-    CHECK(r.code == JointCode::SequentialNotOk);
+    CHECK(r.why().code == JointCode::SequentialNotOk);
     CHECK(r.status == Status::Degenerate);
     CHECK_FALSE(r.joint);
     CHECK_FALSE(r.usable());
@@ -336,7 +336,7 @@ TEST_CASE("the guards fall back to the sequential estimate and say which fired",
     INFO("tilt " << tilt_deg << " deg: alignment " << p.seq.reason() << "; joint " << r.reason()
                  << ", excitation " << r.excitation);
     REQUIRE(p.seq.ok());
-    CHECK(r.code == JointCode::LowExcitation);
+    CHECK(r.why().code == JointCode::LowExcitation);
     CHECK(r.status == Status::Degenerate);
     CHECK(r.usable());
     CHECK(r.excitation < 0.1);
@@ -352,7 +352,7 @@ TEST_CASE("the guards fall back to the sequential estimate and say which fired",
     INFO("unguarded: " << unguarded.reason() << ", dip moved "
                        << rad_to_deg(unguarded.dip_change_rad)
                        << " deg, sv " << unguarded.singular_value_change);
-    CHECK(unguarded.code != JointCode::LowExcitation);
+    CHECK(unguarded.why().code != JointCode::LowExcitation);
     // ... and breaks as on BROAD: the dip or the soft iron moves further than the guards allow.
     CHECK((std::abs(unguarded.dip_change_rad) > JointOptions<double>{}.max_dip_change_rad ||
            unguarded.singular_value_change > JointOptions<double>{}.max_singular_value_change));
@@ -384,7 +384,7 @@ TEST_CASE("the guards fall back to the sequential estimate and say which fired",
                            Tight{d, JointCode::SpreadIncreased, "spread"}}) {
       const auto r = joint_refine(p.fit, p.seq, s.mag, s.up, t.o);
       INFO(to_string(t.code) << ": " << r.reason());
-      CHECK(r.code == t.code);
+      CHECK(r.why().code == t.code);
       CHECK(r.status == Status::Degenerate);
       CHECK(r.usable());
       CHECK(is_sequential(r, p.seq));
@@ -427,34 +427,34 @@ TEST_CASE("bad input to the joint refinement never crashes and never gives NaN",
     Mat3X all = s.mag;
     all.setConstant(nan);
     const auto r = joint_refine(p.fit, p.seq, all, s.up);
-    CHECK(r.code == JointCode::TooFewSamples);
+    CHECK(r.why().code == JointCode::TooFewSamples);
     CHECK(r.status == Status::TooFewSamples);
     CHECK(finite(r));
     CHECK(is_sequential(r, p.seq));
     const auto e = joint_refine(p.fit, p.seq, Mat3X(3, 0), Mat3X(3, 0));
-    CHECK(e.code == JointCode::TooFewSamples);
+    CHECK(e.why().code == JointCode::TooFewSamples);
     CHECK(finite(e));
   }
   SECTION("mismatched sizes") {
     const Mat3X shorter = s.up.leftCols(300);
     const auto r = joint_refine(p.fit, p.seq, s.mag, shorter);
-    CHECK(r.code == JointCode::SizeMismatch);
+    CHECK(r.why().code == JointCode::SizeMismatch);
     CHECK(r.status == Status::InvalidOption);
     CHECK(finite(r));
     const auto t =
         joint_refine(p.fit, p.seq, s.mag, s.up, {}, Eigen::VectorXd::LinSpaced(10, 0.0, 1.0));
-    CHECK(t.code == JointCode::SizeMismatch);
+    CHECK(t.why().code == JointCode::SizeMismatch);
     Eigen::VectorXd back = Eigen::VectorXd::LinSpaced(400, 0.0, 4.0);
     back(100) = back(99);
-    CHECK(joint_refine(p.fit, p.seq, s.mag, s.up, {}, back).code == JointCode::NoTime);
+    CHECK(joint_refine(p.fit, p.seq, s.mag, s.up, {}, back).why().code == JointCode::NoTime);
     auto delayed = p.seq;
     delayed.delay_s = 0.01;
-    CHECK(joint_refine(p.fit, delayed, s.mag, s.up).code == JointCode::NoTime);
+    CHECK(joint_refine(p.fit, delayed, s.mag, s.up).why().code == JointCode::NoTime);
     // A delay beyond max_delay_s would extrapolate gravity past the samples kept.
     const Eigen::VectorXd times = Eigen::VectorXd::LinSpaced(400, 0.0, 4.0);
     delayed.delay_s = 0.2;
     const auto far = joint_refine(p.fit, delayed, s.mag, s.up, {}, times);
-    CHECK(far.code == JointCode::InvalidOption);
+    CHECK(far.why().code == JointCode::InvalidOption);
     CHECK_FALSE(far.joint);
     CHECK(finite(far));
   }
@@ -463,31 +463,31 @@ TEST_CASE("bad input to the joint refinement never crashes and never gives NaN",
     bad.calibration =
         Calibration<double, 3>(Eigen::Vector3d(nan, 0, 0), Eigen::Matrix3d::Identity());
     const auto r = joint_refine(p.fit, bad, s.mag, s.up);
-    CHECK(r.code == JointCode::NonFiniteInput);
+    CHECK(r.why().code == JointCode::NonFiniteInput);
     CHECK(r.status == Status::NonFiniteInput);
     CHECK_FALSE(r.joint);
     auto no_rms = p.seq;
     no_rms.residual_rms = 0.0;
-    CHECK(joint_refine(p.fit, no_rms, s.mag, s.up).code == JointCode::NonFiniteInput);
+    CHECK(joint_refine(p.fit, no_rms, s.mag, s.up).why().code == JointCode::NonFiniteInput);
     auto fit = p.fit;
     fit.refinement.noise_sigma = nan;
-    CHECK(joint_refine(fit, p.seq, s.mag, s.up).code == JointCode::FitNotOk);
+    CHECK(joint_refine(fit, p.seq, s.mag, s.up).why().code == JointCode::FitNotOk);
     fit = p.fit;
     fit.set(Status::Degenerate, fit.why());
-    CHECK(joint_refine(fit, p.seq, s.mag, s.up).code == JointCode::FitNotOk);
+    CHECK(joint_refine(fit, p.seq, s.mag, s.up).why().code == JointCode::FitNotOk);
     fit = p.fit;  // a robust fit: its scale is not the plain noise sigma the joint cost needs
     fit.refinement.loss = Loss::Huber;
-    CHECK(joint_refine(fit, p.seq, s.mag, s.up).code == JointCode::FitNotOk);
+    CHECK(joint_refine(fit, p.seq, s.mag, s.up).why().code == JointCode::FitNotOk);
     JointOptions<double> o;
     o.dip_weight = -1.0;
-    CHECK(joint_refine(p.fit, p.seq, s.mag, s.up, o).code == JointCode::InvalidOption);
+    CHECK(joint_refine(p.fit, p.seq, s.mag, s.up, o).why().code == JointCode::InvalidOption);
     o = {};
     o.max_spread_ratio = nan;
     CHECK(joint_refine(p.fit, p.seq, s.mag, s.up, o).status == Status::InvalidOption);
     o = {};
     o.max_iterations = 0;
     const auto q = joint_refine(p.fit, p.seq, s.mag, s.up, o);
-    CHECK(q.code == JointCode::InvalidOption);
+    CHECK(q.why().code == JointCode::InvalidOption);
     CHECK(finite(q));
     CHECK(is_sequential(q, p.seq));
   }

@@ -287,22 +287,18 @@ template <typename Scalar>
 bool check_align_inputs(const Calibration<Scalar, 3>& calibration, const View3X<Scalar>& mag,
                         const View3X<Scalar>& up, const AlignmentOptions<Scalar>& options,
                         const ViewX<Scalar>& time, AlignmentResult<Scalar>& out) noexcept {
-  Scalar bad_value = Scalar(0);
-  const int bad = check_alignment_options(options, bad_value);
-  if (bad >= 0) {
-    out.count = bad;
-    out.values[0] = bad_value;
-    out.set(Status::InvalidOption, AlignmentCode::InvalidOption);
+  using Why = AlignmentReason<Scalar>;
+  if (const InvalidOption<Scalar> bad = invalid_option(options)) {
+    out.set(Status::InvalidOption, Why::make(AlignmentCode::InvalidOption).invalid(bad));
     return false;
   }
   if (up.cols() != mag.cols()) {
-    out.count = mag.cols();
-    out.total = up.cols();
-    out.set(Status::InvalidOption, AlignmentCode::SizeMismatch);
+    out.set(Status::InvalidOption,
+            Why::make(AlignmentCode::SizeMismatch).counts(mag.cols(), up.cols()));
     return false;
   }
   if (!calibration.hard_iron().allFinite() || !calibration.correction().allFinite()) {
-    out.set(Status::NonFiniteInput, AlignmentCode::CalibrationNotFinite);
+    out.set(Status::NonFiniteInput, Why::make(AlignmentCode::CalibrationNotFinite));
     return false;
   }
   if (options.estimate_delay) {
@@ -310,9 +306,8 @@ bool check_align_inputs(const Calibration<Scalar, 3>& calibration, const View3X<
     for (Eigen::Index k = 0; increasing && k < time.size(); ++k)
       increasing = std::isfinite(time(k)) && (k == 0 || time(k) > time(k - 1));
     if (!increasing) {
-      out.count = mag.cols();
-      out.total = time.size();
-      out.set(Status::InvalidOption, AlignmentCode::NoTime);
+      out.set(Status::InvalidOption,
+              Why::make(AlignmentCode::NoTime).counts(mag.cols(), time.size()));
       return false;
     }
   }
@@ -362,16 +357,17 @@ bool align_covariance(const typename AlignmentProblem<Scalar>::Eval& ev, int P, 
     out.weakest.setZero();
     for (int p = 0; p < P; ++p)
       if (!(d(p) > Scalar(0))) out.weakest(p) = Scalar(1);
-    out.values[0] = Scalar(0);
-    out.values[1] = options.min_excitation;
-    out.set(Status::Degenerate, AlignmentCode::Degenerate);
+    out.set(Status::Degenerate, AlignmentReason<Scalar>::make(AlignmentCode::Degenerate)
+                                    .values(Scalar(0), options.min_excitation)
+                                    .along(out.weakest));
     return false;
   }
   dinv = d.cwiseSqrt().cwiseInverse();
   const Info scaled = dinv.asDiagonal() * ev.h * dinv.asDiagonal();
   const SmallSymmetricEigen<Scalar> es(scaled, true);
   if (es.info() != Eigen::Success) {
-    out.set(Status::NumericalFailure, AlignmentCode::NumericalFailure);
+    out.set(Status::NumericalFailure,
+            AlignmentReason<Scalar>::make(AlignmentCode::NumericalFailure));
     return false;
   }
   constexpr int kP = Info::RowsAtCompileTime;
@@ -389,9 +385,9 @@ bool align_covariance(const typename AlignmentProblem<Scalar>::Eval& ev, int P, 
   if (weak(big) < Scalar(0)) weak = -weak;
   out.weakest = weak;
   if (!(out.excitation >= options.min_excitation) || !(lambda(0) > Scalar(P) * eps * Scalar(ev.used))) {
-    out.values[0] = out.excitation;
-    out.values[1] = options.min_excitation;
-    out.set(Status::Degenerate, AlignmentCode::Degenerate);
+    out.set(Status::Degenerate, AlignmentReason<Scalar>::make(AlignmentCode::Degenerate)
+                                    .values(out.excitation, options.min_excitation)
+                                    .along(out.weakest));
     return false;
   }
   const Scalar variance = ev.cost / dof;
@@ -416,8 +412,8 @@ void align_guards(const typename AlignmentProblem<Scalar>::Eval& ev,
                   const typename AlignmentProblem<Scalar>::Row& dinv, Scalar dof,
                   const AlignmentOptions<Scalar>& options, AlignmentResult<Scalar>& out) noexcept {
   using Row = typename AlignmentProblem<Scalar>::Row;
+  using Why = AlignmentReason<Scalar>;
   const Scalar variance = ev.cost / dof;
-  out.count = out.iterations;
   // The Gauss-Newton step from the estimate in its own standard deviations: a fit that stopped
   // because no damped step lowered the cost, or because the last (heavily damped) step was tiny,
   // is not at a minimum unless it is small too.
@@ -428,8 +424,6 @@ void align_guards(const typename AlignmentProblem<Scalar>::Eval& ev,
   const Scalar worst_sigma = out.rotation_sigma_rad().maxCoeff();
   const Scalar dip = out.dip_rad;
   if (out.covariance_known && !(worst_sigma <= options.max_angle_sigma_rad)) {
-    out.values[0] = worst_sigma;
-    out.values[1] = options.max_angle_sigma_rad;
     const auto c3 = out.covariance.template topLeftCorner<3, 3>();
     Eigen::Index i = 0;
     c3.diagonal().maxCoeff(&i);
@@ -437,32 +431,31 @@ void align_guards(const typename AlignmentProblem<Scalar>::Eval& ev,
     out.weakest.setZero();
     out.weakest.template head<3>() = ec.eigenvectors().col(2);
     if (out.weakest(i) < Scalar(0)) out.weakest = -out.weakest;
-    out.set(Status::Degenerate, AlignmentCode::Uncertain);
+    out.set(Status::Degenerate, Why::make(AlignmentCode::Uncertain)
+                                    .values(worst_sigma, options.max_angle_sigma_rad)
+                                    .along(out.weakest));
     return;
   }
   if (!std::isnan(options.expected_dip_rad) &&
       !(std::abs(dip - options.expected_dip_rad) <= options.max_dip_error_rad)) {
-    out.values[0] = dip;
-    out.values[1] = options.expected_dip_rad;
-    out.values[2] = options.max_dip_error_rad;
-    out.set(Status::Degenerate, AlignmentCode::DipImplausible);
+    out.set(Status::Degenerate,
+            Why::make(AlignmentCode::DipImplausible)
+                .values(dip, options.expected_dip_rad, options.max_dip_error_rad));
     return;
   }
   if (std::isnan(options.expected_dip_rad) && !(std::abs(dip) <= options.max_dip_unreferenced_rad)) {
-    out.values[0] = dip;
-    out.values[1] = options.max_dip_unreferenced_rad;
-    out.set(Status::Degenerate, AlignmentCode::NearPole);
+    out.set(Status::Degenerate,
+            Why::make(AlignmentCode::NearPole).values(dip, options.max_dip_unreferenced_rad));
     return;
   }
   // Ok only at the minimum: the Gauss-Newton step left (above) within kAlignmentConvergedSigma.
   if (out.termination == Termination::MaxIterations ||
       !(out.newton_step_sigma <= kAlignmentConvergedSigma<Scalar>)) {
-    out.values[0] = out.initial_cost;
-    out.values[1] = ev.cost;
-    out.values[2] = out.newton_step_sigma;
-    out.set(Status::NotConverged, AlignmentCode::NotConverged);
+    out.set(Status::NotConverged, Why::make(AlignmentCode::NotConverged)
+                                      .counts(out.iterations)
+                                      .values(out.initial_cost, ev.cost, out.newton_step_sigma));
   } else {
-    out.set(Status::Ok, AlignmentCode::Ok);
+    out.set(Status::Ok, Why::make(AlignmentCode::Ok).counts(out.iterations).values(out.excitation));
   }
 }
 
@@ -504,9 +497,8 @@ AlignmentResult<Scalar> align(const Calibration<Scalar, 3>& calibration,
   out.samples = ev.used;
   out.rejected = mag.cols() - ev.used;
   if (!ev.valid || ev.used <= P + 1) {
-    out.count = ev.used;
-    out.total = P + 2;
-    out.set(Status::TooFewSamples, AlignmentCode::TooFewSamples);
+    out.set(Status::TooFewSamples,
+            AlignmentReason<Scalar>::make(AlignmentCode::TooFewSamples).counts(ev.used, P + 2));
     return out;
   }
   const Scalar dof = Scalar(ev.used - P);
@@ -551,18 +543,16 @@ AlignmentResult<Scalar> align_with_imu(const Calibration<Scalar, 3>& calibration
   AlignmentResult<Scalar> out;
   if (accel.cols() != mag.cols() || (gyro.cols() != 0 && gyro.cols() != mag.cols()) ||
       (time.size() != 0 && time.size() != mag.cols())) {
-    out.count = mag.cols();
-    out.total = accel.cols() != mag.cols() ? accel.cols()
-                                           : (gyro.cols() != mag.cols() ? gyro.cols() : time.size());
-    out.set(Status::InvalidOption, AlignmentCode::SizeMismatch);
+    const Eigen::Index other = accel.cols() != mag.cols()
+                                   ? accel.cols()
+                                   : (gyro.cols() != mag.cols() ? gyro.cols() : time.size());
+    out.set(Status::InvalidOption,
+            AlignmentReason<Scalar>::make(AlignmentCode::SizeMismatch).counts(mag.cols(), other));
     return out;
   }
-  Scalar bad_value = Scalar(0);
-  const int bad = detail::check_alignment_options(options, bad_value);
-  if (bad >= 0) {
-    out.count = bad;
-    out.values[0] = bad_value;
-    out.set(Status::InvalidOption, AlignmentCode::InvalidOption);
+  if (const InvalidOption<Scalar> bad = invalid_option(options)) {
+    out.set(Status::InvalidOption,
+            AlignmentReason<Scalar>::make(AlignmentCode::InvalidOption).invalid(bad));
     return out;
   }
   detail::Mat3X<Scalar> up(3, mag.cols());

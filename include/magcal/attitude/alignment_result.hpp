@@ -1,9 +1,10 @@
-// magcal: the options, the reason codes and the result of the magnetometer-to-IMU alignment
-// (alignment.hpp) and of its sample selection (gravity_track.hpp), and the options' checks.
+// magcal: the options (and the table of their checks), the reason codes and the result of the
+// magnetometer-to-IMU alignment (alignment.hpp) and of its sample selection (gravity_track.hpp).
 #pragma once
 
 #include "magcal/core/calibration.hpp"
 #include "magcal/core/constants.hpp"
+#include "magcal/core/option_check.hpp"
 #include "magcal/core/reason.hpp"
 #include "magcal/core/status.hpp"
 #include "magcal/core/summary.hpp"
@@ -12,6 +13,7 @@
 
 #include <array>
 #include <cmath>
+#include <cstddef>
 #include <cstdint>
 #include <cstdio>
 #include <limits>
@@ -86,21 +88,29 @@ struct AlignmentOptions {
 template <typename Scalar>
 constexpr Scalar kAlignmentConvergedSigma = Scalar(0.1);
 
-/// Why the alignment returned what it did (AlignmentResult::code; text by reason()).
+/// Why the alignment returned what it did (AlignmentResult::why().code; text by reason()), with
+/// the numbers each code carries on its AlignmentReason.
 enum class AlignmentCode : std::uint8_t {
-  Ok,                  ///< count = iterations
-  InvalidOption,       ///< count = which option (see check_alignment_options), value = its value
+  Ok,                  ///< count = iterations, value[0] = excitation
+  InvalidOption,       ///< option = its name, count = its row, value[0] = its value
   SizeMismatch,        ///< count = magnetometer columns, total = gravity (or time) entries
   CalibrationNotFinite,///< the calibration has a non-finite entry
   TooFewSamples,       ///< count = usable samples (finite, non-zero field and gravity), total = needed
   NoTime,              ///< the delay was asked for without a time column, or time not increasing
-  Degenerate,          ///< value[0] = excitation, value[1] = its minimum; weakest = direction
+  Degenerate,          ///< value = {excitation, its minimum}; direction = the weakest combination
   NotConverged,        ///< count = iterations, value = {initial, final cost, Newton step sigma}
   NumericalFailure,    ///< the information could not be factored on finite input
-  Uncertain,           ///< value = {largest angle sigma, its maximum} (rad); weakest = its direction
+  Uncertain,           ///< value = {largest angle sigma, its maximum} (rad); direction = its axis
   DipImplausible,      ///< value = {dip, expected dip, largest difference} (rad)
   NearPole,            ///< value = {dip, max_dip_unreferenced_rad} (rad); no expected dip given
 };
+
+template <>
+constexpr AlignmentCode kUnsetReason<AlignmentCode> = AlignmentCode::TooFewSamples;
+
+/// The alignment's reason: direction has the five components of [phi; dip; delay].
+template <typename Scalar>
+using AlignmentReason = BasicReason<Scalar, AlignmentCode, 5>;
 
 constexpr const char* to_string(AlignmentCode c) noexcept {
   switch (c) {
@@ -120,6 +130,81 @@ constexpr const char* to_string(AlignmentCode c) noexcept {
   return "unknown";
 }
 
+/// Writes the text of the alignment's `reason` (at most `size` - 1 characters and a NUL).
+template <typename Scalar>
+void render_reason(const AlignmentReason<Scalar>& reason, char* out, std::size_t size) noexcept {
+  using detail::print_to;
+  const auto c = static_cast<long long>(reason.count);
+  const auto t = static_cast<long long>(reason.total);
+  const auto& v = reason.value;
+  const auto& d = reason.direction;
+  switch (reason.code) {
+    case AlignmentCode::Ok:
+      print_to(out, size, "ok (aligned in %lld iterations, excitation %.3g)", c, double(v[0]));
+      return;
+    case AlignmentCode::InvalidOption:
+      print_to(out, size, "alignment option %s out of range (got %.3g)",
+               reason.option ? reason.option : "an option", double(v[0]));
+      return;
+    case AlignmentCode::SizeMismatch:
+      print_to(out, size,
+               "the magnetometer has %lld samples but the inertial data (or time) has %lld", c, t);
+      return;
+    case AlignmentCode::CalibrationNotFinite:
+      print_to(out, size, "the calibration has a non-finite entry");
+      return;
+    case AlignmentCode::TooFewSamples:
+      print_to(out, size,
+               "%lld samples have a finite, non-zero field and gravity direction; the alignment "
+               "needs at least %lld",
+               c, t);
+      return;
+    case AlignmentCode::NoTime:
+      print_to(out, size,
+               "the delay needs a strictly increasing time column of one entry per sample");
+      return;
+    case AlignmentCode::Degenerate:
+      print_to(out, size,
+               "the attitudes seen do not determine the alignment (excitation %.3g < %.3g): the "
+               "weakest combination is a rotation about body axis %.2f %.2f %.2f with dip %.2f "
+               "(delay %.2f); rotate about a second axis, not only about gravity",
+               double(v[0]), double(v[1]), double(d[0]), double(d[1]),
+               double(d[2]), double(d[3]), double(d[4]));
+      return;
+    case AlignmentCode::NotConverged:
+      print_to(out, size,
+               "the alignment did not converge in %lld iterations (cost %.4g -> %.4g; the "
+               "Gauss-Newton step left is %.3g of its sigma); the estimate is the best found",
+               c, double(v[0]), double(v[1]), double(v[2]));
+      return;
+    case AlignmentCode::NumericalFailure:
+      print_to(out, size, "the alignment's information could not be factored");
+      return;
+    case AlignmentCode::Uncertain:
+      print_to(out, size,
+               "the alignment is determined only to %.3g deg (1-sigma, about body axis %.2f "
+               "%.2f %.2f) > %.3g deg: too few or too alike attitudes, or a near-vertical field",
+               rad_to_deg(double(v[0])), double(d[0]), double(d[1]),
+               double(d[2]), rad_to_deg(double(v[1])));
+      return;
+    case AlignmentCode::DipImplausible:
+      print_to(out, size,
+               "the alignment's dip %.2f deg is %.2f deg from the %.2f deg expected (more than "
+               "%.2f): a wrong minimum, e.g. few attitudes near the pole, or the wrong place",
+               rad_to_deg(double(v[0])), rad_to_deg(std::abs(double(v[0] - v[1]))),
+               rad_to_deg(double(v[1])), rad_to_deg(double(v[2])));
+      return;
+    case AlignmentCode::NearPole:
+      print_to(out, size,
+               "the alignment's dip %.2f deg is steeper than %.2f deg with no expected dip to "
+               "check: near the vertical a spin about one axis fits a wrong rotation; give "
+               "expected_dip_rad (CLI: --location) or rotate about a second axis",
+               rad_to_deg(double(v[0])), rad_to_deg(double(v[1])));
+      return;
+  }
+  print_to(out, size, "unknown reason");
+}
+
 /// The alignment's estimate, its uncertainty and its account of itself. Numbers are meaningful
 /// only when ok() (NotConverged keeps the best estimate found; Degenerate keeps the estimate,
 /// with its covariance for codes Uncertain, DipImplausible and NearPole, without it for
@@ -133,7 +218,6 @@ struct AlignmentResult : LmSummary<Scalar> {
   using Covariance = Eigen::Matrix<Scalar, 5, 5>;
 
   Status status = Status::TooFewSamples;
-  AlignmentCode code = AlignmentCode::TooFewSamples;
   /// R_am: calibrated-magnetometer frame to accelerometer (body) frame.
   Matrix3 rotation = Matrix3::Identity();
   /// R_am as a rotation vector (axis times angle, rad, |.| <= pi).
@@ -162,8 +246,6 @@ struct AlignmentResult : LmSummary<Scalar> {
   Scalar excitation = Scalar(0);
   /// The least determined direction of [phi; dip; delay] (unit, in the parameters' own units).
   Eigen::Matrix<Scalar, 5, 1> weakest = Eigen::Matrix<Scalar, 5, 1>::Zero();
-  Scalar values[3] = {0, 0, 0};  ///< the code's numbers (see AlignmentCode)
-  std::int64_t count = 0, total = 0;
 
   bool ok() const noexcept { return status == Status::Ok; }
   /// Rotation angle |rotation_vector|, rad.
@@ -175,150 +257,102 @@ struct AlignmentResult : LmSummary<Scalar> {
   Scalar dip_sigma_rad() const noexcept { return std::sqrt(std::max(Scalar(0), covariance(3, 3))); }
   Scalar delay_sigma_s() const noexcept { return std::sqrt(std::max(Scalar(0), covariance(4, 4))); }
 
-  /// The reason in words, written on the first call into the result's own buffer.
+  /// The reason code and its numbers.
+  const AlignmentReason<Scalar>& why() const noexcept { return why_; }
+  /// The reason in words, written on the first call into the result's own buffer (so the
+  /// algebra never formats text). Not safe to call concurrently on one result object.
   const char* reason() const noexcept {
     if (!rendered_) {
-      render();
+      render_reason(why_, text_.data(), text_.size());
       rendered_ = true;
     }
     return text_.data();
   }
 
-  void set(Status s, AlignmentCode c) noexcept {
+  /// Sets the status and its reason. Used by align().
+  void set(Status s, const AlignmentReason<Scalar>& why) noexcept {
     status = s;
-    code = c;
+    why_ = why;
     rendered_ = false;
   }
 
  private:
-  void render() const noexcept {
-    using detail::print_to;
-    char* out = text_.data();
-    const std::size_t size = text_.size();
-    const auto c = static_cast<long long>(count);
-    const auto t = static_cast<long long>(total);
-    const auto& v = values;
-    switch (code) {
-      case AlignmentCode::Ok:
-        print_to(out, size, "ok (aligned in %lld iterations, excitation %.3g)", c, double(excitation));
-        return;
-      case AlignmentCode::InvalidOption: {
-        static constexpr const char* names[] = {
-            "gravity", "static_accel_tolerance", "static_rate_max", "anchor_gain", "max_carry_s",
-            "max_iterations", "cost_tolerance", "step_tolerance", "initial_damping",
-            "initial_rotation", "max_delay_s", "min_excitation", "max_angle_sigma_rad",
-            "expected_dip_rad", "max_dip_error_rad", "max_dip_unreferenced_rad"};
-        const char* name = (c >= 0 && c < 16) ? names[c] : "an option";
-        print_to(out, size, "alignment option %s out of range (got %.3g)", name, double(v[0]));
-        return;
-      }
-      case AlignmentCode::SizeMismatch:
-        print_to(out, size,
-                 "the magnetometer has %lld samples but the inertial data (or time) has %lld", c, t);
-        return;
-      case AlignmentCode::CalibrationNotFinite:
-        print_to(out, size, "the calibration has a non-finite entry");
-        return;
-      case AlignmentCode::TooFewSamples:
-        print_to(out, size,
-                 "%lld samples have a finite, non-zero field and gravity direction; the alignment "
-                 "needs at least %lld",
-                 c, t);
-        return;
-      case AlignmentCode::NoTime:
-        print_to(out, size,
-                 "the delay needs a strictly increasing time column of one entry per sample");
-        return;
-      case AlignmentCode::Degenerate:
-        print_to(out, size,
-                 "the attitudes seen do not determine the alignment (excitation %.3g < %.3g): the "
-                 "weakest combination is a rotation about body axis %.2f %.2f %.2f with dip %.2f "
-                 "(delay %.2f); rotate about a second axis, not only about gravity",
-                 double(v[0]), double(v[1]), double(weakest(0)), double(weakest(1)),
-                 double(weakest(2)), double(weakest(3)), double(weakest(4)));
-        return;
-      case AlignmentCode::NotConverged:
-        print_to(out, size,
-                 "the alignment did not converge in %lld iterations (cost %.4g -> %.4g; the "
-                 "Gauss-Newton step left is %.3g of its sigma); the estimate is the best found",
-                 c, double(v[0]), double(v[1]), double(v[2]));
-        return;
-      case AlignmentCode::NumericalFailure:
-        print_to(out, size, "the alignment's information could not be factored");
-        return;
-      case AlignmentCode::Uncertain:
-        print_to(out, size,
-                 "the alignment is determined only to %.3g deg (1-sigma, about body axis %.2f "
-                 "%.2f %.2f) > %.3g deg: too few or too alike attitudes, or a near-vertical field",
-                 rad_to_deg(double(v[0])), double(weakest(0)), double(weakest(1)),
-                 double(weakest(2)), rad_to_deg(double(v[1])));
-        return;
-      case AlignmentCode::DipImplausible:
-        print_to(out, size,
-                 "the alignment's dip %.2f deg is %.2f deg from the %.2f deg expected (more than "
-                 "%.2f): a wrong minimum, e.g. few attitudes near the pole, or the wrong place",
-                 rad_to_deg(double(v[0])), rad_to_deg(std::abs(double(v[0] - v[1]))),
-                 rad_to_deg(double(v[1])), rad_to_deg(double(v[2])));
-        return;
-      case AlignmentCode::NearPole:
-        print_to(out, size,
-                 "the alignment's dip %.2f deg is steeper than %.2f deg with no expected dip to "
-                 "check: near the vertical a spin about one axis fits a wrong rotation; give "
-                 "expected_dip_rad (CLI: --location) or rotate about a second axis",
-                 rad_to_deg(double(v[0])), rad_to_deg(double(v[1])));
-        return;
-    }
-    print_to(out, size, "unknown reason");
-  }
-
+  AlignmentReason<Scalar> why_ = AlignmentReason<Scalar>::make(AlignmentCode::TooFewSamples);
   mutable std::array<char, 256> text_{};
   mutable bool rendered_ = false;
 };
 
-namespace detail {
-
-/// Which option is out of range (index as in AlignmentResult's names), or -1.
+/// The first AlignmentOptions out of range (index -1: none), from the table of their checks.
 template <typename Scalar>
-int check_alignment_options(const AlignmentOptions<Scalar>& o, Scalar& value) noexcept {
-  auto bad = [&](bool ok, Scalar v) {
-    value = v;
-    return !ok;
+InvalidOption<Scalar> invalid_option(const AlignmentOptions<Scalar>& options) noexcept {
+  using O = AlignmentOptions<Scalar>;
+  using detail::finite_above;
+  using detail::finite_at_least;
+  using detail::unit_fraction;
+  static constexpr OptionCheck<O, Scalar> table[] = {
+      {"gravity",
+       [](const O& o, Scalar& v) noexcept { return finite_at_least(v = o.gravity, Scalar(0)); }},
+      {"static_accel_tolerance",
+       [](const O& o, Scalar& v) noexcept {
+         return finite_above(v = o.static_accel_tolerance, Scalar(0));
+       }},
+      {"static_rate_max",
+       [](const O& o, Scalar& v) noexcept {
+         return finite_above(v = o.static_rate_max, Scalar(0));
+       }},
+      {"anchor_gain",
+       [](const O& o, Scalar& v) noexcept {
+         return finite_above(v = o.anchor_gain, Scalar(0)) && v <= Scalar(1);
+       }},
+      {"max_carry_s",
+       [](const O& o, Scalar& v) noexcept {
+         return finite_at_least(v = o.max_carry_s, Scalar(0));
+       }},
+      {"max_iterations",
+       [](const O& o, Scalar& v) noexcept { return (v = Scalar(o.max_iterations)) >= Scalar(1); }},
+      {"cost_tolerance",
+       [](const O& o, Scalar& v) noexcept {
+         return finite_at_least(v = o.cost_tolerance, Scalar(0));
+       }},
+      {"step_tolerance",
+       [](const O& o, Scalar& v) noexcept {
+         return finite_at_least(v = o.step_tolerance, Scalar(0));
+       }},
+      {"initial_damping",
+       [](const O& o, Scalar& v) noexcept {
+         return finite_above(v = o.initial_damping, Scalar(0));
+       }},
+      // value: the largest |entry| of R'R - I.
+      {"initial_rotation",
+       [](const O& o, Scalar& v) noexcept {
+         const Eigen::Matrix<Scalar, 3, 3>& r = o.initial_rotation;
+         v = (r.transpose() * r - Eigen::Matrix<Scalar, 3, 3>::Identity()).cwiseAbs().maxCoeff();
+         return r.allFinite() && v < Scalar(1e-3) && r.determinant() > Scalar(0);
+       }},
+      {"max_delay_s",
+       [](const O& o, Scalar& v) noexcept { return finite_above(v = o.max_delay_s, Scalar(0)); }},
+      {"min_excitation",
+       [](const O& o, Scalar& v) noexcept { return unit_fraction(v = o.min_excitation); }},
+      {"max_angle_sigma_rad",
+       [](const O& o, Scalar& v) noexcept {
+         return finite_above(v = o.max_angle_sigma_rad, Scalar(0));
+       }},
+      {"expected_dip_rad",
+       [](const O& o, Scalar& v) noexcept {
+         v = o.expected_dip_rad;
+         return std::isnan(v) || std::abs(v) <= pi<Scalar> / Scalar(2);
+       }},
+      {"max_dip_error_rad",
+       [](const O& o, Scalar& v) noexcept {
+         return finite_above(v = o.max_dip_error_rad, Scalar(0));
+       }},
+      {"max_dip_unreferenced_rad",
+       [](const O& o, Scalar& v) noexcept {
+         return finite_above(v = o.max_dip_unreferenced_rad, Scalar(0)) &&
+                v <= pi<Scalar> / Scalar(2);
+       }},
   };
-  auto fin = [](Scalar v) { return std::isfinite(v); };
-  if (bad(fin(o.gravity) && o.gravity >= Scalar(0), o.gravity)) return 0;
-  if (bad(fin(o.static_accel_tolerance) && o.static_accel_tolerance > Scalar(0),
-          o.static_accel_tolerance))
-    return 1;
-  if (bad(fin(o.static_rate_max) && o.static_rate_max > Scalar(0), o.static_rate_max)) return 2;
-  if (bad(fin(o.anchor_gain) && o.anchor_gain > Scalar(0) && o.anchor_gain <= Scalar(1),
-          o.anchor_gain))
-    return 3;
-  if (bad(fin(o.max_carry_s) && o.max_carry_s >= Scalar(0), o.max_carry_s)) return 4;
-  if (bad(o.max_iterations >= 1, Scalar(o.max_iterations))) return 5;
-  if (bad(fin(o.cost_tolerance) && o.cost_tolerance >= Scalar(0), o.cost_tolerance)) return 6;
-  if (bad(fin(o.step_tolerance) && o.step_tolerance >= Scalar(0), o.step_tolerance)) return 7;
-  if (bad(fin(o.initial_damping) && o.initial_damping > Scalar(0), o.initial_damping)) return 8;
-  const Eigen::Matrix<Scalar, 3, 3>& r = o.initial_rotation;
-  const Scalar orth = (r.transpose() * r - Eigen::Matrix<Scalar, 3, 3>::Identity()).cwiseAbs().maxCoeff();
-  if (bad(r.allFinite() && orth < Scalar(1e-3) && r.determinant() > Scalar(0), orth)) return 9;
-  if (bad(fin(o.max_delay_s) && o.max_delay_s > Scalar(0), o.max_delay_s)) return 10;
-  if (bad(fin(o.min_excitation) && o.min_excitation >= Scalar(0) && o.min_excitation < Scalar(1),
-          o.min_excitation))
-    return 11;
-  if (bad(fin(o.max_angle_sigma_rad) && o.max_angle_sigma_rad > Scalar(0), o.max_angle_sigma_rad))
-    return 12;
-  if (bad(std::isnan(o.expected_dip_rad) ||
-              (std::abs(o.expected_dip_rad) <= pi<Scalar> / Scalar(2)),
-          o.expected_dip_rad))
-    return 13;
-  if (bad(fin(o.max_dip_error_rad) && o.max_dip_error_rad > Scalar(0), o.max_dip_error_rad))
-    return 14;
-  if (bad(fin(o.max_dip_unreferenced_rad) && o.max_dip_unreferenced_rad > Scalar(0) &&
-              o.max_dip_unreferenced_rad <= pi<Scalar> / Scalar(2),
-          o.max_dip_unreferenced_rad))
-    return 15;
-  return -1;
+  return first_invalid_option(table, options);
 }
-}  // namespace detail
 
 }  // namespace magcal

@@ -27,7 +27,7 @@
 // little rotation variety the dip term pulls the soft iron where the magnitude term cannot hold
 // it (a window with low excitation: a singular value of W' and the dip move far, and the
 // held-out heading error grows). Hence the guards of JointOptions: a refused joint estimate
-// returns the sequential one, flagged (`joint` false; `code` and `reason()` say which guard
+// returns the sequential one, flagged (`joint` false; `why()` and `reason()` say which guard
 // fired). Solver: detail/lm.hpp's Levenberg-Marquardt, x10 / /10 damping, stopping on the
 // relative decrease of the cost (no gradient or step test).
 //
@@ -40,6 +40,8 @@
 #include "magcal/attitude/alignment.hpp"
 #include "magcal/core/calibration.hpp"
 #include "magcal/core/constants.hpp"
+#include "magcal/core/option_check.hpp"
+#include "magcal/core/reason.hpp"
 #include "magcal/core/refine_summary.hpp"
 #include "magcal/core/status.hpp"
 #include "magcal/detail/lm.hpp"
@@ -52,7 +54,9 @@
 #include <Eigen/SVD>
 
 #include <algorithm>
+#include <array>
 #include <cmath>
+#include <cstddef>
 #include <cstdint>
 #include <limits>
 
@@ -89,23 +93,68 @@ struct JointOptions {
   Scalar max_spread_ratio = Scalar(1.05);
 };
 
-/// Why joint_refine() returned what it did (JointResult::code; words by reason()).
+/// The first JointOptions out of range (index -1: none), from the table of their checks.
+template <typename Scalar>
+InvalidOption<Scalar> invalid_option(const JointOptions<Scalar>& options) noexcept {
+  using O = JointOptions<Scalar>;
+  using detail::finite_above;
+  using detail::finite_at_least;
+  using detail::unit_fraction;
+  // The guards' limits may be infinite (the guard is off), not NaN.
+  static constexpr OptionCheck<O, Scalar> table[] = {
+      {"dip_weight",
+       [](const O& o, Scalar& v) noexcept { return finite_at_least(v = o.dip_weight, Scalar(0)); }},
+      {"max_iterations",
+       [](const O& o, Scalar& v) noexcept { return (v = Scalar(o.max_iterations)) >= Scalar(1); }},
+      {"cost_tolerance",
+       [](const O& o, Scalar& v) noexcept {
+         return finite_at_least(v = o.cost_tolerance, Scalar(0));
+       }},
+      {"initial_damping",
+       [](const O& o, Scalar& v) noexcept {
+         return finite_above(v = o.initial_damping, Scalar(0));
+       }},
+      {"max_delay_s",
+       [](const O& o, Scalar& v) noexcept { return finite_above(v = o.max_delay_s, Scalar(0)); }},
+      {"min_excitation",
+       [](const O& o, Scalar& v) noexcept { return unit_fraction(v = o.min_excitation); }},
+      {"max_dip_change_rad",
+       [](const O& o, Scalar& v) noexcept { return (v = o.max_dip_change_rad) > Scalar(0); }},
+      {"max_singular_value_change",
+       [](const O& o, Scalar& v) noexcept {
+         return (v = o.max_singular_value_change) > Scalar(0);
+       }},
+      {"max_spread_ratio",
+       [](const O& o, Scalar& v) noexcept { return (v = o.max_spread_ratio) > Scalar(0); }},
+  };
+  return first_invalid_option(table, options);
+}
+
+/// Why joint_refine() returned what it did (JointResult::why().code; words by reason()), with
+/// the numbers each code carries on its JointReason.
 enum class JointCode : std::uint8_t {
-  Ok,                 ///< the joint estimate is taken
-  InvalidOption,      ///< an option is out of range
-  SizeMismatch,       ///< mag, up (and time, when given) do not have one column per sample
+  Ok,                 ///< the joint estimate is taken; count = iterations
+  InvalidOption,      ///< option = its name, count = its row, value = {its value, the delay}
+  SizeMismatch,       ///< count = mag columns, total = the up (or time) entries
   FitNotOk,           ///< the fit is not Ok, has no usable noise sigma or field, or a robust loss
   SequentialNotOk,    ///< the sequential alignment is not Ok
   NonFiniteInput,     ///< a non-finite calibration, rotation, dip, delay or residual RMS
   NoTime,             ///< the sequential delay is not zero but no strictly increasing time
-  TooFewSamples,      ///< fewer usable magnitude or dip residuals than parameters
-  LowExcitation,      ///< guard: the rotations seen do not determine the joint problem
+  TooFewSamples,      ///< count = magnitude residuals, total = dip residuals
+  LowExcitation,      ///< guard: value = {excitation, min_excitation}
   NoDescent,          ///< no step lowered the cost (the sequential estimate is the minimum)
   NotFinite,          ///< the joint estimate has a non-finite entry
-  DipMoved,           ///< guard: the dip moved more than max_dip_change_rad
-  SingularValuesMoved,///< guard: a singular value of W' moved more than max_singular_value_change
-  SpreadIncreased,    ///< guard: the magnitude spread grew more than max_spread_ratio
+  DipMoved,           ///< guard: value = {dip change, max_dip_change_rad} (rad)
+  SingularValuesMoved,///< guard: value = {largest change, max_singular_value_change}
+  SpreadIncreased,    ///< guard: value = {spread ratio, max_spread_ratio}
 };
+
+template <>
+constexpr JointCode kUnsetReason<JointCode> = JointCode::TooFewSamples;
+
+/// The joint refinement's reason.
+template <typename Scalar>
+using JointReason = BasicReason<Scalar, JointCode>;
 
 constexpr const char* to_string(JointCode c) noexcept {
   switch (c) {
@@ -127,49 +176,94 @@ constexpr const char* to_string(JointCode c) noexcept {
   return "unknown";
 }
 
-/// The reason of a JointCode in words (static text).
-constexpr const char* joint_reason(JointCode c) noexcept {
-  switch (c) {
-    case JointCode::Ok: return "ok (joint estimate of calibration, alignment and dip)";
+/// Writes the text of joint_refine()'s `reason` (at most `size` - 1 characters and a NUL).
+template <typename Scalar>
+void render_reason(const JointReason<Scalar>& reason, char* out, std::size_t size) noexcept {
+  using detail::print_to;
+  const auto c = static_cast<long long>(reason.count);
+  const auto t = static_cast<long long>(reason.total);
+  const auto& v = reason.value;
+  switch (reason.code) {
+    case JointCode::Ok:
+      print_to(out, size, "ok (joint estimate of calibration, alignment and dip, %lld iterations)",
+               c);
+      return;
     case JointCode::InvalidOption:
-      return "sequential kept: a joint option is out of range (or max_delay_s is below the "
-             "alignment's delay)";
+      if (reason.option == nullptr)
+        print_to(out, size,
+                 "sequential kept: max_delay_s (%.3g s) is below the alignment's delay (%.3g s)",
+                 double(v[0]), double(v[1]));
+      else
+        print_to(out, size, "sequential kept: joint option %s out of range (got %.3g)",
+                 reason.option, double(v[0]));
+      return;
     case JointCode::SizeMismatch:
-      return "sequential kept: the magnetometer, gravity and time data do not have one column "
-             "per sample";
+      print_to(out, size,
+               "sequential kept: the magnetometer has %lld samples but the gravity (or time) "
+               "data %lld",
+               c, t);
+      return;
     case JointCode::FitNotOk:
-      return "sequential kept: the calibration fit is not Ok, has no noise sigma or field, or "
-             "used a robust loss (the joint fit is plain least squares)";
+      print_to(out, size,
+               "sequential kept: the calibration fit is not Ok, has no noise sigma or field, or "
+               "used a robust loss (the joint fit is plain least squares)");
+      return;
     case JointCode::SequentialNotOk:
-      return "no joint estimate: the sequential alignment is not Ok (see its own reason)";
+      print_to(out, size,
+               "no joint estimate: the sequential alignment is not Ok (see its own reason)");
+      return;
     case JointCode::NonFiniteInput:
-      return "sequential kept: the calibration or the alignment has a non-finite entry";
+      print_to(out, size,
+               "sequential kept: the calibration or the alignment has a non-finite entry");
+      return;
     case JointCode::NoTime:
-      return "sequential kept: the alignment has a delay but no strictly increasing time column "
-             "was given";
+      print_to(out, size,
+               "sequential kept: the alignment has a delay but no strictly increasing time "
+               "column was given");
+      return;
     case JointCode::TooFewSamples:
-      return "sequential kept: too few usable samples for the 13 joint parameters";
+      print_to(out, size,
+               "sequential kept: too few usable samples for the 13 joint parameters (%lld "
+               "magnitude and %lld dip residuals)",
+               c, t);
+      return;
     case JointCode::LowExcitation:
-      return "sequential kept: too little rotation variety (excitation below min_excitation) for "
-             "the dip term to pin the soft iron";
+      print_to(out, size,
+               "sequential kept: too little rotation variety (excitation %.3g below "
+               "min_excitation %.3g) for the dip term to pin the soft iron",
+               double(v[0]), double(v[1]));
+      return;
     case JointCode::NoDescent:
-      return "sequential kept: no joint step lowered the cost";
-    case JointCode::NotFinite: return "sequential kept: the joint estimate is not finite";
+      print_to(out, size, "sequential kept: no joint step lowered the cost");
+      return;
+    case JointCode::NotFinite:
+      print_to(out, size, "sequential kept: the joint estimate is not finite");
+      return;
     case JointCode::DipMoved:
-      return "sequential kept: the joint fit moved the dip more than max_dip_change_rad";
+      print_to(out, size,
+               "sequential kept: the joint fit moved the dip by %.3g deg, more than "
+               "max_dip_change_rad (%.3g deg)",
+               rad_to_deg(double(v[0])), rad_to_deg(double(v[1])));
+      return;
     case JointCode::SingularValuesMoved:
-      return "sequential kept: the joint fit moved a singular value of the correction more than "
-             "max_singular_value_change";
+      print_to(out, size,
+               "sequential kept: the joint fit moved a singular value of the correction by %.3g, "
+               "more than max_singular_value_change (%.3g)",
+               double(v[0]), double(v[1]));
+      return;
     case JointCode::SpreadIncreased:
-      return "sequential kept: the joint fit made the calibrated magnitude's spread grow more "
-             "than max_spread_ratio";
+      print_to(out, size,
+               "sequential kept: the joint fit made the calibrated magnitude's spread grow by a "
+               "factor %.3g, more than max_spread_ratio (%.3g)",
+               double(v[0]), double(v[1]));
+      return;
   }
-  return "unknown";
+  print_to(out, size, "unknown reason");
 }
 
 /// What joint_refine() returns. `joint` says which estimate it carries: true, the joint one
 /// (status Ok); false, the sequential one unchanged (calibration = sequential.calibration,
-/// rotation, dip and sigmas the alignment's), with `code` / `reason()` naming the guard or input
+/// rotation, dip and sigmas the alignment's), with `why()` / `reason()` naming the guard or input
 /// problem. `sequential_ok` says whether that sequential estimate is itself usable.
 template <typename Scalar>
 struct JointResult : LmSummary<Scalar> {
@@ -182,7 +276,6 @@ struct JointResult : LmSummary<Scalar> {
   /// NonFiniteInput, TooFewSamples, Degenerate (a guard: excitation, dip, singular values,
   /// spread, no descent), NumericalFailure, or the sequential alignment's own status.
   Status status = Status::TooFewSamples;
-  JointCode code = JointCode::TooFewSamples;
   bool joint = false;          ///< the estimate below is the joint one
   bool sequential_ok = false;  ///< the sequential alignment passed in was Ok
   /// The calibration apply() uses: b and W' (Model::Aligned), field in the body frame.
@@ -215,8 +308,28 @@ struct JointResult : LmSummary<Scalar> {
   bool ok() const noexcept { return status == Status::Ok; }
   /// The estimate carried is usable: the joint one, or an Ok sequential one.
   bool usable() const noexcept { return joint || sequential_ok; }
-  /// Static text: which estimate this is and, if sequential, why.
-  const char* reason() const noexcept { return joint_reason(code); }
+  /// The reason code and its numbers.
+  const JointReason<Scalar>& why() const noexcept { return why_; }
+  /// Which estimate this is and, if sequential, why: written on the first call into the
+  /// result's own buffer. Not safe to call concurrently on one result object.
+  const char* reason() const noexcept {
+    if (!rendered_) {
+      render_reason(why_, text_.data(), text_.size());
+      rendered_ = true;
+    }
+    return text_.data();
+  }
+  /// Sets the status and its reason. Used by joint_refine().
+  void set(Status s, const JointReason<Scalar>& why) noexcept {
+    status = s;
+    why_ = why;
+    rendered_ = false;
+  }
+
+ private:
+  JointReason<Scalar> why_ = JointReason<Scalar>::make(JointCode::TooFewSamples);
+  mutable std::array<char, 224> text_{};
+  mutable bool rendered_ = false;
 };
 
 namespace detail {
@@ -424,58 +537,57 @@ struct JointLm {
 };
 
 /// joint_refine()'s checks of the request: the options, the sequential alignment, the sizes and
-/// the fit. The refusal's code (InvalidOption, SequentialNotOk, SizeMismatch, FitNotOk) or Ok.
+/// the fit. The refusal's reason (InvalidOption, SequentialNotOk, SizeMismatch, FitNotOk) or Ok.
 template <typename Scalar, typename FitModel>
-JointCode check_joint_request(const FitResult<Scalar, 3, FitModel>& fit,
-                              const AlignmentResult<Scalar>& sequential, const View3X<Scalar>& mag,
-                              const View3X<Scalar>& up, const JointOptions<Scalar>& o,
-                              const ViewX<Scalar>& time) noexcept {
+JointReason<Scalar> check_joint_request(const FitResult<Scalar, 3, FitModel>& fit,
+                                        const AlignmentResult<Scalar>& sequential,
+                                        const View3X<Scalar>& mag, const View3X<Scalar>& up,
+                                        const JointOptions<Scalar>& o,
+                                        const ViewX<Scalar>& time) noexcept {
+  using Why = JointReason<Scalar>;
   auto fin = [](Scalar v) { return std::isfinite(v); };
-  if (!(fin(o.dip_weight) && o.dip_weight >= Scalar(0)) || o.max_iterations < 1 ||
-      !(fin(o.cost_tolerance) && o.cost_tolerance >= Scalar(0)) ||
-      !(fin(o.initial_damping) && o.initial_damping > Scalar(0)) ||
-      !(fin(o.max_delay_s) && o.max_delay_s > Scalar(0)) ||
-      !(fin(o.min_excitation) && o.min_excitation >= Scalar(0) && o.min_excitation < Scalar(1)) ||
-      !(o.max_dip_change_rad > Scalar(0)) || std::isnan(o.max_dip_change_rad) ||
-      !(o.max_singular_value_change > Scalar(0)) || std::isnan(o.max_singular_value_change) ||
-      !(o.max_spread_ratio > Scalar(0)) || std::isnan(o.max_spread_ratio))
-    return JointCode::InvalidOption;
-  if (!sequential.ok()) return JointCode::SequentialNotOk;
+  if (const InvalidOption<Scalar> bad = invalid_option(o))
+    return Why::make(JointCode::InvalidOption).invalid(bad);
+  if (!sequential.ok()) return Why::make(JointCode::SequentialNotOk);
   if (up.cols() != mag.cols() || (time.size() != 0 && time.size() != mag.cols()))
-    return JointCode::SizeMismatch;
+    return Why::make(JointCode::SizeMismatch)
+        .counts(mag.cols(), up.cols() != mag.cols() ? up.cols() : time.size());
   // The magnitude term is the plain least-squares one: a robust fit's scale is not a noise
   // sigma and its outliers would enter unweighted.
   if (!fit.ok() || !(fit.refinement.noise_sigma > Scalar(0)) || !fin(fit.refinement.noise_sigma) ||
       !(fit.field_strength > Scalar(0)) || !fin(fit.field_strength) ||
       fit.refinement.loss != Loss::None)
-    return JointCode::FitNotOk;
-  return JointCode::Ok;
+    return Why::make(JointCode::FitNotOk);
+  return Why::make(JointCode::Ok);
 }
 
 /// joint_refine()'s checks of the start: the sequential estimate finite, the time column and
-/// the delay. The refusal's code (NonFiniteInput, NoTime, InvalidOption) or Ok.
+/// the delay. The refusal's reason (NonFiniteInput, NoTime, InvalidOption) or Ok.
 template <typename Scalar>
-JointCode check_joint_start(const AlignmentResult<Scalar>& sequential, const View3X<Scalar>& mag,
-                            const JointOptions<Scalar>& o, const ViewX<Scalar>& time) noexcept {
+JointReason<Scalar> check_joint_start(const AlignmentResult<Scalar>& sequential,
+                                      const View3X<Scalar>& mag, const JointOptions<Scalar>& o,
+                                      const ViewX<Scalar>& time) noexcept {
+  using Why = JointReason<Scalar>;
   auto fin = [](Scalar v) { return std::isfinite(v); };
   if (!sequential.calibration.hard_iron().allFinite() ||
       !sequential.calibration.correction().allFinite() || !fin(sequential.dip_rad) ||
       !fin(sequential.delay_s) || !(sequential.residual_rms > Scalar(0)) ||
       !fin(sequential.residual_rms))
-    return JointCode::NonFiniteInput;
+    return Why::make(JointCode::NonFiniteInput);
   const bool with_time = time.size() == mag.cols() && mag.cols() > 0;
   if (with_time) {
     bool increasing = mag.cols() > 1;
     for (Eigen::Index k = 0; increasing && k < time.size(); ++k)
       increasing = fin(time(k)) && (k == 0 || time(k) > time(k - 1));
-    if (!increasing) return JointCode::NoTime;
+    if (!increasing) return Why::make(JointCode::NoTime);
   } else if (sequential.delay_s != Scalar(0)) {
-    return JointCode::NoTime;
+    return Why::make(JointCode::NoTime);
   }
   // Gravity is interpolated at t_k - delay within the samples kept max_delay_s from the ends:
   // a larger delay would extrapolate it.
-  if (with_time && !(std::abs(sequential.delay_s) <= o.max_delay_s)) return JointCode::InvalidOption;
-  return JointCode::Ok;
+  if (with_time && !(std::abs(sequential.delay_s) <= o.max_delay_s))
+    return Why::make(JointCode::InvalidOption).values(o.max_delay_s, sequential.delay_s);
+  return Why::make(JointCode::Ok);
 }
 
 /// What joint_refine() returns unless the joint estimate is taken: the sequential estimate
@@ -497,20 +609,22 @@ JointResult<Scalar> sequential_joint_result(const AlignmentResult<Scalar>& seque
 
 /// The guards of joint_refine() on the joint estimate x (evaluated as `ev`) against the
 /// sequential (b0, w0, dip0): its statistics into `out`, the polar factor of x.w into `rot` and
-/// its derivative into `drot`; the code of the guard that refuses it (NotFinite, DipMoved,
+/// its derivative into `drot`; the reason of the guard that refuses it (NotFinite, DipMoved,
 /// SingularValuesMoved, SpreadIncreased) or Ok.
 template <typename Scalar>
-JointCode joint_guards(const JointProblem<Scalar>& prob, const typename JointLm<Scalar>::State& x,
+JointReason<Scalar> joint_guards(const JointProblem<Scalar>& prob, const typename JointLm<Scalar>::State& x,
                        const typename JointProblem<Scalar>::Eval& ev,
-                       const typename JointLm<Scalar>::State& x0, const JointOptions<Scalar>& o,
-                       JointResult<Scalar>& out, Eigen::Matrix<Scalar, 3, 3>& rot,
-                       Eigen::Matrix<Scalar, 3, 9>& drot) noexcept {
+                                 const typename JointLm<Scalar>::State& x0,
+                                 const JointOptions<Scalar>& o, JointResult<Scalar>& out,
+                                 Eigen::Matrix<Scalar, 3, 3>& rot,
+                                 Eigen::Matrix<Scalar, 3, 9>& drot) noexcept {
+  using Why = JointReason<Scalar>;
   using Vector3 = typename JointProblem<Scalar>::Vector3;
   using Matrix3 = typename JointProblem<Scalar>::Matrix3;
   auto fin = [](Scalar v) { return std::isfinite(v); };
   if (!x.b.allFinite() || !x.w.allFinite() || !fin(x.dip) || !(ev.cost < out.initial_cost) ||
       !polar_rotation<Scalar>(x.w, rot, &drot))
-    return JointCode::NotFinite;
+    return Why::make(JointCode::NotFinite);
   const Vector3 s0 = Eigen::JacobiSVD<Matrix3>(x0.w).singularValues();
   const Vector3 s1 = Eigen::JacobiSVD<Matrix3>(x.w).singularValues();
   out.singular_value_change = (s1.cwiseQuotient(s0) - Vector3::Ones()).cwiseAbs().maxCoeff();
@@ -525,13 +639,16 @@ JointCode joint_guards(const JointProblem<Scalar>& prob, const typename JointLm<
   out.spread_ratio = sd0 > Scalar(0) ? sd1 / sd0 : (sd1 > Scalar(0) ? pi<Scalar> : Scalar(1));
   if (!fin(out.singular_value_change) || !fin(out.spread_ratio)) {
     out.singular_value_change = out.spread_ratio = Scalar(0);
-    return JointCode::NotFinite;
+    return Why::make(JointCode::NotFinite);
   }
-  if (!(std::abs(out.dip_change_rad) <= o.max_dip_change_rad)) return JointCode::DipMoved;
+  if (!(std::abs(out.dip_change_rad) <= o.max_dip_change_rad))
+    return Why::make(JointCode::DipMoved).values(out.dip_change_rad, o.max_dip_change_rad);
   if (!(out.singular_value_change <= o.max_singular_value_change))
-    return JointCode::SingularValuesMoved;
-  if (!(out.spread_ratio <= o.max_spread_ratio)) return JointCode::SpreadIncreased;
-  return JointCode::Ok;
+    return Why::make(JointCode::SingularValuesMoved)
+        .values(out.singular_value_change, o.max_singular_value_change);
+  if (!(out.spread_ratio <= o.max_spread_ratio))
+    return Why::make(JointCode::SpreadIncreased).values(out.spread_ratio, o.max_spread_ratio);
+  return Why::make(JointCode::Ok);
 }
 
 /// The joint estimate's covariance and 1-sigma values into `out` (covariance_known when the
@@ -587,28 +704,28 @@ JointResult<Scalar> joint_refine(const FitResult<Scalar, 3, FitModel>& fit,
   constexpr int P = 13;
 
   JointResult<Scalar> out = detail::sequential_joint_result(sequential);
-  auto refuse = [&](Status s, JointCode c) {
-    out.status = s;
-    out.code = c;
+  using Why = JointReason<Scalar>;
+  auto refuse = [&](Status s, const Why& why) {
+    out.set(s, why);
     out.joint = false;
     return out;
   };
   const JointOptions<Scalar>& o = options;
-  const JointCode request = detail::check_joint_request(fit, sequential, mag, up, o, time);
-  if (request == JointCode::SequentialNotOk) {
-    out.status = sequential.status;
-    out.code = request;
+  const Why request = detail::check_joint_request(fit, sequential, mag, up, o, time);
+  if (request.code == JointCode::SequentialNotOk) {
+    out.set(sequential.status, request);
     return out;
   }
-  if (request != JointCode::Ok) return refuse(Status::InvalidOption, request);
+  if (request.code != JointCode::Ok) return refuse(Status::InvalidOption, request);
   {  // the sequential hard iron is the fit's: its sigma, until a joint estimate replaces it
     const Vector3 hs = fit.hard_iron_sigma();
     if (hs.allFinite()) out.hard_iron_sigma = hs;
   }
-  const JointCode start = detail::check_joint_start(sequential, mag, o, time);
-  if (start != JointCode::Ok)
-    return refuse(start == JointCode::NonFiniteInput ? Status::NonFiniteInput : Status::InvalidOption,
-                  start);
+  const Why start = detail::check_joint_start(sequential, mag, o, time);
+  if (start.code != JointCode::Ok)
+    return refuse(
+        start.code == JointCode::NonFiniteInput ? Status::NonFiniteInput : Status::InvalidOption,
+        start);
 
   const bool with_time = time.size() == mag.cols() && mag.cols() > 0;
   const detail::AlignmentProblem<Scalar> ap{sequential.calibration, mag, up, time, with_time,
@@ -624,15 +741,17 @@ JointResult<Scalar> joint_refine(const FitResult<Scalar, 3, FitModel>& fit,
   out.magnitude_samples = ev.used_m;
   out.dip_samples = ev.used_d;
   out.rejected = mag.cols() - ev.used_any;
-  if (!ev.valid) return refuse(Status::NumericalFailure, JointCode::NotFinite);
+  if (!ev.valid) return refuse(Status::NumericalFailure, Why::make(JointCode::NotFinite));
   if (ev.used_m <= P || (o.dip_weight > Scalar(0) && ev.used_d <= 4))
-    return refuse(Status::TooFewSamples, JointCode::TooFewSamples);
+    return refuse(Status::TooFewSamples,
+                  Why::make(JointCode::TooFewSamples).counts(ev.used_m, ev.used_d));
   out.initial_cost = out.final_cost = ev.cost;
   out.magnitude_rms = std::sqrt(ev.ss_m / Scalar(ev.used_m));
   out.dip_rms = ev.used_d > 0 ? std::sqrt(ev.ss_d / Scalar(ev.used_d)) : Scalar(0);
   out.excitation = prob.excitation(x0.b, x0.w);
   if (!(out.excitation >= o.min_excitation))
-    return refuse(Status::Degenerate, JointCode::LowExcitation);
+    return refuse(Status::Degenerate, Why::make(JointCode::LowExcitation)
+                                          .values(out.excitation, o.min_excitation));
 
   // A step is kept only when the cost falls; no gradient or step test (the cost's).
   detail::LmOptions<Scalar> lo;
@@ -643,14 +762,14 @@ JointResult<Scalar> joint_refine(const FitResult<Scalar, 3, FitModel>& fit,
   typename Lm::State x = x0;
   static_cast<LmSummary<Scalar>&>(out) =
       detail::lm_minimise<P>(lm, x, ev, lo, Scalar(ev.used_m + ev.used_d - P));
-  if (out.iterations == 0) return refuse(Status::Degenerate, JointCode::NoDescent);
+  if (out.iterations == 0) return refuse(Status::Degenerate, Why::make(JointCode::NoDescent));
 
   Eigen::Matrix<Scalar, 3, 3> rot;
   Eigen::Matrix<Scalar, 3, 9> drot;
-  const JointCode guard = detail::joint_guards(prob, x, ev, x0, o, out, rot, drot);
-  if (guard != JointCode::Ok)
-    return refuse(guard == JointCode::NotFinite ? Status::NumericalFailure : Status::Degenerate,
-                  guard);
+  const Why guard = detail::joint_guards(prob, x, ev, x0, o, out, rot, drot);
+  if (guard.code != JointCode::Ok)
+    return refuse(
+        guard.code == JointCode::NotFinite ? Status::NumericalFailure : Status::Degenerate, guard);
 
   // Taken: the joint estimate and its covariance.
   out.calibration = Calibration<Scalar, 3>(x.b, x.w, Model::Aligned);
@@ -659,8 +778,7 @@ JointResult<Scalar> joint_refine(const FitResult<Scalar, 3, FitModel>& fit,
   out.magnitude_rms = std::sqrt(ev.ss_m / Scalar(ev.used_m));
   out.dip_rms = ev.used_d > 0 ? std::sqrt(ev.ss_d / Scalar(ev.used_d)) : Scalar(0);
   detail::joint_covariance(ev, drot, out);
-  out.status = Status::Ok;
-  out.code = JointCode::Ok;
+  out.set(Status::Ok, Why::make(JointCode::Ok).counts(out.iterations));
   out.joint = true;
   return out;
 }

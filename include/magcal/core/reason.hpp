@@ -53,11 +53,11 @@ enum class ReasonCode : std::uint8_t {
   EkfTooFewFinite,         ///< count = finite readings, total = readings, value[0] = states
   EkfDiverged,             ///< count = updates refused, total = readings
   OkRefined,               ///< Ok from the refinement; count = iterations, total = outliers
-  RefineInvalidOption,     ///< count = which option (see refine.hpp), value[0] = its value
+  RefineInvalidOption,     ///< option = its name, count = its row in the table, value[0] = its value
   RefineNotConverged,      ///< count = iterations, value = {initial, final cost}
   RefineSingular,          ///< value[0] = smallest/largest pivot of the scaled information
   RefineNoResiduals,       ///< count = samples with a defined residual, total = parameters
-  AutoInvalidOption,       ///< count = which option (0 alpha, 1 alpha_scales), value[0] = its value
+  AutoInvalidOption,       ///< option = its name, count = its row in the table, value[0] = its value
   NoiseCloud,              ///< count = samples, value = {residual / fitted radius, coverage}
 };
 
@@ -107,43 +107,68 @@ constexpr const char* to_string(ReasonCode c) noexcept {
   return "unknown";
 }
 
+/// The code a reason holds before an estimator sets one (ReasonCode: NoSamples).
+template <typename Code>
+constexpr Code kUnsetReason = Code{};
+template <>
+constexpr ReasonCode kUnsetReason<ReasonCode> = ReasonCode::NoSamples;
+
 /// A reason code with its numbers, in the estimator's scalar type (no conversion to double in
-/// the algebra). Which fields a code uses is listed at ReasonCode.
-template <typename Scalar>
-struct Reason {
-  ReasonCode code = ReasonCode::NoSamples;
+/// the algebra): the one pattern of every result's account of itself. `Code` is the estimator's
+/// code enum (ReasonCode for the fits; AlignmentCode, JointCode), `Directions` the length of
+/// `direction`. Which fields a code uses is listed at its enum.
+template <typename Scalar, typename Code, int Directions = 3>
+struct BasicReason {
+  Code code = kUnsetReason<Code>;
   std::int8_t axis = -1;          ///< an axis index (0 = x), or -1
   std::int64_t count = 0;         ///< a sample count or index
   std::int64_t total = 0;         ///< the count it is out of, or the parameters needed
   Scalar value[3] = {0, 0, 0};    ///< ratios, thresholds, condition numbers, values given
-  Scalar direction[3] = {0, 0, 0};///< a direction in the sensor frame (unit), or a normal
+  Scalar direction[Directions] = {};  ///< a direction (unit), or a normal
+  /// The option's name (static text) for an invalid-option code: its name in the options
+  /// type's check table (option_check.hpp); nullptr otherwise.
+  const char* option = nullptr;
 
-  static Reason make(ReasonCode c) noexcept {
-    Reason r;
+  static BasicReason make(Code c) noexcept {
+    BasicReason r;
     r.code = c;
     return r;
   }
-  Reason& counts(std::int64_t c, std::int64_t t = 0) noexcept {
+  BasicReason& counts(std::int64_t c, std::int64_t t = 0) noexcept {
     count = c;
     total = t;
     return *this;
   }
-  Reason& values(Scalar v0, Scalar v1 = Scalar(0), Scalar v2 = Scalar(0)) noexcept {
+  BasicReason& values(Scalar v0, Scalar v1 = Scalar(0), Scalar v2 = Scalar(0)) noexcept {
     value[0] = v0;
     value[1] = v1;
     value[2] = v2;
     return *this;
   }
   template <typename V>
-  Reason& along(const V& d) noexcept {
-    for (int i = 0; i < int(d.size()) && i < 3; ++i) direction[i] = d(i);
+  BasicReason& along(const V& d) noexcept {
+    for (int i = 0; i < int(d.size()) && i < Directions; ++i) direction[i] = d(i);
     return *this;
   }
-  Reason& on_axis(int i) noexcept {
+  BasicReason& on_axis(int i) noexcept {
     axis = static_cast<std::int8_t>(i);
     return *this;
   }
+  /// The failing row of an options type's check table (option_check.hpp's InvalidOption):
+  /// option = its name, count = its row, value[0] = its value.
+  template <typename Invalid>
+  BasicReason& invalid(const Invalid& bad) noexcept {
+    option = bad.name;
+    count = bad.index;
+    total = 0;
+    value[0] = bad.value;
+    return *this;
+  }
 };
+
+/// The fits' reason (two-step, refinement, model choice, EKF).
+template <typename Scalar>
+using Reason = BasicReason<Scalar, ReasonCode>;
 
 namespace detail {
 inline constexpr const char* axis_name(int i) noexcept {
@@ -312,15 +337,10 @@ void render_reason(const Reason<Scalar>& reason, int dim, Model model, char* out
       print_to(out, size, "ok (refined in %lld iterations; %lld outlier%s down-weighted)", c, t,
                t == 1 ? "" : "s");
       return;
-    case ReasonCode::RefineInvalidOption: {
-      static constexpr const char* names[] = {"max_iterations", "cost_tolerance",
-                                              "step_tolerance", "gradient_tolerance",
-                                              "initial_damping", "loss_scale", "loss",
-                                              "robust_start_iterations", "restart_sigma"};
-      const char* name = (c >= 0 && c < 9) ? names[c] : "an option";
-      print_to(out, size, "refinement option %s out of range (got %.3g)", name, double(v[0]));
+    case ReasonCode::RefineInvalidOption:
+      print_to(out, size, "refinement option %s out of range (got %.3g)",
+               reason.option ? reason.option : "an option", double(v[0]));
       return;
-    }
     case ReasonCode::RefineNotConverged:
       print_to(out, size,
                "the refinement did not converge in %lld iterations (cost %.4g -> %.4g); the "
@@ -339,7 +359,7 @@ void render_reason(const Reason<Scalar>& reason, int dim, Model model, char* out
       return;
     case ReasonCode::AutoInvalidOption:
       print_to(out, size, "model choice option %s out of (0, 0.5] (got %.3g)",
-               c == 1 ? "alpha_scales" : "alpha", double(v[0]));
+               reason.option ? reason.option : "an option", double(v[0]));
       return;
     case ReasonCode::NoiseCloud:
       print_to(out, size,

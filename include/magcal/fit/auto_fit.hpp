@@ -45,6 +45,7 @@
 // uncertainty, to first order.
 #pragma once
 
+#include "magcal/core/option_check.hpp"
 #include "magcal/detail/small_dense.hpp"
 #include "magcal/fit/diagnostics.hpp"
 #include "magcal/fit/fit_result.hpp"
@@ -77,6 +78,24 @@ struct AutoOptions {
   bool refine = true;
   RefineOptions<Scalar> refinement;  ///< the refinement's options (loss, tolerances)
 };
+
+/// The first of AutoOptions' own levels out of (0, 0.5] (index -1: none), from the table of
+/// their checks (the refinement's options have their own: invalid_option(RefineOptions)).
+template <typename Scalar>
+InvalidOption<Scalar> invalid_option(const AutoOptions<Scalar>& options) noexcept {
+  using O = AutoOptions<Scalar>;
+  static constexpr OptionCheck<O, Scalar> table[] = {
+      {"alpha",
+       [](const O& o, Scalar& v) noexcept {
+         return (v = o.alpha) > Scalar(0) && v <= Scalar(0.5);
+       }},
+      {"alpha_scales",
+       [](const O& o, Scalar& v) noexcept {
+         return (v = o.alpha_scales) > Scalar(0) && v <= Scalar(0.5);
+       }},
+  };
+  return first_invalid_option(table, options);
+}
 
 /// One test of a richer model against a simpler one: the F statistic, its critical value at
 /// `level`, the extra parameters q, and whether it was computed (both fits Ok). For the
@@ -254,7 +273,6 @@ AutoFitResult<Scalar, Dim> auto_fit(
     const Eigen::Ref<const Eigen::Matrix<Scalar, Dim, Eigen::Dynamic>>& samples,
     const AutoOptions<Scalar>& options = {}) {
   AutoFitResult<Scalar, Dim> out;
-  const auto level_ok = [](Scalar a) { return a > Scalar(0) && a <= Scalar(0.5); };
   auto refuse = [&out](const Reason<Scalar>& why) {
     out.sphere.set(Status::InvalidOption, why);
     out.axis.set(Status::InvalidOption, why);
@@ -262,18 +280,11 @@ AutoFitResult<Scalar, Dim> auto_fit(
     out.chosen = Model::AxisAligned;
     return out;
   };
-  if (!level_ok(options.alpha) || !level_ok(options.alpha_scales)) {
-    const bool first = !level_ok(options.alpha);
-    return refuse(Reason<Scalar>::make(ReasonCode::AutoInvalidOption)
-                      .counts(first ? 0 : 1)
-                      .values(first ? options.alpha : options.alpha_scales));
-  }
+  if (const InvalidOption<Scalar> bad = invalid_option(options))
+    return refuse(Reason<Scalar>::make(ReasonCode::AutoInvalidOption).invalid(bad));
   if (options.refine) {  // else every candidate would keep its two-step fit, silently
-    Scalar bad_value = Scalar(0);
-    const int bad = detail::check_refine_options(options.refinement, bad_value);
-    if (bad >= 0)
-      return refuse(
-          Reason<Scalar>::make(ReasonCode::RefineInvalidOption).counts(bad).values(bad_value));
+    if (const InvalidOption<Scalar> bad = invalid_option(options.refinement))
+      return refuse(Reason<Scalar>::make(ReasonCode::RefineInvalidOption).invalid(bad));
   }
   out.sphere = model_fit<model::Sphere, Scalar, Dim>(samples, options);
   out.axis = model_fit<model::Axis, Scalar, Dim>(samples, options);

@@ -64,6 +64,7 @@
 // spread of the estimates (tests/test_refine.cpp).
 #pragma once
 
+#include "magcal/core/option_check.hpp"
 #include "magcal/core/options.hpp"
 #include "magcal/core/reason.hpp"
 #include "magcal/core/refine_summary.hpp"
@@ -117,6 +118,49 @@ struct RefineOptions {
   /// cannot be fitted, or a robust first run has no scale to compare the costs at).
   Scalar restart_sigma = Scalar(0.1);
 };
+
+/// The first RefineOptions out of range (index -1: none), from the table of their checks.
+template <typename Scalar>
+InvalidOption<Scalar> invalid_option(const RefineOptions<Scalar>& options) noexcept {
+  using O = RefineOptions<Scalar>;
+  using detail::finite_above;
+  using detail::finite_at_least;
+  static constexpr OptionCheck<O, Scalar> table[] = {
+      {"max_iterations",
+       [](const O& o, Scalar& v) noexcept { return (v = Scalar(o.max_iterations)) >= Scalar(1); }},
+      {"cost_tolerance",
+       [](const O& o, Scalar& v) noexcept {
+         return finite_at_least(v = o.cost_tolerance, Scalar(0));
+       }},
+      {"step_tolerance",
+       [](const O& o, Scalar& v) noexcept {
+         return finite_at_least(v = o.step_tolerance, Scalar(0));
+       }},
+      {"gradient_tolerance",
+       [](const O& o, Scalar& v) noexcept {
+         return finite_at_least(v = o.gradient_tolerance, Scalar(0));
+       }},
+      {"initial_damping",
+       [](const O& o, Scalar& v) noexcept {
+         return finite_above(v = o.initial_damping, Scalar(0));
+       }},
+      {"loss_scale",
+       [](const O& o, Scalar& v) noexcept { return finite_at_least(v = o.loss_scale, Scalar(0)); }},
+      {"loss",
+       [](const O& o, Scalar& v) noexcept {
+         v = Scalar(static_cast<int>(o.loss));
+         return o.loss == Loss::None || o.loss == Loss::Huber || o.loss == Loss::Cauchy;
+       }},
+      {"robust_start_iterations",
+       [](const O& o, Scalar& v) noexcept {
+         return (v = Scalar(o.robust_start_iterations)) >= Scalar(0);
+       }},
+      // NaN fails, infinity does not (it turns the second start off).
+      {"restart_sigma",
+       [](const O& o, Scalar& v) noexcept { return (v = o.restart_sigma) >= Scalar(0); }},
+  };
+  return first_invalid_option(table, options);
+}
 
 namespace detail {
 
@@ -381,31 +425,6 @@ struct SamplesView {
   using type = Eigen::Ref<const Eigen::Matrix<Scalar, Dim, Eigen::Dynamic>>;
 };
 
-template <typename Scalar>
-int check_refine_options(const RefineOptions<Scalar>& o, Scalar& value) noexcept {
-  auto bad = [&](bool ok, Scalar v) {
-    value = v;
-    return !ok;
-  };
-  if (bad(o.max_iterations >= 1, Scalar(o.max_iterations))) return 0;
-  if (bad(std::isfinite(o.cost_tolerance) && o.cost_tolerance >= Scalar(0), o.cost_tolerance))
-    return 1;
-  if (bad(std::isfinite(o.step_tolerance) && o.step_tolerance >= Scalar(0), o.step_tolerance))
-    return 2;
-  if (bad(std::isfinite(o.gradient_tolerance) && o.gradient_tolerance >= Scalar(0),
-          o.gradient_tolerance))
-    return 3;
-  if (bad(std::isfinite(o.initial_damping) && o.initial_damping > Scalar(0), o.initial_damping))
-    return 4;
-  if (bad(std::isfinite(o.loss_scale) && o.loss_scale >= Scalar(0), o.loss_scale)) return 5;
-  if (bad(o.loss == Loss::None || o.loss == Loss::Huber || o.loss == Loss::Cauchy,
-          Scalar(static_cast<int>(o.loss))))
-    return 6;
-  if (bad(o.robust_start_iterations >= 0, Scalar(o.robust_start_iterations))) return 7;
-  if (bad(o.restart_sigma >= Scalar(0), o.restart_sigma)) return 8;  // NaN fails, infinity not
-  return -1;
-}
-
 }  // namespace detail
 
 template <typename Model, typename Scalar, int Dim>
@@ -626,14 +645,12 @@ FitResult<Scalar, Dim, Model> refine(
     out.refinement.loss = options.loss;
     return out;
   }
-  Scalar bad_value = Scalar(0);
-  const int bad = detail::check_refine_options(options, bad_value);
-  if (bad >= 0) {
+  if (const InvalidOption<Scalar> bad = invalid_option(options)) {
     FitResult<Scalar, Dim, Model> out = start;
     out.refinement = RefineSummary<Scalar>{};
     out.refinement.loss = options.loss;
     out.set(Status::InvalidOption,
-            Reason<Scalar>::make(ReasonCode::RefineInvalidOption).counts(bad).values(bad_value));
+            Reason<Scalar>::make(ReasonCode::RefineInvalidOption).invalid(bad));
     return out;
   }
   auto first = detail::refine_once<Model>(samples, start, options);
