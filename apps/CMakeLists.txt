@@ -7,7 +7,9 @@ if(NOT CLI11_FOUND)
 endif()
 find_package(nlohmann_json 3 REQUIRED CONFIG)
 
-add_library(magcal_cli_core STATIC csv.cpp calibration_file.cpp plot_svg.cpp)
+# export.cpp: the conversion of a calibration to autopilot parameters (magcal export), here so
+# that tests/test_export.cpp calls it directly.
+add_library(magcal_cli_core STATIC csv.cpp calibration_file.cpp plot_svg.cpp export.cpp)
 target_include_directories(magcal_cli_core PUBLIC ${CMAKE_CURRENT_SOURCE_DIR})
 target_link_libraries(magcal_cli_core PUBLIC magcal::magcal PRIVATE nlohmann_json::nlohmann_json magcal_warnings)
 
