@@ -16,7 +16,7 @@ target_link_libraries(magcal_cli_core PUBLIC magcal::magcal PRIVATE nlohmann_jso
 # magcal fit is three translation units: the command (cmd_fit.cpp), the JSON of its results
 # (fit_json.cpp) and its alignment step (fit_alignment.cpp); they compile in parallel.
 add_executable(magcal_cli main.cpp cmd_fit.cpp fit_json.cpp fit_alignment.cpp cmd_apply.cpp
-                          cmd_heading.cpp)
+                          cmd_heading.cpp cmd_export.cpp)
 set_target_properties(magcal_cli PROPERTIES OUTPUT_NAME magcal)
 # magcal_instances_double: TwoStep, diagnose and auto_fit in double, compiled in their own
 # translation units (instances/) in parallel with the fit's instead of inside them.

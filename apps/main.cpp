@@ -1,4 +1,5 @@
-// magcal: the command-line tool. `magcal fit`, `magcal apply`, `magcal heading`, `magcal field`.
+// magcal: the command-line tool. `magcal fit`, `magcal apply`, `magcal heading`, `magcal export`,
+// `magcal field`.
 #include "commands.hpp"
 
 #include <magcal/core/version.hpp>
@@ -32,6 +33,7 @@ int main(int argc, char** argv) {
   magcal_cli::add_fit_command(app, &rc);
   magcal_cli::add_apply_command(app, &rc);
   magcal_cli::add_heading_command(app, &rc);
+  magcal_cli::add_export_command(app, &rc);
 #ifdef MAGCAL_HAVE_GEOMAG
   magcal_cli::add_field_command(app, &rc);
 #endif
