@@ -15,3 +15,10 @@ if(TARGET magcal_cli_core)
   magcal_add_test(test_broad SOURCES test_broad.cpp LIBS magcal_cli_core SANITIZE_OPTIMISED)
   target_compile_definitions(test_broad PRIVATE MAGCAL_SHARED_DATA_DIR="${PROJECT_SOURCE_DIR}/../shared/data")
 endif()
+
+# magcal export: the conversion (apps/export.cpp, through magcal_cli_core) and the command.
+if(TARGET magcal_cli)
+  magcal_add_test(test_export SOURCES test_export.cpp LIBS magcal_cli_core nlohmann_json::nlohmann_json)
+  target_compile_definitions(test_export PRIVATE MAGCAL_CLI_PATH="$<TARGET_FILE:magcal_cli>")
+  add_dependencies(test_export magcal_cli)
+endif()
