@@ -76,8 +76,10 @@ bool symmetric_part(const ExportInput& in, const ExportOptions& opt, const std::
   }
   const double angle = rotation_angle_deg(r);
   if (angle > opt.rotation_tolerance_deg) {
-    why = "the correction is not symmetric: it holds a rotation of " + fmt("%.3g", angle) +
-          " deg (W = R S), beyond --rotation-tolerance " + fmt("%g", opt.rotation_tolerance_deg) +
+    const Eigen::Vector3d axis = Eigen::AngleAxisd(r).axis();
+    why = "the correction is not symmetric: it holds a rotation of " + fmt("%.3g", angle) + " deg about (" +
+          fmt("%.3f", axis(0)) + ", " + fmt("%.3f", axis(1)) + ", " + fmt("%.3f", axis(2)) +
+          ") (W = R S), beyond --rotation-tolerance " + fmt("%g", opt.rotation_tolerance_deg) +
           " deg; " + params + " carry only a symmetric matrix: put the mounting rotation in " +
           carrier + " and export a fit without --accel";
     return false;

@@ -360,7 +360,7 @@ TEST_CASE("export: a rotation in W refused for ardupilot and px4, naming it", "[
   for (Firmware f : {Firmware::ArduPilot, Firmware::PX4}) {
     const ExportResult r = run_export(in, f);
     REQUIRE_FALSE(r.ok);
-    CHECK(r.reason.find("rotation of 5 deg") != std::string::npos);
+    CHECK(r.reason.find("rotation of 5 deg about (0.188, -0.282, 0.941)") != std::string::npos);
     CHECK(r.reason.find(f == Firmware::ArduPilot ? "COMPASS_ORIENT" : "CAL_MAG0_ROT") != std::string::npos);
   }
   // Within --rotation-tolerance: exported, S alone, with a warning.
