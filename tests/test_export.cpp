@@ -16,6 +16,7 @@
 
 #include <algorithm>
 #include <cmath>
+#include <cstdint>
 #include <cstdio>
 #include <map>
 #include <random>
@@ -341,12 +342,18 @@ TEST_CASE("export: inav offsets and gains within the counts' quantisation", "[ex
   double worst_rel = 0;
   for (const auto& m : raw_readings(in, 200, 5)) {
     const Eigen::Vector3d counts = (m * per_ut).array().round();
-    // iNav: (raw - magzero) * 1024 / maggain; a field of strength F reads as 1024.
-    const Eigen::Vector3d fw = ((counts - zero).array() * 1024.0 / gain.array()).matrix();
+    // iNav: (raw - magzero) * 1024 / maggain in int32 (the division truncates); a field of
+    // strength F reads as 1024.
+    Eigen::Vector3d fw;
+    for (int i = 0; i < 3; ++i) {
+      const auto num = static_cast<std::int32_t>(counts(i) - zero(i)) * 1024;
+      fw(i) = double(num / static_cast<std::int32_t>(gain(i)));
+    }
     const Eigen::Vector3d want = magcal_corrected(in, m) * (1024.0 / in.field);
     for (int i = 0; i < 3; ++i) {
-      // Half a count in the reading and in magzero, half a count of maggain.
-      const double bound = 1.0 * 1024.0 / gain(i) + std::abs(want(i)) * 0.5 / (gain(i) - 0.5) + 1e-9;
+      // Half a count in the reading and in magzero, half a count of maggain, the truncation.
+      const double bound =
+          1.0 * 1024.0 / gain(i) + std::abs(want(i)) * 0.5 / (gain(i) - 0.5) + 1.0 + 1e-9;
       worst_rel = std::max(worst_rel, std::abs(fw(i) - want(i)) / bound);
     }
   }
