@@ -1,14 +1,204 @@
 // magcal CLI: see calibration_file.hpp.
 #include "calibration_file.hpp"
 
+#include <Eigen/Cholesky>
 #include <Eigen/LU>
 #include <nlohmann/json.hpp>
 
 #include <cmath>
 #include <cstdio>
 #include <fstream>
+#include <iterator>
+#include <set>
+#include <utility>
 
 namespace magcal_cli {
+namespace {
+
+/// How far a correction may stray from its model's shape, relative to its largest entry. A file
+/// `magcal fit` writes holds each number exactly (nlohmann_json prints the shortest text that
+/// reads back as the same double), so what remains is the fit's own rounding, far below this;
+/// an edit that changes the model is far above it.
+constexpr double kShapeTolerance = 1e-9;
+
+/// A JSON value for a message, on one line and in ASCII: a string or number as written (cut
+/// when long), a list or object by its kind (printing it would recurse into its depth).
+std::string shown(const nlohmann::json& v) {
+  if (v.is_array()) return "a list";
+  if (v.is_object()) return "an object";
+  std::string s = v.dump(-1, ' ', /*ensure_ascii=*/true, nlohmann::json::error_handler_t::replace);
+  if (s.size() > 60) s = s.substr(0, 57) + "...";
+  return s;
+}
+
+/// `v` with `digits` significant digits.
+std::string number(double v, int digits = 6) {
+  char buf[40];
+  std::snprintf(buf, sizeof buf, "%.*g", digits, v);
+  return buf;
+}
+
+std::string entry(Eigen::Index i, Eigen::Index k) {
+  return "[" + std::to_string(i) + "][" + std::to_string(k) + "]";
+}
+
+/// Why the correction `w` cannot be what the model `model` gives, or an empty string when it can.
+std::string model_contradiction(const std::string& model, const Eigen::MatrixXd& w) {
+  const Eigen::Index dim = w.rows();
+  const double tol = kShapeTolerance * w.cwiseAbs().maxCoeff();
+  const std::string said = "'model' is \"" + model + "\" but 'correction' ";
+  if (model == "sphere" || model == "axis") {
+    const char* shape = model == "sphere" ? "is not a multiple of the identity: " : "is not diagonal: ";
+    for (Eigen::Index i = 0; i < dim; ++i)
+      for (Eigen::Index k = 0; k < dim; ++k)
+        if (i != k && std::abs(w(i, k)) > tol)
+          return said + shape + entry(i, k) + " is " + number(w(i, k));
+    for (Eigen::Index i = 0; i < dim; ++i) {
+      if (!(w(i, i) > 0))
+        return said + "has a diagonal entry that is not positive: " + entry(i, i) + " is " + number(w(i, i));
+      if (model == "sphere" && std::abs(w(i, i) - w(0, 0)) > tol)
+        return said + shape + "its diagonal holds " + number(w(0, 0)) + " and " + number(w(i, i));
+    }
+    return {};
+  }
+  if (model == "full") {
+    for (Eigen::Index i = 0; i < dim; ++i)
+      for (Eigen::Index k = i + 1; k < dim; ++k)
+        if (std::abs(w(i, k) - w(k, i)) > tol)
+          return said + "is not symmetric: " + entry(i, k) + " is " + number(w(i, k)) + " and " +
+                 entry(k, i) + " is " + number(w(k, i));
+    // Scaled to a largest entry of 1, as for the determinant: the factorisation squares them.
+    const Eigen::MatrixXd unit = w / w.cwiseAbs().maxCoeff();
+    const Eigen::MatrixXd sym = 0.5 * (unit + unit.transpose());
+    if (Eigen::LLT<Eigen::MatrixXd>(sym).info() != Eigen::Success)
+      return said + "is not positive definite";
+    return {};
+  }
+  if (model == "aligned") {
+    // R W, a rotation times one of the models above: any matrix of positive determinant.
+    if (dim != 3) return "'model' is \"aligned\" but the calibration is 2-D (an alignment is 3-D)";
+    return {};
+  }
+  return "unknown 'model' " + shown(nlohmann::json(model)) + " (sphere, axis, full or aligned)";
+}
+
+}  // namespace
+
+bool parse_calibration(std::string_view text, const std::string& name, CalibrationFile& out,
+                       std::string& error) {
+  out = CalibrationFile{};
+  const auto fail = [&](const std::string& what) {
+    error = name + ": " + what;
+    return false;
+  };
+  // nlohmann_json keeps the last of a repeated key without a word; the parser's callback sees
+  // every key as it is read, with the keys of each open object.
+  std::vector<std::set<std::string>> open_objects;
+  std::string repeated;
+  bool has_repeated = false;
+  const auto callback = [&](int, nlohmann::json::parse_event_t event, nlohmann::json& parsed) {
+    using Event = nlohmann::json::parse_event_t;
+    if (event == Event::object_start) {
+      open_objects.emplace_back();
+    } else if (event == Event::object_end) {
+      if (!open_objects.empty()) open_objects.pop_back();
+    } else if (event == Event::key && !has_repeated && !open_objects.empty() && parsed.is_string()) {
+      if (!open_objects.back().insert(parsed.get<std::string>()).second) {
+        has_repeated = true;
+        repeated = parsed.get<std::string>();
+      }
+    }
+    return true;
+  };
+  const nlohmann::json j =
+      nlohmann::json::parse(text.data(), text.data() + text.size(), callback, /*allow_exceptions=*/false);
+  if (j.is_discarded() || !j.is_object()) return fail("not a JSON object");
+  if (has_repeated)
+    return fail("the key " + shown(nlohmann::json(repeated)) + " appears twice in one object");
+  const auto status = j.find("status");
+  if (status != j.end() && *status != "ok")
+    return fail("the calibration's status is " + shown(*status) + ", not \"ok\"");
+  for (const char* key : {"hard_iron", "correction"}) {
+    if (!j.contains(key)) return fail("missing key '" + std::string(key) + "'");
+  }
+  const nlohmann::json& jb = j.at("hard_iron");
+  const nlohmann::json& jw = j.at("correction");
+  if (!jb.is_array() || (jb.size() != 2 && jb.size() != 3))
+    return fail("'hard_iron' must be a list of 2 or 3 numbers");
+  const Eigen::Index dim = static_cast<Eigen::Index>(jb.size());
+  std::string sized_by = "'hard_iron' holds " + std::to_string(dim) + " numbers";
+  const auto jdim = j.find("dim");
+  if (jdim != j.end()) {
+    if (!jdim->is_number_integer() || (*jdim != 2 && *jdim != 3))
+      return fail("'dim' must be 2 or 3, not " + shown(*jdim));
+    if (*jdim != dim) return fail("'dim' is " + shown(*jdim) + " but " + sized_by);
+    sized_by = "'dim' is " + std::to_string(dim);
+  }
+  Eigen::VectorXd b(dim);
+  Eigen::MatrixXd w(dim, dim);
+  for (Eigen::Index i = 0; i < dim; ++i) {
+    const auto& x = jb[static_cast<std::size_t>(i)];
+    if (!x.is_number()) return fail("'hard_iron' holds a non-number at [" + std::to_string(i) + "]");
+    b(i) = x.get<double>();
+  }
+  if (!jw.is_array())
+    return fail("'correction' must be " + std::to_string(dim) + " rows (it is " + shown(jw) + "), as " + sized_by);
+  if (static_cast<Eigen::Index>(jw.size()) != dim)
+    return fail("'correction' must be " + std::to_string(dim) + " rows (it has " + std::to_string(jw.size()) +
+                "), as " + sized_by);
+  for (Eigen::Index i = 0; i < dim; ++i) {
+    const auto& row = jw[static_cast<std::size_t>(i)];
+    if (!row.is_array() || static_cast<Eigen::Index>(row.size()) != dim)
+      return fail("'correction' row " + std::to_string(i) + " must hold " + std::to_string(dim) +
+                  " numbers (it " + (row.is_array() ? "holds " + std::to_string(row.size()) : "is " + shown(row)) +
+                  "): the matrix must be square");
+    for (Eigen::Index k = 0; k < dim; ++k) {
+      const auto& x = row[static_cast<std::size_t>(k)];
+      if (!x.is_number()) return fail("'correction' holds a non-number at " + entry(i, k));
+      w(i, k) = x.get<double>();
+    }
+  }
+  if (!b.allFinite() || !w.allFinite()) return fail("the calibration holds non-finite numbers");
+  // Singular relative to its size: the determinant of W over its largest entry (computing
+  // det(W) itself overflows for entries near 1e300, and then every such W looked singular).
+  const double largest = w.cwiseAbs().maxCoeff();
+  const double det = largest > 0 ? (w / largest).determinant() : 0.0;
+  if (!std::isfinite(det)) return fail("the correction matrix has no finite determinant");
+  if (!(std::abs(det) > 1e-12))
+    return fail("the correction matrix is singular (determinant " + number(det, 3) +
+                " relative to its largest entry)");
+  if (det < 0)
+    return fail("the correction matrix has a negative determinant (" + number(det, 3) +
+                " relative to its largest entry): a reflection, which no fit gives");
+  const auto model = j.find("model");
+  if (model != j.end()) {
+    if (!model->is_string())
+      return fail("'model' must be a name (sphere, axis, full or aligned), not " + shown(*model));
+    out.model = model->get<std::string>();
+    const std::string why = model_contradiction(out.model, w);
+    if (!why.empty()) return fail(why);
+  }
+  const auto field = j.find("field");
+  if (field != j.end() &&
+      !(field->is_number() && std::isfinite(field->get<double>()) && field->get<double>() > 0))
+    return fail("'field' (the field strength) must be a positive number, not " + shown(*field));
+  const auto columns = j.find("columns");
+  if (columns != j.end()) {
+    if (!columns->is_array()) return fail("'columns' must be a list of column names, not " + shown(*columns));
+    for (const auto& c : *columns) {
+      if (!c.is_string()) return fail("'columns' holds " + shown(c) + ", not a column name");
+      const std::string& n = c.get_ref<const std::string&>();
+      for (const auto& before : out.columns)
+        if (before == n) return fail("'columns' names " + shown(c) + " twice");
+      out.columns.push_back(n);
+    }
+    if (!out.columns.empty() && static_cast<Eigen::Index>(out.columns.size()) != dim)
+      return fail("'columns' names " + std::to_string(out.columns.size()) + " columns but " + sized_by);
+  }
+  out.hard_iron = b;
+  out.correction = w;
+  return true;
+}
 
 bool load_calibration(const std::string& path, Eigen::VectorXd& b, Eigen::MatrixXd& w,
                       std::vector<std::string>& columns, std::string& error) {
@@ -17,74 +207,12 @@ bool load_calibration(const std::string& path, Eigen::VectorXd& b, Eigen::Matrix
     error = "cannot open calibration '" + path + "'";
     return false;
   }
-  const nlohmann::json j = nlohmann::json::parse(in, nullptr, /*allow_exceptions=*/false);
-  if (j.is_discarded() || !j.is_object()) {
-    error = path + ": not a JSON object";
-    return false;
-  }
-  if (j.contains("status") && j["status"] != "ok") {
-    error = path + ": the calibration's status is " + j["status"].dump() + ", not \"ok\"";
-    return false;
-  }
-  for (const char* key : {"hard_iron", "correction"}) {
-    if (!j.contains(key)) {
-      error = path + ": missing key '" + std::string(key) + "'";
-      return false;
-    }
-  }
-  const auto& jb = j["hard_iron"];
-  const auto& jw = j["correction"];
-  if (!jb.is_array() || (jb.size() != 2 && jb.size() != 3)) {
-    error = path + ": 'hard_iron' must be a list of 2 or 3 numbers";
-    return false;
-  }
-  const Eigen::Index dim = static_cast<Eigen::Index>(jb.size());
-  b.resize(dim);
-  w.resize(dim, dim);
-  for (Eigen::Index i = 0; i < dim; ++i) {
-    if (!jb[i].is_number()) {
-      error = path + ": 'hard_iron' holds a non-number";
-      return false;
-    }
-    b(i) = jb[i].get<double>();
-  }
-  if (!jw.is_array() || static_cast<Eigen::Index>(jw.size()) != dim) {
-    error = path + ": 'correction' must be " + std::to_string(dim) + " rows";
-    return false;
-  }
-  for (Eigen::Index i = 0; i < dim; ++i) {
-    if (!jw[i].is_array() || static_cast<Eigen::Index>(jw[i].size()) != dim) {
-      error = path + ": 'correction' row " + std::to_string(i) + " must hold " +
-              std::to_string(dim) + " numbers";
-      return false;
-    }
-    for (Eigen::Index k = 0; k < dim; ++k) {
-      if (!jw[i][k].is_number()) {
-        error = path + ": 'correction' holds a non-number";
-        return false;
-      }
-      w(i, k) = jw[i][k].get<double>();
-    }
-  }
-  if (!b.allFinite() || !w.allFinite()) {
-    error = path + ": the calibration holds non-finite numbers";
-    return false;
-  }
-  // Singular relative to its size: the determinant of W over its largest entry (computing
-  // det(W) itself overflows for entries near 1e300, and then every such W looked singular).
-  const double largest = w.cwiseAbs().maxCoeff();
-  const double det = largest > 0 ? (w / largest).determinant() : 0.0;
-  if (!(std::abs(det) > 1e-12)) {
-    char buf[64];
-    std::snprintf(buf, sizeof buf, "%.3g", det);
-    error = path + ": the correction matrix is singular (determinant " + buf +
-            " relative to its largest entry)";
-    return false;
-  }
-  if (j.contains("columns") && j["columns"].is_array()) {
-    for (const auto& c : j["columns"])
-      if (c.is_string()) columns.push_back(c.get<std::string>());
-  }
+  const std::string text((std::istreambuf_iterator<char>(in)), std::istreambuf_iterator<char>());
+  CalibrationFile cal;
+  if (!parse_calibration(text, path, cal, error)) return false;
+  b = std::move(cal.hard_iron);
+  w = std::move(cal.correction);
+  columns = std::move(cal.columns);
   return true;
 }
 

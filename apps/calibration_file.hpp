@@ -7,13 +7,35 @@
 #include <Eigen/Core>
 
 #include <string>
+#include <string_view>
 #include <vector>
 
 namespace magcal_cli {
 
-/// Reads hard_iron (Dim numbers) and correction (Dim rows of Dim) from a fit's JSON at `path`,
-/// and its "columns" when present. Refuses a status other than "ok", missing or malformed keys,
-/// non-finite numbers and a singular correction, with a message in `error`.
+/// A calibration as a fit's JSON holds it: the hard iron b (2 or 3 numbers), the correction W
+/// (dim x dim), the field columns named (empty when none) and the model ("" when absent).
+struct CalibrationFile {
+  Eigen::VectorXd hard_iron;
+  Eigen::MatrixXd correction;
+  std::vector<std::string> columns;
+  std::string model;
+};
+
+/// Reads a calibration from the JSON `text` of a fit. Refuses, with a one-line message in
+/// `error` that begins with `name` (the file's path) and names the key at fault: text that is
+/// not a JSON object or repeats a key within an object; a status other than "ok"; hard_iron or
+/// correction missing, malformed or not finite; a `dim` that contradicts their sizes; a
+/// correction that is singular, or whose determinant is negative (a reflection); a model the
+/// correction cannot be (sphere: a positive multiple of the identity, axis: diagonal and
+/// positive, full: symmetric positive definite, aligned: any, 3-D only), or an unknown one; a
+/// field strength that is not a positive number; columns that are not distinct names, one per
+/// axis. A file without `model` or `dim` is read as the general case, as before they were
+/// checked.
+bool parse_calibration(std::string_view text, const std::string& name, CalibrationFile& out,
+                       std::string& error);
+
+/// parse_calibration() of the file at `path` (messages begin with the path): its hard iron in
+/// `b`, its correction in `w` and its field columns, when it names them, in `columns`.
 bool load_calibration(const std::string& path, Eigen::VectorXd& b, Eigen::MatrixXd& w,
                       std::vector<std::string>& columns, std::string& error);
 

@@ -627,6 +627,153 @@ TEST_CASE("apply: a non-invertible correction matrix", "[cli][apply]") {
   expect_malformed(magcal({"apply", "--calibration", cal2, f}), cal2, "singular");
 }
 
+namespace {
+/// A calibration file of the keys given plus, when not among them, an identity correction and
+/// a zero hard iron of `dim` axes.
+std::string calibration_json(const std::string& keys, int dim = 3) {
+  std::string text = "{" + keys;
+  const auto add = [&](const char* key, const char* value) {
+    if (has(keys, std::string("\"") + key + "\"")) return;
+    text += std::string(text.size() > 1 ? ", " : "") + "\"" + key + "\": " + value;
+  };
+  add("hard_iron", dim == 3 ? "[0, 0, 0]" : "[0, 0]");
+  add("correction", dim == 3 ? "[[1, 0, 0], [0, 1, 0], [0, 0, 1]]" : "[[1, 0], [0, 1]]");
+  return text + "}";
+}
+
+/// Exit 2 from both apply and heading on the calibration `json`, the message on one line naming
+/// the file and holding `message`.
+void expect_refused_calibration(const std::string& json, const std::string& message, int dim = 3) {
+  const auto log = write_file("contradiction.csv", dim == 3 ? "mx,my,mz\n1,2,3\n3,1,2\n" : "mx,my\n1,2\n2,1\n");
+  const auto cal = write_file("contradiction.json", json);
+  INFO(json.substr(0, 300));
+  for (const bool heading : {false, true}) {
+    std::vector<std::string> args = {heading ? "heading" : "apply", "--calibration", cal};
+    if (heading && dim == 3) args.push_back("--level");
+    args.push_back(log);
+    const Run r = magcal(args);
+    INFO(args[0]);
+    expect_malformed(r, cal, message);
+    CHECK(std::count(r.err.begin(), r.err.end(), '\n') == 1);
+  }
+}
+}  // namespace
+
+TEST_CASE("apply, heading: a calibration that contradicts itself is refused, naming how", "[cli][apply][heading]") {
+  // dim against the sizes of hard_iron and correction; a correction that is not square.
+  expect_refused_calibration(calibration_json(R"("dim": 2, "hard_iron": [0, 0, 0])"),
+                             "'dim' is 2 but 'hard_iron' holds 3 numbers");
+  expect_refused_calibration(calibration_json(R"("dim": 3)", 2), "'dim' is 3 but 'hard_iron' holds 2 numbers", 2);
+  expect_refused_calibration(calibration_json(R"("dim": 3, "correction": [[1, 0], [0, 1]])"),
+                             "'correction' must be 3 rows (it has 2), as 'dim' is 3");
+  expect_refused_calibration(calibration_json(R"("correction": [[1, 0], [0, 1]])"),
+                             "'correction' must be 3 rows (it has 2), as 'hard_iron' holds 3 numbers");
+  expect_refused_calibration(calibration_json(R"("correction": [[1, 0, 0], [0, 1, 0, 0], [0, 0, 1]])"),
+                             "'correction' row 1 must hold 3 numbers (it holds 4): the matrix must be square");
+  expect_refused_calibration(calibration_json(R"("correction": [[1, 0, 0], 5, [0, 0, 1]])"),
+                             "'correction' row 1 must hold 3 numbers (it is 5)");
+  for (const char* dim : {"4", "\"3\"", "3.0", "-3", "null", "[3]"}) {
+    expect_refused_calibration(calibration_json(std::string(R"("dim": )") + dim),
+                               std::string("'dim' must be 2 or 3, not ") + (dim[0] == '[' ? "a list" : dim));
+  }
+  // A reflection: no fit gives one (the determinant of R W is that of W, positive).
+  expect_refused_calibration(calibration_json(R"("correction": [[1, 0, 0], [0, 1, 0], [0, 0, -1]])"),
+                             "negative determinant (-1 relative to its largest entry): a reflection");
+  expect_refused_calibration(calibration_json(R"("correction": [[0, 1], [1, 0]])", 2), "a reflection", 2);
+  // The model against the correction's shape.
+  expect_refused_calibration(
+      calibration_json(R"("model": "sphere", "correction": [[1, 0, 0], [0, 1.1, 0], [0, 0, 1]])"),
+      "'model' is \"sphere\" but 'correction' is not a multiple of the identity: its diagonal holds 1 and 1.1");
+  expect_refused_calibration(
+      calibration_json(R"("model": "sphere", "correction": [[1, 0, 0.01], [0, 1, 0], [0, 0, 1]])"),
+      "'model' is \"sphere\" but 'correction' is not a multiple of the identity: [0][2] is 0.01");
+  expect_refused_calibration(calibration_json(R"("model": "sphere", "correction": [[-2, 0], [0, -2]])", 2),
+                             "'model' is \"sphere\" but 'correction' has a diagonal entry that is not positive: [0][0] is -2",
+                             2);
+  expect_refused_calibration(
+      calibration_json(R"("model": "axis", "correction": [[1, 0, 0], [0, 1, 0], [0.02, 0, 1]])"),
+      "'model' is \"axis\" but 'correction' is not diagonal: [2][0] is 0.02");
+  expect_refused_calibration(
+      calibration_json(R"("model": "axis", "correction": [[-1, 0, 0], [0, -1, 0], [0, 0, 1]])"),
+      "'model' is \"axis\" but 'correction' has a diagonal entry that is not positive: [0][0] is -1");
+  expect_refused_calibration(
+      calibration_json(R"("model": "full", "correction": [[1, 0.01, 0], [0.02, 1, 0], [0, 0, 1]])"),
+      "'model' is \"full\" but 'correction' is not symmetric: [0][1] is 0.01 and [1][0] is 0.02");
+  expect_refused_calibration(
+      calibration_json(R"("model": "full", "correction": [[-1, 0, 0], [0, -1, 0], [0, 0, 1]])"),
+      "'model' is \"full\" but 'correction' is not positive definite");
+  expect_refused_calibration(calibration_json(R"("model": "aligned")", 2),
+                             "'model' is \"aligned\" but the calibration is 2-D (an alignment is 3-D)", 2);
+  expect_refused_calibration(calibration_json(R"("model": "ellipsoid")"),
+                             "unknown 'model' \"ellipsoid\" (sphere, axis, full or aligned)");
+  expect_refused_calibration(calibration_json(R"("model": 3)"),
+                             "'model' must be a name (sphere, axis, full or aligned), not 3");
+  // The field strength, the columns, a key given twice.
+  for (const char* field : {"0", "-50", "null", "\"50\""}) {
+    expect_refused_calibration(calibration_json(std::string(R"("field": )") + field),
+                               std::string("'field' (the field strength) must be a positive number, not ") + field);
+  }
+  expect_refused_calibration(calibration_json(R"("columns": ["mx", "my"])"),
+                             "'columns' names 2 columns but 'hard_iron' holds 3 numbers");
+  expect_refused_calibration(calibration_json(R"("dim": 3, "columns": ["mx", "my"])"),
+                             "'columns' names 2 columns but 'dim' is 3");
+  expect_refused_calibration(calibration_json(R"("columns": ["mx", "my", "mx"])"), "'columns' names \"mx\" twice");
+  expect_refused_calibration(calibration_json(R"("columns": ["mx", 2, "mz"])"), "'columns' holds 2, not a column name");
+  expect_refused_calibration(calibration_json(R"("columns": "mx,my,mz")"),
+                             "'columns' must be a list of column names, not \"mx,my,mz\"");
+  expect_refused_calibration(calibration_json(R"("hard_iron": [0, 0, 0], "hard_iron": [10, 20, 30])"),
+                             "the key \"hard_iron\" appears twice in one object");
+  expect_refused_calibration(calibration_json(R"("diagnostics": {"radius": 1, "radius": 2})"),
+                             "the key \"radius\" appears twice in one object");
+  // A status that is a deep list, a value nested far deeper than any calibration: refused or
+  // read, never a crash (nor a message the size of the file).
+  expect_refused_calibration(calibration_json(R"("status": )" + std::string(5000, '[') + std::string(5000, ']')),
+                             "the calibration's status is a list, not \"ok\"");
+  expect_refused_calibration(calibration_json(R"("status": "ok", "deep": )" + std::string(100000, '[')),
+                             "not a JSON object");
+  const auto log = write_file("deep.csv", "mx,my,mz\n1,2,3\n");
+  const auto deep = write_file("deep.json", calibration_json(R"("deep": )" + std::string(100000, '[') +
+                                                             std::string(100000, ']')));
+  const Run r = magcal({"apply", "--calibration", deep, log});
+  INFO(r.err);
+  CHECK(r.code == kOk);
+  CHECK(r.out == "mx,my,mz\n1,2,3\n");
+}
+
+TEST_CASE("apply: what the checks of a calibration leave accepted", "[cli][apply]") {
+  const auto log = write_file("accepted.csv", "mx,my,mz\n3,4,5\n");
+  const auto apply = [&](const std::string& json) {
+    const auto cal = write_file("accepted.json", json);
+    const Run r = magcal({"apply", "--calibration", cal, log});
+    INFO(json << "\n" << r.err);
+    CHECK(r.code == kOk);
+    return r.out;
+  };
+  // Rounding far below the tolerance of the model's shape (what a fit leaves), each model.
+  CHECK(apply(calibration_json(R"("model": "sphere", "correction": [[2, 0, 1e-15], [0, 2.000000000000001, 0], [0, 0, 2]])")) ==
+        "mx,my,mz\n6,8,10\n");
+  CHECK(apply(calibration_json(R"("model": "axis", "dim": 3, "correction": [[1, 0, 0], [0, 2, 0], [0, 0, 0.5]], "field": 48500)")) ==
+        "mx,my,mz\n3,8,2.5\n");
+  CHECK(apply(calibration_json(
+            R"("model": "full", "correction": [[1, 0.1, 0], [0.10000000000000002, 1, 0], [0, 0, 1]])")) ==
+        "mx,my,mz\n3.4,4.3,5\n");
+  // Entries near 1e200: the shape and the determinant are judged relative to the largest.
+  CHECK(apply(calibration_json(
+            R"("model": "full", "correction": [[1e200, 1e199, 0], [1e199, 1e200, 0], [0, 0, 1e200]])")) ==
+        "mx,my,mz\n3.4e+200,4.3e+200,5e+200\n");
+  // Aligned: any positive determinant (a rotation by 90 degrees about z).
+  CHECK(apply(calibration_json(R"("model": "aligned", "correction": [[0, -1, 0], [1, 0, 0], [0, 0, 1]])")) ==
+        "mx,my,mz\n-4,3,5\n");
+  // A file as the first magcal fit wrote it (before reason_code, the window, the refinement and
+  // the diagnostics): read as before.
+  CHECK(apply(R"({
+  "columns": ["mx", "my", "mz"], "correction": [[0.9091, 0.0, 0.0], [0.0, 1.0526, 0.0], [0.0, 0.0, 0.9804]],
+  "coverage": 0.98, "dim": 3, "field": 50.0, "field_source": "given", "hard_iron": [1.0, 2.0, 3.0],
+  "model": "axis", "reason": "", "residual_max": 0.2, "residual_rms": 0.05, "rows": 300,
+  "samples": 300, "scale_factors": [1.1, 0.95, 1.02], "skipped_rows": 0, "status": "ok", "unit": "nT"})") ==
+        "mx,my,mz\n1.8182,2.1052,1.9608\n");
+}
+
 TEST_CASE("apply: malformed CSV input names its line", "[cli][apply]") {
   const auto cal = identity_cal("cal_csv.json");
   const auto empty = write_file("apply_empty.csv", "");
