@@ -423,3 +423,87 @@ TEST_CASE("magcal heading: a level two-axis log, magnetic and true heading", "[c
   }
 #endif
 }
+
+TEST_CASE("every calibration magcal fit writes reads back in apply and heading", "[cli][calibration]") {
+  // The reader refuses a file that contradicts itself (a model the correction cannot be, a
+  // dim its sizes do not match, a reflection): what fit writes must never be one. Each model
+  // in 2-D and 3-D, with the field given and estimated, then aligned with --accel.
+  magcal::test::TempDir dir;
+  auto rng = magcal::test::seeded(32, "CLI calibration files");
+  std::normal_distribution<double> g(0.0, 1.0);
+  const auto truth3 = sim::random_soft_iron_truth<3>(20.0, 0.08, 0.85, 1.15, rng);
+  const auto truth2 = sim::random_soft_iron_truth<2>(20.0, 0.08, 0.85, 1.15, rng);
+  const auto h3 = sim::readings<double, 3>(truth3, 50.0, 0.05, sim::cap_directions(600, 180.0, rng), rng);
+  const auto h2 = sim::readings<double, 2>(truth2, 50.0, 0.05, sim::arc_directions(400, 360.0, rng), rng);
+  {
+    std::FILE* f = std::fopen(dir.file("log3.csv").c_str(), "w");
+    std::fprintf(f, "mx,my,mz\n");
+    for (Eigen::Index k = 0; k < h3.cols(); ++k) std::fprintf(f, "%.10g,%.10g,%.10g\n", h3(0, k), h3(1, k), h3(2, k));
+    std::fclose(f);
+    f = std::fopen(dir.file("log2.csv").c_str(), "w");
+    std::fprintf(f, "mx,my\n");
+    for (Eigen::Index k = 0; k < h2.cols(); ++k) std::fprintf(f, "%.10g,%.10g\n", h2(0, k), h2(1, k));
+    std::fclose(f);
+  }
+  int fitted = 0;
+  for (const int dim : {2, 3}) {
+    const std::string log = dir.file(dim == 3 ? "log3.csv" : "log2.csv");
+    for (const std::string model : {"sphere", "axis", "full", "auto"}) {
+      for (const std::string field : {" --field 50", ""}) {
+        INFO("--dim " << dim << " --model " << model << field);
+        const std::string cal = dir.file("cal.json");
+        const auto fit = magcal::test::run(kCli + " fit --dim " + std::to_string(dim) + " --model " + model +
+                                           field + " --output " + quote(cal) + " " + quote(log));
+        REQUIRE(fit.exit_code == 0);
+        const auto j = nlohmann::json::parse(fit.out);
+        CHECK(j["dim"] == dim);
+        if (model != "auto") CHECK(j["model"] == model);
+        const auto ap = magcal::test::run(kCli + " apply --calibration " + quote(cal) + " " + quote(log),
+                                          dir.file("apply.err"));
+        INFO(magcal::test::slurp(dir.file("apply.err")));
+        CHECK(ap.exit_code == 0);
+        CHECK(std::count(ap.out.begin(), ap.out.end(), '\n') == 1 + (dim == 3 ? h3.cols() : h2.cols()));
+        const auto hd = magcal::test::run(kCli + " heading --calibration " + quote(cal) +
+                                              (dim == 3 ? " --level " : " ") + quote(log),
+                                          dir.file("heading.err"));
+        INFO(magcal::test::slurp(dir.file("heading.err")));
+        CHECK(hd.exit_code == 0);
+        ++fitted;
+      }
+    }
+  }
+  CHECK(fitted == 16);
+
+  // Aligned: at rest in random attitudes, the magnetometer 5 degrees off the accelerometer.
+  const Eigen::Matrix3d mount =
+      Eigen::AngleAxisd(deg_to_rad(5.0), Eigen::Vector3d(0.3, 1.0, -0.4).normalized()).toRotationMatrix();
+  const double dip = deg_to_rad(60.0);
+  const Eigen::Vector3d f_ned(std::cos(dip), 0.0, std::sin(dip)), up_ned(0.0, 0.0, -1.0);
+  std::FILE* f = std::fopen(dir.file("imu.csv").c_str(), "w");
+  std::fprintf(f, "mx,my,mz,ax,ay,az\n");
+  for (int k = 0; k < 500; ++k) {
+    Eigen::Quaterniond q(g(rng), g(rng), g(rng), g(rng));
+    q.normalize();
+    const Eigen::Matrix3d c = q.toRotationMatrix();
+    const Eigen::Vector3d m = truth3.distortion() * (mount.transpose() * c.transpose() * f_ned * 50.0) +
+                              truth3.hard_iron() + 0.05 * Eigen::Vector3d(g(rng), g(rng), g(rng));
+    const Eigen::Vector3d a = 9.81 * (c.transpose() * up_ned) + 0.02 * Eigen::Vector3d(g(rng), g(rng), g(rng));
+    std::fprintf(f, "%.10g,%.10g,%.10g,%.10g,%.10g,%.10g\n", m(0), m(1), m(2), a(0), a(1), a(2));
+  }
+  std::fclose(f);
+  for (const std::string model : {"sphere", "axis", "full"}) {
+    INFO("--accel, --model " << model);
+    const std::string cal = dir.file("aligned.json");
+    const auto fit = magcal::test::run(kCli + " fit --field 50 --model " + model + " --accel ax,ay,az --output " +
+                                       quote(cal) + " " + quote(dir.file("imu.csv")));
+    REQUIRE(fit.exit_code == 0);
+    const auto j = nlohmann::json::parse(fit.out);
+    CHECK(j["model"] == "aligned");
+    const auto hd = magcal::test::run(kCli + " heading --calibration " + quote(cal) + " --accel ax,ay,az " +
+                                          quote(dir.file("imu.csv")),
+                                      dir.file("heading.err"));
+    INFO(magcal::test::slurp(dir.file("heading.err")));
+    CHECK(hd.exit_code == 0);
+    CHECK(std::count(hd.out.begin(), hd.out.end(), '\n') == 501);
+  }
+}
