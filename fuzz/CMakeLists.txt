@@ -4,8 +4,9 @@
 #   cmake --build build/fuzz
 #   build/fuzz/fuzz_two_step -max_total_time=30 build/fuzz/work/fuzz_two_step fuzz/corpus/fuzz_two_step
 #
-# scripts/ci-reliability.sh does exactly this for every target. Each target is built with
-# libFuzzer, AddressSanitizer and UndefinedBehaviorSanitizer (libclang-rt-14-dev on Debian 12).
+# scripts/ci-reliability.sh does exactly this for every target; scripts/fuzz-long.sh runs each
+# for a million inputs (outside CI). Each target is built with libFuzzer, AddressSanitizer and
+# UndefinedBehaviorSanitizer (libclang-rt-14-dev on Debian 12).
 cmake_minimum_required(VERSION 3.21)
 project(magcal_fuzz LANGUAGES CXX)
 
@@ -17,6 +18,7 @@ if(NOT CMAKE_BUILD_TYPE)
 endif()
 
 find_package(Eigen3 REQUIRED NO_MODULE)
+find_package(nlohmann_json 3 REQUIRED CONFIG)
 set(MAGCAL_ROOT "${CMAKE_CURRENT_SOURCE_DIR}/..")
 
 add_library(magcal_fuzz_flags INTERFACE)
@@ -27,9 +29,14 @@ target_link_options(magcal_fuzz_flags INTERFACE -fsanitize=fuzzer,address,undefi
 target_include_directories(magcal_fuzz_flags INTERFACE "${MAGCAL_ROOT}/include")
 target_link_libraries(magcal_fuzz_flags INTERFACE Eigen3::Eigen)
 
-set(MAGCAL_FUZZ_TARGETS fuzz_csv fuzz_two_step fuzz_accumulator fuzz_ekf)
+set(MAGCAL_FUZZ_TARGETS fuzz_csv fuzz_calibration fuzz_two_step fuzz_accumulator fuzz_ekf)
 add_executable(fuzz_csv fuzz_csv.cpp "${MAGCAL_ROOT}/apps/csv.cpp")
 target_include_directories(fuzz_csv PRIVATE "${MAGCAL_ROOT}/apps")
+# The calibration-file reader (calibration_file.cpp; its log helpers need csv.cpp to link).
+add_executable(fuzz_calibration fuzz_calibration.cpp "${MAGCAL_ROOT}/apps/calibration_file.cpp"
+                                "${MAGCAL_ROOT}/apps/csv.cpp")
+target_include_directories(fuzz_calibration PRIVATE "${MAGCAL_ROOT}/apps")
+target_link_libraries(fuzz_calibration PRIVATE nlohmann_json::nlohmann_json)
 add_executable(fuzz_two_step fuzz_two_step.cpp)
 add_executable(fuzz_accumulator fuzz_accumulator.cpp)
 add_executable(fuzz_ekf fuzz_ekf.cpp)
