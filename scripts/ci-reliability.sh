@@ -1,7 +1,8 @@
 #!/bin/sh
 # magcal's reliability steps (issue 5), called at the end of .ci/run after the test workflow:
 #   1. fuzz      build the libFuzzer targets (clang) and run each on MAGCAL_FUZZ_RUNS inputs
-#                (default 40000, seed 1) on a copy of the committed seed corpus (fuzz/corpus/<target>/)
+#                (default 40000, seed 1) on a copy of the committed seed corpus (fuzz/corpus/<target>/);
+#                MAGCAL_FUZZ_TARGETS names a subset (scripts/fuzz-long.sh: a million inputs each)
 #   2. sanitize  the whole test suite under ASan + UBSan (cmake --workflow --preset sanitize),
 #                -O1 -g1; nearly all of it is the build (the tests run in seconds)
 #   3. cross     the core tests cross-built for aarch64 and armhf, run under qemu-user
@@ -29,7 +30,7 @@ steps="${*:-$default_steps}"
 fuzz_seconds="${MAGCAL_FUZZ_SECONDS:-300}"
 # CI runs a fixed number of inputs from a fixed seed, so that a run is reproducible and a green
 # run here is a green run there (a time limit would explore further on a faster machine).
-# MAGCAL_FUZZ_RUNS=-1 fuzzes until MAGCAL_FUZZ_SECONDS instead.
+# MAGCAL_FUZZ_RUNS=-1 fuzzes until MAGCAL_FUZZ_SECONDS instead (0: no time limit).
 fuzz_runs="${MAGCAL_FUZZ_RUNS:-40000}"
 summary=""
 
@@ -39,6 +40,7 @@ note() { summary="$summary$1
 
 fuzz_one() {
   t="$1"
+  started=$(now)
   work="build/fuzz/work/$t"
   rm -rf "$work" && mkdir -p "$work"
   # New inputs go to the work directory; the committed corpus is only read.
@@ -49,6 +51,7 @@ fuzz_one() {
   else
     echo failed >"build/fuzz/$t.status"
   fi
+  echo $(( $(now) - started )) >"build/fuzz/$t.seconds"
 }
 
 step_fuzz() {
@@ -56,8 +59,9 @@ step_fuzz() {
   # the run is a fixed number of inputs.
   cmake -S fuzz -B build/fuzz -G Ninja -DCMAKE_CXX_COMPILER=clang++ -DCMAKE_BUILD_TYPE=RelWithDebInfo \
     "-DCMAKE_CXX_FLAGS_RELWITHDEBINFO=-O1 -g1 -DNDEBUG"
-  cmake --build build/fuzz -j2
-  targets="fuzz_csv fuzz_two_step fuzz_accumulator fuzz_ekf"
+  targets="${MAGCAL_FUZZ_TARGETS:-fuzz_csv fuzz_calibration fuzz_two_step fuzz_accumulator fuzz_ekf}"
+  # shellcheck disable=SC2086  # the target names are words
+  cmake --build build/fuzz -j2 --target $targets
   # The targets run side by side (each is one process, one thread; a fixed seed and run count,
   # so the same inputs as one after another), then report in a fixed order.
   pids=""
@@ -77,7 +81,7 @@ step_fuzz() {
     fi
     execs=$(sed -n 's/^stat::number_of_executed_units: *//p' "build/fuzz/$t.log")
     corpus=$(ls "build/fuzz/work/$t" | wc -l)
-    note "  $t: ${execs:-?} executions (seed 1), no failure ($corpus new corpus entries)"
+    note "  $t: ${execs:-?} executions (seed 1) in $(cat "build/fuzz/$t.seconds") s, no failure ($corpus new corpus entries)"
   done
   return "$failed"
 }
