@@ -9,6 +9,12 @@ if(TARGET magcal_cli)
   endif()
 endif()
 
+# The CSV reader against the one it replaced (tests/csv_reference.hpp): the same cells, values,
+# line numbers and messages on tricky and random input.
+if(TARGET magcal_cli_core)
+  magcal_add_test(test_cli_csv SOURCES test_cli_csv.cpp LIBS magcal_cli_core OWN_INSTANCES SANITIZE_OPTIMISED)
+endif()
+
 # Real recordings from ../shared/data (present in CI, absent on a user's machine: the test then
 # says so and passes). Reads them with the CLI's CSV reader.
 if(TARGET magcal_cli_core)
