@@ -231,12 +231,12 @@ bool inertial_columns(const LoadedSamples& loaded, const std::vector<std::string
   }
   out.resize(3, static_cast<Eigen::Index>(rows.size()));
   for (std::size_t k = 0; k < rows.size(); ++k) {
-    const auto& row = loaded.table.rows[rows[k]];
     for (int i = 0; i < 3; ++i) {
       double v = 0;
-      if (!parse_number(row[col[i]], v)) {
-        error = std::string(what) + ": line " + std::to_string(loaded.table.line_numbers[rows[k]]) +
-                ": cell '" + row[col[i]].substr(0, 40) + "' is not a number";
+      const std::string_view cell = loaded.table.cell(rows[k], col[i]);
+      if (!parse_number(cell, v)) {
+        error = std::string(what) + ": line " + std::to_string(loaded.table.line_number(rows[k])) +
+                ": cell '" + std::string(cell.substr(0, 40)) + "' is not a number";
         return false;
       }
       out(i, static_cast<Eigen::Index>(k)) = v;  // non-finite: the alignment skips the sample
@@ -271,7 +271,7 @@ std::size_t read_times(const CsvTable& table, std::size_t tcol, const std::vecto
   std::size_t first_bad = rows.size();
   for (std::size_t k = 0; k < rows.size(); ++k) {
     double t = 0;
-    if (!parse_number(table.rows[rows[k]][tcol], t)) t = std::nan("");
+    if (!parse_number(table.cell(rows[k], tcol), t)) t = std::nan("");
     out(static_cast<Eigen::Index>(k)) = t;
     if (first_bad == rows.size() &&
         (!std::isfinite(t) || (k > 0 && !(t > out(static_cast<Eigen::Index>(k) - 1)))))

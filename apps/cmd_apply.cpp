@@ -52,17 +52,25 @@ int run_apply(const ApplyArgs& a) {
   std::string out = join_cells(table.header) + '\n';
   const std::int64_t skipped = loaded.skipped;
   const Eigen::Index dim = b.size();
+  // The field index written into each column, -1 for the columns copied as they are (a column
+  // named twice in --columns takes the last).
+  std::vector<int> field_of(table.header.size(), -1);
+  for (std::size_t c = 0; c < loaded.columns.size(); ++c) field_of[loaded.columns[c]] = static_cast<int>(c);
   for (std::size_t k = 0; k < loaded.rows.size(); ++k) {
     const std::size_t r = loaded.rows[k];
-    auto row = table.rows[r];
     const Eigen::VectorXd h = Eigen::Map<const Eigen::VectorXd>(loaded.values.data() + k * dim, dim);
     const Eigen::VectorXd cal = w * (h - b);
     if (!cal.allFinite())
-      return apply_error(a.file + ":" + std::to_string(table.line_numbers[r]) +
+      return apply_error(a.file + ":" + std::to_string(table.line_number(r)) +
                          ": the calibrated value overflows");
-    for (std::size_t c = 0; c < loaded.columns.size(); ++c)
-      row[loaded.columns[c]] = format_number(cal(static_cast<Eigen::Index>(c)));
-    out += join_cells(row) + '\n';
+    for (std::size_t c = 0; c < table.header.size(); ++c) {
+      if (c) out += ',';
+      if (field_of[c] < 0)
+        out += table.cell(r, c);
+      else
+        out += format_number(cal(static_cast<Eigen::Index>(field_of[c])));
+    }
+    out += '\n';
   }
   std::cout << out;
   if (skipped > 0)

@@ -313,7 +313,7 @@ void describe_input(const FitInput& in, const ReferenceField& f, nlohmann::json&
   j["columns"] = in.loaded.names;
   j["window"] = in.window;
   j["skipped_rows"] = in.loaded.skipped;
-  j["rows"] = static_cast<std::int64_t>(in.loaded.table.rows.size());
+  j["rows"] = static_cast<std::int64_t>(in.loaded.table.row_count());
 }
 
 /// --plot FILE.svg: the locus before and after the fit `j` (when Ok). Returns an empty string

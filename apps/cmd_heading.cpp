@@ -99,7 +99,7 @@ int run_heading(const HeadingArgs& a) {
     const Eigen::VectorXd h = Eigen::Map<const Eigen::VectorXd>(loaded.values.data() + k * dim, dim);
     const Eigen::VectorXd cal = w * (h - b);
     if (!cal.allFinite())
-      return heading_error(a.file + ":" + std::to_string(table.line_numbers[r]) +
+      return heading_error(a.file + ":" + std::to_string(table.line_number(r)) +
                            ": the calibrated value overflows");
     magcal::HeadingResult<double> hd;
     if (dim == 2) {
@@ -111,7 +111,7 @@ int run_heading(const HeadingArgs& a) {
       hd = magcal::tilt_compensated_heading_deg(Eigen::Vector3d(cal(0), cal(1), cal(2)),
                                                 Eigen::Vector3d(acc.col(static_cast<Eigen::Index>(k))));
     }
-    out += join_cells(table.rows[r]);
+    table.append_row(out, r);
     if (hd.ok()) {
       out += "," + format_heading(hd.heading_deg);
       if (declination) out += "," + format_heading(magcal::true_heading_deg(hd.heading_deg, *declination));

@@ -5,6 +5,10 @@
 // in the selected columns must be numbers ("nan", "inf" are read as such so that dropouts can be
 // counted); other columns may hold anything and are never parsed. Every problem comes back as a
 // message naming the line.
+//
+// The input is read whole, in large blocks, into one buffer that the table keeps; a row is the
+// offsets of its cells in that buffer, and a cell is converted to a number only when asked for
+// (load_samples() converts the selected columns alone).
 #pragma once
 
 #include <cstddef>
@@ -12,24 +16,88 @@
 #include <istream>
 #include <optional>
 #include <string>
+#include <string_view>
+#include <utility>
 #include <vector>
 
 namespace magcal_cli {
-
-struct CsvTable {
-  std::vector<std::string> header;
-  std::vector<std::vector<std::string>> rows;  ///< raw cells, header.size() per row
-  std::vector<std::int64_t> line_numbers;      ///< 1-based line of each row in the file
-};
 
 struct CsvError {
   std::int64_t line = 0;  ///< 0: not tied to a line
   std::string message;
 };
 
+/// A table read by read_csv(): the header's names, and each row's cells as views into the text
+/// the table holds (the input read whole, or a file mapped into memory). A row costs the table
+/// 4 + 2 x header.size() bytes beside its text: the offset of its start and of each cell's end.
+class CsvTable {
+ public:
+  std::vector<std::string> header;
+
+  std::size_t row_count() const { return row_begin_.size(); }
+  /// 1-based line of row `r` in the file.
+  std::int64_t line_number(std::size_t r) const;
+  /// Cell `c` of row `r`, without the spaces and tabs around it (or a '\r' at its end); valid
+  /// while the table lives.
+  std::string_view cell(std::size_t r, std::size_t c) const {
+    const char* row = data() + row_begin(r);
+    const std::uint16_t* ends = cell_end_.data() + r * header.size();
+    // The last cell's end is stored less one (a row has at least one byte: 65,536 fits).
+    const std::size_t b = c == 0 ? 0 : std::size_t(ends[c - 1]) + 1;
+    const std::size_t e = std::size_t(ends[c]) + (c + 1 == header.size() ? 1 : 0);
+    return trimmed(row + b, row + e);
+  }
+  /// Appends row `r`'s cells, as cell() gives them, joined by commas (no line end).
+  void append_row(std::string& out, std::size_t r) const;
+
+  CsvTable() = default;
+  CsvTable(CsvTable&&) noexcept;
+  CsvTable& operator=(CsvTable&&) noexcept;
+  CsvTable(const CsvTable&) = delete;
+  CsvTable& operator=(const CsvTable&) = delete;
+  ~CsvTable();
+
+ private:
+  friend class CsvParser;
+  friend bool read_csv(std::istream&, CsvTable&, CsvError&, std::size_t);
+  friend bool read_csv(std::string, CsvTable&, CsvError&);
+  friend bool read_csv_file(const std::string&, CsvTable&, CsvError&, bool&);
+
+  static std::string_view trimmed(const char* b, const char* e) {
+    while (b < e && (*b == ' ' || *b == '\t')) ++b;
+    while (e > b && (e[-1] == ' ' || e[-1] == '\t' || e[-1] == '\r')) --e;
+    return {b, static_cast<std::size_t>(e - b)};
+  }
+  const char* data() const { return mapped_ ? mapped_ : text_.data(); }
+  std::size_t size() const { return mapped_ ? mapped_size_ : text_.size(); }
+  std::uint64_t row_begin(std::size_t r) const {
+    std::uint64_t high = 0;  // files of 4 GiB and more: the rows from which it is one more
+    for (std::size_t w : row_wrap_) high += r >= w ? 1 : 0;
+    return row_begin_[r] + (high << 32);
+  }
+  void unmap();
+
+  std::string text_;                     ///< the input, read whole (when not mapped)
+  const char* mapped_ = nullptr;         ///< or the file, mapped
+  std::size_t mapped_size_ = 0;
+  std::vector<std::uint32_t> row_begin_;  ///< each row's first byte, modulo 2^32
+  std::vector<std::size_t> row_wrap_;     ///< the first row past each 4 GiB of text
+  std::vector<std::uint16_t> cell_end_;   ///< per row, header.size() cell ends from its start
+  /// (first row, line of it less its index): a new entry wherever blank lines intervene.
+  std::vector<std::pair<std::size_t, std::int64_t>> line_steps_;
+};
+
 /// Reads the whole table. Fails on a missing header, duplicate column names, or a row whose
-/// cell count differs from the header's (a ragged row).
-bool read_csv(std::istream& in, CsvTable& table, CsvError& error);
+/// cell count differs from the header's (a ragged row). `size_hint`: the bytes the stream is
+/// expected to hold (a file's size; 0 unknown), so that its buffer is allocated once.
+bool read_csv(std::istream& in, CsvTable& table, CsvError& error, std::size_t size_hint = 0);
+
+/// The same, on text already in memory (taken over by the table).
+bool read_csv(std::string text, CsvTable& table, CsvError& error);
+
+/// The same, on the file at `path`, mapped into memory where the system allows it (a regular
+/// file on POSIX), else read. `opened` false: the file could not be opened.
+bool read_csv_file(const std::string& path, CsvTable& table, CsvError& error, bool& opened);
 
 /// Index of a column by name, or nullopt.
 std::optional<std::size_t> column_index(const CsvTable& table, const std::string& name);
@@ -37,9 +105,10 @@ std::optional<std::size_t> column_index(const CsvTable& table, const std::string
 /// The time column of a log: `t`, else `t_s`; nullopt without either.
 std::optional<std::size_t> time_column(const CsvTable& table);
 
-/// Parses a cell as a double: optional spaces, a number in C locale (or nan/inf), nothing
-/// else. Returns false for non-numeric text.
-bool parse_number(const std::string& cell, double& value);
+/// Parses a cell as a double: optional white space, a number in C locale as strtod reads it
+/// (decimal or hexadecimal, or nan/inf; out of range: +-inf or the rounded tiny value), optional
+/// spaces or tabs, nothing else. Returns false for non-numeric text.
+bool parse_number(std::string_view cell, double& value);
 
 /// Splits "a,b,c" on commas, trimming spaces.
 std::vector<std::string> split_list(const std::string& text);

@@ -37,7 +37,7 @@ bool read_gyro(const ImuColumns& imu, const LoadedSamples& loaded, Eigen::Matrix
   const std::size_t bad = read_times(loaded.table, *tcol, loaded.rows, time);
   if (bad < loaded.rows.size()) {
     const auto k = static_cast<Eigen::Index>(bad);
-    const auto line = loaded.table.line_numbers[loaded.rows[bad]];
+    const auto line = loaded.table.line_number(loaded.rows[bad]);
     if (!std::isfinite(time(k)))
       error = "--time: line " + std::to_string(line) + ": the time is not a finite number";
     else
@@ -70,7 +70,7 @@ nlohmann::json smoothed_gravity(const ImuColumns& imu, const LoadedSamples& load
                                 const Eigen::Matrix3Xd& acc, const Eigen::Matrix3Xd& gyr,
                                 const Eigen::VectorXd& time, Eigen::Matrix3Xd& up) {
   nlohmann::json tilt;
-  const std::size_t rows_all = loaded.table.rows.size();
+  const std::size_t rows_all = loaded.table.row_count();
   std::vector<std::size_t> every(rows_all);
   for (std::size_t k = 0; k < rows_all; ++k) every[k] = k;
   Eigen::Matrix3Xd acc_all, gyr_all;

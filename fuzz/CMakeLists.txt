@@ -31,7 +31,7 @@ target_link_libraries(magcal_fuzz_flags INTERFACE Eigen3::Eigen)
 
 set(MAGCAL_FUZZ_TARGETS fuzz_csv fuzz_calibration fuzz_two_step fuzz_accumulator fuzz_ekf)
 add_executable(fuzz_csv fuzz_csv.cpp "${MAGCAL_ROOT}/apps/csv.cpp")
-target_include_directories(fuzz_csv PRIVATE "${MAGCAL_ROOT}/apps")
+target_include_directories(fuzz_csv PRIVATE "${MAGCAL_ROOT}/apps" "${MAGCAL_ROOT}/tests")
 # The calibration-file reader (calibration_file.cpp; its log helpers need csv.cpp to link).
 add_executable(fuzz_calibration fuzz_calibration.cpp "${MAGCAL_ROOT}/apps/calibration_file.cpp"
                                 "${MAGCAL_ROOT}/apps/csv.cpp")

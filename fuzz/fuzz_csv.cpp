@@ -1,12 +1,18 @@
-// libFuzzer target: the CLI's CSV reader (apps/csv.cpp) on arbitrary bytes. read_csv() either
-// succeeds with a consistent table or fails with a message; parse_number() never reads past a
-// cell; nothing crashes or hangs.
+// libFuzzer target: the CLI's CSV reader (apps/csv.cpp) on arbitrary bytes, against the reader
+// it replaced (tests/csv_reference.hpp). Both must accept the same inputs with the same header,
+// cells, line numbers and values, and refuse the same ones with the same line and message; the
+// input is also fed to the new reader in small pieces (the block boundaries of a pipe). Nothing
+// crashes or hangs.
 #include "csv.hpp"
+#include "csv_reference.hpp"
 
+#include <cmath>
 #include <cstdint>
 #include <cstdio>
 #include <cstdlib>
+#include <cstring>
 #include <sstream>
+#include <streambuf>
 #include <string>
 
 namespace {
@@ -14,31 +20,76 @@ namespace {
   std::fprintf(stderr, "magcal fuzz_csv: invariant violated: %s\n", what);
   std::abort();
 }
+
+/// A stream buffer that hands out at most `piece` bytes per read.
+class Trickle : public std::streambuf {
+ public:
+  Trickle(const std::string& text, std::size_t piece) : text_(text), piece_(piece) {}
+
+ protected:
+  std::streamsize xsgetn(char* s, std::streamsize n) override {
+    const std::size_t k = std::min({static_cast<std::size_t>(n), piece_, text_.size() - at_});
+    std::memcpy(s, text_.data() + at_, k);
+    at_ += k;
+    return static_cast<std::streamsize>(k);
+  }
+  int_type underflow() override {
+    return at_ < text_.size() ? traits_type::to_int_type(text_[at_]) : traits_type::eof();
+  }
+
+ private:
+  const std::string& text_;
+  std::size_t piece_;
+  std::size_t at_ = 0;
+};
+
+void same(const magcal_cli_reference::Table& ref, const magcal_cli::CsvTable& table) {
+  if (table.header != ref.header) fail("headers differ");
+  if (table.row_count() != ref.rows.size()) fail("row counts differ");
+  for (std::size_t r = 0; r < ref.rows.size(); ++r) {
+    if (table.line_number(r) != ref.line_numbers[r]) fail("line numbers differ");
+    for (std::size_t c = 0; c < ref.header.size(); ++c) {
+      const std::string& want = ref.rows[r][c];
+      if (table.cell(r, c) != want) fail("cells differ");
+      double a = 0, b = 0;
+      const bool ok = magcal_cli::parse_number(table.cell(r, c), a);
+      if (ok != magcal_cli_reference::parse_number(want, b)) fail("a cell parses on one side only");
+      if (ok && !(a == b || (std::isnan(a) && std::isnan(b))) ) fail("values differ");
+      if (ok && std::signbit(a) != std::signbit(b)) fail("signs differ");
+    }
+  }
+}
 }  // namespace
 
 extern "C" int LLVMFuzzerTestOneInput(const std::uint8_t* data, std::size_t size) {
-  std::istringstream in(std::string(reinterpret_cast<const char*>(data), size));
+  const std::string text(reinterpret_cast<const char*>(data), size);
+  std::istringstream ref_in(text);
+  magcal_cli_reference::Table ref;
+  magcal_cli_reference::Error ref_error;
+  const bool ref_ok = magcal_cli_reference::read_csv(ref_in, ref, ref_error);
+
   magcal_cli::CsvTable table;
   magcal_cli::CsvError error;
-  if (!magcal_cli::read_csv(in, table, error)) {
+  const bool ok = magcal_cli::read_csv(text, table, error);
+  if (ok != ref_ok) fail("the readers disagree on whether the input is a table");
+  if (!ok) {
     if (error.message.empty()) fail("failure without a message");
-    if (error.line < 0) fail("negative line number");
-    return 0;
+    if (error.line != ref_error.line || error.message != ref_error.message) fail("errors differ");
+  } else {
+    same(ref, table);
   }
-  if (table.header.empty()) fail("success without a header");
-  if (table.rows.size() != table.line_numbers.size()) fail("rows and line numbers differ");
-  std::int64_t previous = 0;
-  for (std::size_t r = 0; r < table.rows.size(); ++r) {
-    if (table.rows[r].size() != table.header.size()) fail("ragged row accepted");
-    if (table.line_numbers[r] <= previous) fail("line numbers not increasing");
-    previous = table.line_numbers[r];
-    for (const auto& cell : table.rows[r]) {
-      double v = 0;
-      (void)magcal_cli::parse_number(cell, v);
-    }
-  }
-  for (const auto& name : table.header)
-    if (!magcal_cli::column_index(table, name)) fail("a header name is not found");
-  (void)magcal_cli::split_list(std::string(reinterpret_cast<const char*>(data), size < 256 ? size : 256));
+
+  // The same text through a stream, a few bytes at a time.
+  Trickle trickle(text, 1 + (size > 0 ? data[0] % 7 : 0));
+  std::istream in(&trickle);
+  magcal_cli::CsvTable streamed;
+  magcal_cli::CsvError streamed_error;
+  if (magcal_cli::read_csv(in, streamed, streamed_error) != ok) fail("stream and buffer disagree");
+  if (!ok && (streamed_error.line != error.line || streamed_error.message != error.message))
+    fail("stream and buffer errors differ");
+  if (ok) same(ref, streamed);
+
+  const std::string head = text.substr(0, 256);
+  if (magcal_cli::split_list(head) != magcal_cli_reference::split_cells(head)) fail("split_list differs");
   return 0;
 }

@@ -53,10 +53,10 @@ bool load(const std::string& path, double t0, double t1, Trial& trial) {
     if (!c) return false;
     col[i] = *c;
   }
-  for (const auto& row : table.rows) {
+  for (std::size_t r = 0; r < table.row_count(); ++r) {
     double v[8];
     for (int i = 0; i < 8; ++i)
-      if (!magcal_cli::parse_number(row[col[i]], v[i])) return false;
+      if (!magcal_cli::parse_number(table.cell(r, col[i]), v[i])) return false;
     if (v[0] < t0 || v[0] > t1) continue;
     const Eigen::Quaterniond q(v[4], v[5], v[6], v[7]);
     if (!q.coeffs().allFinite()) continue;
@@ -188,10 +188,10 @@ bool load_imu(const std::string& path, double t0, double t1, ImuTrial& out) {
     col[i] = *c;
   }
   std::vector<std::array<double, 14>> rows;
-  for (const auto& row : table.rows) {
+  for (std::size_t r = 0; r < table.row_count(); ++r) {
     std::array<double, 14> v{};
     for (int i = 0; i < 14; ++i)
-      if (!magcal_cli::parse_number(row[col[static_cast<std::size_t>(i)]], v[static_cast<std::size_t>(i)])) return false;
+      if (!magcal_cli::parse_number(table.cell(r, col[static_cast<std::size_t>(i)]), v[static_cast<std::size_t>(i)])) return false;
     if (v[0] >= t0 && v[0] <= t1) rows.push_back(v);
   }
   const auto n = static_cast<Eigen::Index>(rows.size());
