@@ -436,39 +436,13 @@ bool parse_with_strtod(std::string_view cell, double& value) {
 }
 }  // namespace
 
-bool parse_number(std::string_view cell, double& value) {
-  const char* p = cell.data();
-  const char* const end = p + cell.size();
-  while (p < end && c_space(*p)) ++p;
-  bool negative = false;
-  if (p < end && (*p == '+' || *p == '-')) negative = *p++ == '-';
-#if defined(FLT_EVAL_METHOD) && FLT_EVAL_METHOD == 0
-  // The common cell, digits with an optional point and at most 15 digits in all: its digits m
-  // and the count f after the point are exact in a double (m < 2^53, 10^f <= 10^15), so the
-  // one division m / 10^f is the correctly rounded value, the one strtod and from_chars give.
-  {
-    static constexpr double kPow10[16] = {1e0, 1e1, 1e2,  1e3,  1e4,  1e5,  1e6,  1e7,
-                                          1e8, 1e9, 1e10, 1e11, 1e12, 1e13, 1e14, 1e15};
-    const char* q = p;
-    std::uint64_t m = 0;
-    while (q < end && static_cast<unsigned>(*q - '0') < 10u) m = 10 * m + static_cast<unsigned>(*q++ - '0');
-    std::ptrdiff_t digits = q - p, fraction = 0;
-    if (q < end && *q == '.') {
-      const char* f = ++q;
-      while (q < end && static_cast<unsigned>(*q - '0') < 10u) m = 10 * m + static_cast<unsigned>(*q++ - '0');
-      fraction = q - f;
-      digits += fraction;
-    }
-    while (q < end && space_or_tab(*q)) ++q;
-    if (q == end && digits > 0 && digits <= 15) {
-      const double v = static_cast<double>(m) / kPow10[fraction];
-      value = negative ? -v : v;
-      return true;
-    }
-  }
-#endif
-  // Any other decimal number: from_chars, which reads it as strtod does (the longest decimal
-  // prefix, correctly rounded) but takes no sign of its own and no hexadecimal unless told.
+namespace {
+/// parse_number() past the common cell: any other decimal number by from_chars, which reads it
+/// as strtod does (the longest decimal prefix, correctly rounded) but takes no sign of its own
+/// and no hexadecimal unless told; the rest by strtod. `p`: the cell after its white space and
+/// sign.
+bool parse_other(std::string_view cell, const char* p, bool negative, double& value) {
+  const char* const end = cell.data() + cell.size();
   if (p < end && ((*p >= '0' && *p <= '9') || *p == '.') &&
       !(*p == '0' && end - p >= 2 && (p[1] == 'x' || p[1] == 'X'))) {
     double v = 0;
@@ -486,6 +460,42 @@ bool parse_number(std::string_view cell, double& value) {
   }
   return parse_with_strtod(cell, value);
 }
+
+/// parse_number(), its common cell inline (load_samples converts with it).
+inline bool parse_cell(std::string_view cell, double& value) {
+  const char* p = cell.data();
+  const char* const end = p + cell.size();
+  while (p < end && c_space(*p)) ++p;
+  bool negative = false;
+  if (p < end && (*p == '+' || *p == '-')) negative = *p++ == '-';
+#if defined(FLT_EVAL_METHOD) && FLT_EVAL_METHOD == 0
+  // The common cell, digits with an optional point and at most 15 digits in all: its digits m
+  // and the count f after the point are exact in a double (m < 2^53, 10^f <= 10^15), so the
+  // one division m / 10^f is the correctly rounded value, the one strtod and from_chars give.
+  static constexpr double kPow10[16] = {1e0, 1e1, 1e2,  1e3,  1e4,  1e5,  1e6,  1e7,
+                                        1e8, 1e9, 1e10, 1e11, 1e12, 1e13, 1e14, 1e15};
+  const char* q = p;
+  std::uint64_t m = 0;
+  while (q < end && static_cast<unsigned>(*q - '0') < 10u) m = 10 * m + static_cast<unsigned>(*q++ - '0');
+  std::ptrdiff_t digits = q - p, fraction = 0;
+  if (q < end && *q == '.') {
+    const char* f = ++q;
+    while (q < end && static_cast<unsigned>(*q - '0') < 10u) m = 10 * m + static_cast<unsigned>(*q++ - '0');
+    fraction = q - f;
+    digits += fraction;
+  }
+  while (q < end && space_or_tab(*q)) ++q;
+  if (q == end && digits > 0 && digits <= 15) {
+    const double v = static_cast<double>(m) / kPow10[fraction];
+    value = negative ? -v : v;
+    return true;
+  }
+#endif
+  return parse_other(cell, p, negative, value);
+}
+}  // namespace
+
+bool parse_number(std::string_view cell, double& value) { return parse_cell(cell, value); }
 
 namespace {
 
@@ -687,13 +697,12 @@ bool load_samples(const std::string& path, const SampleSelection& selection, Loa
   const std::size_t rows = table.row_count();
   out.values.reserve(rows * dim);
   out.rows.reserve(rows);
-  std::vector<double> v(dim);
   for (std::size_t r = 0; r < rows; ++r) {
     const auto where = [&]() { return label + ":" + std::to_string(table.line_number(r)); };
     if (tcol) {
       double t = 0;
       const std::string_view cell = table.cell(r, *tcol);
-      if (!parse_number(cell, t) || !std::isfinite(t)) {
+      if (!parse_cell(cell, t) || !std::isfinite(t)) {
         error = where() + ": time cell '" + std::string(cell) + "' is not a finite number";
         return false;
       }
@@ -703,14 +712,17 @@ bool load_samples(const std::string& path, const SampleSelection& selection, Loa
     bool finite = true;
     for (std::size_t c = 0; c < dim; ++c) {
       const std::string_view cell = table.cell(r, out.columns[c]);
-      if (!parse_number(cell, v[c])) {
+      double v = 0;
+      if (!parse_cell(cell, v)) {
         error = where() + ": cell '" + std::string(cell.substr(0, 40)) + "' in column '" +
                 out.names[c] + "' is not a number";
         return false;
       }
-      finite = finite && std::isfinite(v[c]);
+      finite = finite && std::isfinite(v);
+      out.values.push_back(v);
     }
     if (!finite) {
+      out.values.resize(out.values.size() - dim);
       if (selection.strict) {
         error = where() + ": non-finite value in the field columns (--strict)";
         return false;
@@ -719,7 +731,6 @@ bool load_samples(const std::string& path, const SampleSelection& selection, Loa
       continue;
     }
     out.rows.push_back(r);
-    out.values.insert(out.values.end(), v.begin(), v.end());
   }
   return true;
 }
