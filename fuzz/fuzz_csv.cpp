@@ -6,6 +6,7 @@
 #include "csv.hpp"
 #include "csv_reference.hpp"
 
+#include <algorithm>
 #include <cmath>
 #include <cstdint>
 #include <cstdio>
@@ -54,7 +55,7 @@ void same(const magcal_cli_reference::Table& ref, const magcal_cli::CsvTable& ta
       double a = 0, b = 0;
       const bool ok = magcal_cli::parse_number(table.cell(r, c), a);
       if (ok != magcal_cli_reference::parse_number(want, b)) fail("a cell parses on one side only");
-      if (ok && !(a == b || (std::isnan(a) && std::isnan(b))) ) fail("values differ");
+      if (ok && !(a == b || (std::isnan(a) && std::isnan(b)))) fail("values differ");
       if (ok && std::signbit(a) != std::signbit(b)) fail("signs differ");
     }
   }
