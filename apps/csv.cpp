@@ -466,8 +466,9 @@ inline bool parse_cell(std::string_view cell, double& value) {
   const char* p = cell.data();
   const char* const end = p + cell.size();
   while (p < end && c_space(*p)) ++p;
-  bool negative = false;
-  if (p < end && (*p == '+' || *p == '-')) negative = *p++ == '-';
+  // The sign without a branch: half the readings of a field are negative, in no order.
+  const bool negative = p < end && *p == '-';
+  p += negative || (p < end && *p == '+') ? 1 : 0;
 #if defined(FLT_EVAL_METHOD) && FLT_EVAL_METHOD == 0
   // The common cell, digits with an optional point and at most 15 digits in all: its digits m
   // and the count f after the point are exact in a double (m < 2^53, 10^f <= 10^15), so the
