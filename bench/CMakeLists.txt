@@ -16,6 +16,18 @@ option(MAGCAL_BENCH_SPEED "Build the benchmark's speed study (bench/speed.cpp)" 
 add_executable(magcal_bench main.cpp accuracy.cpp models.cpp refine.cpp)
 if(MAGCAL_BENCH_SPEED)
   target_sources(magcal_bench PRIVATE speed.cpp)
+  # The CLI's CSV reader against the bytes' floor and the reader it replaced, and the CLI's whole
+  # fit on the same log (bench/csv_speed.cpp).
+  if(TARGET magcal_cli_core)
+    target_sources(magcal_bench PRIVATE csv_speed.cpp)
+    target_link_libraries(magcal_bench PRIVATE magcal_cli_core)
+    target_include_directories(magcal_bench PRIVATE ${PROJECT_SOURCE_DIR}/tests)  # csv_reference.hpp
+    target_compile_definitions(magcal_bench PRIVATE MAGCAL_BENCH_CSV)
+    if(TARGET magcal_cli)
+      target_compile_definitions(magcal_bench PRIVATE MAGCAL_BENCH_CLI_PATH="$<TARGET_FILE:magcal_cli>")
+      add_dependencies(magcal_bench magcal_cli)
+    endif()
+  endif()
 else()
   target_compile_definitions(magcal_bench PRIVATE MAGCAL_BENCH_NO_SPEED)
 endif()

@@ -39,6 +39,11 @@ nlohmann::json run_swing(const Settings& s, bool& ok);
 /// Runs the speed study with Google Benchmark; prints the ratios and targets, writes speed.csv.
 nlohmann::json run_speed(const Settings& s, bool& ok);
 
+/// Times the CLI's CSV reader on a generated log of 10^6 rows against the floor of reading its
+/// bytes and the reader it replaced, and the CLI's whole fit on it; prints the figures and the
+/// targets (bench/csv_speed.cpp).
+nlohmann::json run_csv_speed(const Settings& s, bool& ok);
+
 /// The machine the benchmark runs on: CPU model, cores, compiler, flags.
 nlohmann::json machine_info();
 

@@ -5,7 +5,8 @@
 //   magcal_bench --full       the long grid (400 trials per cell, longer timing)
 //   magcal_bench --smoke      the smallest run; checks that it completes with finite numbers (CTest)
 //   --out DIR                 where CSV, JSON and plots go (default ./bench-results)
-//   --only speed,swing        only these studies (accuracy, models, refine, swing, speed)
+//   --only speed,swing        only these studies (accuracy, models, refine, swing, speed; csv:
+//                             the speed study's CSV reading alone)
 //
 // See docs/guide/benchmark.md for what every column means.
 #include "bench.hpp"
@@ -90,8 +91,8 @@ int main(int argc, char** argv) {
   app.add_flag("--no-speed", no_speed, "skip the speed study");
   app.add_flag("--no-plots", no_plots, "do not call gnuplot");
   std::vector<std::string> only;
-  app.add_option("--only", only, "run only these studies (accuracy, models, refine, swing, speed)")
-      ->check(CLI::IsMember({"accuracy", "models", "refine", "swing", "speed"}))
+  app.add_option("--only", only, "run only these studies (accuracy, models, refine, swing, speed; csv: the speed study's CSV reading alone)")
+      ->check(CLI::IsMember({"accuracy", "models", "refine", "swing", "speed", "csv"}))
       ->delimiter(',');
   CLI11_PARSE(app, argc, argv);
   auto wanted = [&](const char* study) {
@@ -130,6 +131,9 @@ int main(int argc, char** argv) {
 #endif
 #ifndef MAGCAL_BENCH_NO_SPEED
     if (s.speed && wanted("speed")) j["speed"] = run_speed(s, ok);
+#ifdef MAGCAL_BENCH_CSV
+    if (s.speed && (wanted("speed") || wanted("csv"))) j["csv"] = run_csv_speed(s, ok);
+#endif
 #else
     if (s.speed && wanted("speed"))
       std::printf("\n== Speed study not built (MAGCAL_BENCH_SPEED=OFF; the test preset leaves it out) ==\n");
