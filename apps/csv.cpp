@@ -73,15 +73,18 @@ class CsvParser {
   bool feed(std::size_t limit, bool at_end) {
     const char* const base = t_.data();
     while (!have_header_ && pos_ < limit) {  // blank lines, then the header
-      const void* nl = std::memchr(base + pos_, '\n', limit - pos_);
-      if (!nl) {
+      // No further than a line may be long: a file without line ends fails after 64 kB.
+      const std::size_t window = std::min(limit - pos_, kMaxLineBytes + 1);
+      const void* nl = std::memchr(base + pos_, '\n', window);
+      if (!nl && window > kMaxLineBytes) {
+        ++line_no_;  // too long whatever follows: refused before the rest is read
+        return too_long();
+      }
+      if (!nl) {  // the last line, or one the next block ends
         if (at_end) {
           ++line_no_;
           if (!before_rows(pos_, limit)) return false;
           pos_ = limit;
-        } else if (limit - pos_ > kMaxLineBytes) {
-          ++line_no_;  // too long whatever follows: refused before the rest is read
-          return too_long();
         }
         return true;
       }
@@ -167,6 +170,10 @@ class CsvParser {
     };
     std::size_t i = pos_;
     for (; limit - i >= 64; i += 64) {
+      if (i - line > kMaxLineBytes) {  // too long whatever follows: refused here, not at its end
+        ++line_no_;
+        return too_long();
+      }
       for (std::uint64_t m = delimiters64(base + i); m != 0; m &= m - 1)
         if (!delimiter(i + lowest_bit(m))) return false;
     }
@@ -357,18 +364,15 @@ bool read_csv_file(const std::string& path, CsvTable& table, CsvError& error, bo
     opened = true;
     struct stat st {};
     void* map = MAP_FAILED;
-    // A regular file that is not empty, mapped whole (and read ahead in one call where the
-    // system can): no copy of its bytes, and a fault per page spared. Anything else is read.
+    // A regular file that is not empty, mapped whole: no copy of its bytes, and no fresh page
+    // of memory per 4 kB of them. Its pages come in as the parser reaches them, so a file that
+    // is not a CSV fails as soon as it does when read. Anything else is read.
     if (::fstat(fd, &st) == 0 && S_ISREG(st.st_mode) && st.st_size > 0 &&
-        static_cast<std::uint64_t>(st.st_size) <= std::numeric_limits<std::size_t>::max()) {
-      int flags = MAP_PRIVATE;
-#ifdef MAP_POPULATE
-      flags |= MAP_POPULATE;
-#endif
-      map = ::mmap(nullptr, static_cast<std::size_t>(st.st_size), PROT_READ, flags, fd, 0);
-    }
+        static_cast<std::uint64_t>(st.st_size) <= std::numeric_limits<std::size_t>::max())
+      map = ::mmap(nullptr, static_cast<std::size_t>(st.st_size), PROT_READ, MAP_PRIVATE, fd, 0);
     ::close(fd);
     if (map != MAP_FAILED) {
+      (void)::madvise(map, static_cast<std::size_t>(st.st_size), MADV_SEQUENTIAL);
       table.mapped_ = static_cast<const char*>(map);
       table.mapped_size_ = static_cast<std::size_t>(st.st_size);
       CsvParser parser(table, error);

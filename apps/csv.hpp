@@ -6,9 +6,10 @@
 // counted); other columns may hold anything and are never parsed. Every problem comes back as a
 // message naming the line.
 //
-// The input is read whole, in large blocks, into one buffer that the table keeps; a row is the
-// offsets of its cells in that buffer, and a cell is converted to a number only when asked for
-// (load_samples() converts the selected columns alone).
+// The input is kept whole by the table: a regular file mapped into memory, anything else
+// (standard input, a pipe) read in large blocks into one buffer. A row is the offsets of its
+// cells in it, and a cell is converted to a number only when asked for (load_samples()
+// converts the selected columns alone). A mapped file must not be truncated while it is read.
 #pragma once
 
 #include <cstddef>
@@ -71,7 +72,7 @@ class CsvTable {
   const char* data() const { return mapped_ ? mapped_ : text_.data(); }
   std::size_t size() const { return mapped_ ? mapped_size_ : text_.size(); }
   std::uint64_t row_begin(std::size_t r) const {
-    std::uint64_t high = 0;  // files of 4 GiB and more: the rows from which it is one more
+    std::uint64_t high = 0;  // texts of 4 GiB and more: 2^32 more for each wrap at or before r
     for (std::size_t w : row_wrap_) high += r >= w ? 1 : 0;
     return row_begin_[r] + (high << 32);
   }
