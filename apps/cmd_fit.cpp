@@ -2,7 +2,7 @@
 //            [--field-model igrf14|wmm2025] [--unit uT|nT|G|mG|T]] [--columns mx,my,mz]
 //            [--window T0,T1|auto|all] [--model sphere|axis|full|auto] [--no-refine]
 //            [--robust none|huber|cauchy] [--strict] [--output F] [--plot F.svg]
-//            [--accel AX,AY,AZ|auto [--gyro GX,GY,GZ|auto] [--time T]] FILE.csv|-
+//            [--accel AX,AY,AZ|auto [--gyro GX,GY,GZ|auto [--no-joint]] [--time T]] FILE.csv|-
 // Without --columns the field columns are found by their common names (csv.hpp), and a unit
 // suffix in their names (mx_uT) is the data's unit.
 // Fits a calibration model by the two-step estimator (batch QR), refines it by maximum
@@ -10,7 +10,7 @@
 //
 // The command: its options (add_fit_command) and run_fit's steps, in order: the arguments'
 // own checks, the log's rows (the window, the unit), the reference field, the fit, the
-// alignment (fit_alignment.cpp), the JSON's description of the input, the plot, the output.
+// alignment and the joint refinement (fit_alignment.cpp), the JSON's description of the input, the plot, the output.
 // The JSON of the results is written by fit_json.cpp.
 #include "commands.hpp"
 #include "calibration_file.hpp"
@@ -59,6 +59,7 @@ struct FitArgs {
   std::string accel;  // AX,AY,AZ: align the magnetometer to the accelerometer (alignment.hpp)
   std::string gyro;   // GX,GY,GZ (rad/s): carry gravity through the motion, estimate the delay
   std::string time;   // the time column (s) for --gyro; default t or t_s
+  bool no_joint = false;  // --no-joint: the sequential alignment only (joint.hpp not run)
 #ifdef MAGCAL_HAVE_GEOMAG
   FieldOptions where;
 #endif
@@ -75,7 +76,19 @@ struct FitContext {
   magcal::RefineOptions<double> refinement;
   std::string field_source;
   std::string unit;
+  Fit3* kept = nullptr;  // where the 3-D fit's result is kept for the joint refinement
 };
+
+/// Keeps a 3-D fit's result in `c.kept` (when set); a 2-D one has no joint refinement.
+template <int Dim, typename Model>
+void keep_fit(const magcal::FitResult<double, Dim, Model>& r, const FitContext& c) {
+  if constexpr (Dim == 3) {
+    if (c.kept) *c.kept = r;
+  } else {
+    (void)r;
+    (void)c;
+  }
+}
 
 template <int Dim, typename Model>
 nlohmann::json fit_model(const Eigen::Ref<const Eigen::Matrix<double, Dim, Eigen::Dynamic>>& h,
@@ -86,6 +99,7 @@ nlohmann::json fit_model(const Eigen::Ref<const Eigen::Matrix<double, Dim, Eigen
   opt.refinement = c.refinement;
   const auto r = magcal::model_fit<Model, double, Dim>(h, opt);
   ok = r.ok();
+  keep_fit<Dim>(r, c);
   nlohmann::json j = result_json<Dim>(r);
   if (r.ok())
     j["diagnostics"] = diagnostics_json<Dim>(magcal::diagnose<Model>(r, h), r.field_strength,
@@ -102,6 +116,7 @@ nlohmann::json fit_auto(const Eigen::Ref<const Eigen::Matrix<double, Dim, Eigen:
   opt.refinement = c.refinement;
   const auto r = magcal::auto_fit<double, Dim>(h, opt);
   ok = r.ok();
+  r.visit([&c](const auto& x) { keep_fit<Dim>(x, c); });
   nlohmann::json j = r.visit([](const auto& x) { return result_json<Dim>(x); });
   j["model_choice"] = model_choice_json<Dim>(r);
   if (r.ok())
@@ -281,9 +296,12 @@ std::string reference_field(const FitArgs& a, const std::string& unit, Reference
 }
 
 /// The fit of the window's rows by the model --model names (auto: auto_fit's choice); `ok`
-/// tells whether it is Ok. A given window that selects no rows is reported as such.
-nlohmann::json fit_rows(const FitArgs& a, const FitInput& in, const ReferenceField& f, bool& ok) {
+/// tells whether it is Ok, `kept` receives a 3-D fit's result. A given window that selects no
+/// rows is reported as such.
+nlohmann::json fit_rows(const FitArgs& a, const FitInput& in, const ReferenceField& f, bool& ok,
+                        Fit3& kept) {
   FitContext context;
+  context.kept = &kept;
   context.options.field_strength = f.strength;
   context.options.min_coverage = a.min_coverage;
   context.refine = !a.no_refine;
@@ -351,11 +369,13 @@ int run_fit(const FitArgs& a) {
   if (!why.empty()) return usage_error(why);
 
   bool ok = false;
-  nlohmann::json j = fit_rows(a, in, f, ok);
+  Fit3 kept;
+  nlohmann::json j = fit_rows(a, in, f, ok, kept);
   if (!a.accel.empty() && ok) {
     std::optional<double> expected_dip;
     if (!f.model.is_null()) expected_dip = f.model["inclination"].get<double>();
-    why = add_alignment(ImuColumns{a.accel, a.gyro, a.time}, in.loaded, in.loaded.values, expected_dip, j);
+    why = add_alignment(ImuColumns{a.accel, a.gyro, a.time}, in.loaded, in.loaded.values, expected_dip,
+                        kept, !a.no_joint, j);
     if (!why.empty()) return usage_error(why);
   }
   describe_input(in, f, j);
@@ -418,6 +438,10 @@ CLI::App* add_fit_command(CLI::App& app, int* exit_code) {
                   "GX,GY,GZ: gyroscope columns (rad/s; or auto: gx, gyro_x, GyroX, gx_radps, "
                   "gx_dps, ..., a deg/s suffix converted) with --accel: gravity at every sample "
                   "from the tilt smoother (tilt.hpp), and the magnetometer's delay estimated");
+  cmd->add_flag("--no-joint", args->no_joint,
+                "with --accel and --gyro: skip the joint refinement of the calibration, rotation "
+                "and dip (joint.hpp) and keep the sequential alignment (the JSON then has no "
+                "\"joint\" object)");
   cmd->add_option("--time", args->time,
                   "time column in seconds for --window auto and --gyro (default t or t_s)");
   cmd->add_option("--min-coverage", args->min_coverage,

@@ -4,10 +4,14 @@
 #include "fit_json.hpp"
 
 #include <magcal/magcal.hpp>
+#include <magcal/attitude/joint.hpp>
 #include <magcal/attitude/tilt.hpp>
 #include "magcal_instances.hpp"  // the fits and diagnostics, compiled once (instances/)
 
 #include <algorithm>
+#include <array>
+#include <type_traits>
+#include <variant>
 #include <cmath>
 #include <iostream>
 
@@ -132,11 +136,124 @@ nlohmann::json alignment_json(const magcal::AlignmentResult<double>& r,
   return x;
 }
 
+/// The JSON of a joint refinement that was not run: why (the request check's code and text).
+nlohmann::json joint_not_run(const char* code, const std::string& reason) {
+  return {{"run", false}, {"taken", false}, {"code", code}, {"reason", reason}};
+}
+
+/// A vector of angles (rad) in degrees.
+nlohmann::json degrees(const Eigen::Vector3d& v) {
+  return {magcal::rad_to_deg(v(0)), magcal::rad_to_deg(v(1)), magcal::rad_to_deg(v(2))};
+}
+
+/// The "joint" JSON of a joint refinement that ran: taken or not and why, the solver, the
+/// guards' statistics against their limits, and the estimate it carries (the joint one when
+/// taken, else the sequential alignment's), with its sigmas (null where unknown).
+nlohmann::json joint_json(const magcal::JointResult<double>& r, const magcal::JointOptions<double>& o) {
+  nlohmann::json x;
+  x["run"] = true;
+  x["taken"] = r.joint;
+  x["status"] = magcal::to_string(r.status);
+  x["code"] = magcal::to_string(r.why().code);
+  x["reason"] = r.reason();
+  x["iterations"] = r.iterations;
+  x["termination"] = magcal::to_string(r.termination);
+  x["cost_initial"] = r.initial_cost;
+  x["cost_final"] = r.final_cost;
+  x["dip_weight"] = o.dip_weight;
+  x["magnitude_samples"] = r.magnitude_samples;
+  x["dip_samples"] = r.dip_samples;
+  x["rejected"] = r.rejected;
+  x["guards"] = {
+      {"excitation", r.excitation},
+      {"min_excitation", o.min_excitation},
+      {"dip_change_deg", magcal::rad_to_deg(r.dip_change_rad)},
+      {"max_dip_change_deg", magcal::rad_to_deg(o.max_dip_change_rad)},
+      {"singular_value_change", r.singular_value_change},
+      {"max_singular_value_change", o.max_singular_value_change},
+      {"spread_ratio", r.spread_ratio},
+      {"max_spread_ratio", o.max_spread_ratio}};
+  x["magnitude_rms"] = r.magnitude_rms;
+  x["dip_rms"] = r.dip_rms;
+  const Eigen::AngleAxisd aa(r.rotation);
+  x["rotation_matrix"] = matrix_json<3>(r.rotation);
+  x["rotation_vector_deg"] = degrees(aa.angle() * aa.axis());
+  x["angle_deg"] = magcal::rad_to_deg(aa.angle());
+  x["dip_deg"] = magcal::rad_to_deg(r.dip_rad);
+  x["delay_ms"] = 1e3 * r.delay_s;
+  const bool sigmas = r.joint ? r.covariance_known : r.dip_sigma_rad > 0;
+  x["sigma_deg"] = sigmas ? degrees(r.rotation_sigma_rad) : nlohmann::json();
+  x["dip_sigma_deg"] = sigmas ? nlohmann::json(magcal::rad_to_deg(r.dip_sigma_rad)) : nlohmann::json();
+  const Eigen::Vector3d hs = r.hard_iron_sigma;
+  x["hard_iron_sigma"] = hs.allFinite() && hs.minCoeff() > 0
+                             ? nlohmann::json({hs(0), hs(1), hs(2)})
+                             : nlohmann::json();
+  return x;
+}
+
+/// The joint refinement after an Ok sequential alignment `seq` (gravity `up`, the fitted rows'
+/// `time`), when its request checks pass; into `j`: "joint" and, when taken, the joint hard
+/// iron and correction (the sequential ones kept in "joint" as hard_iron_sequential and
+/// correction_sequential). A refusal is a warning on stderr.
+void add_joint(const Fit3& fit, const magcal::AlignmentResult<double>& seq,
+               const magcal::AlignmentOptions<double>& ao,
+               const Eigen::Map<const Eigen::Matrix3Xd>& mag, const Eigen::Matrix3Xd& up,
+               const Eigen::VectorXd& time, nlohmann::json& j) {
+  magcal::JointOptions<double> o;
+  o.max_delay_s = ao.max_delay_s;  // the sequential delay was estimated within it
+  const magcal::detail::View3X<double> mv(mag), uv(up);
+  const magcal::detail::ViewX<double> tv(time);
+  const auto warn = [](const std::string& why) {
+    std::cerr << "magcal fit: warning: no joint refinement (" << why
+              << "); the calibration is the sequential alignment's\n";
+  };
+  if (std::holds_alternative<std::monostate>(fit)) {
+    j["joint"] = joint_not_run(magcal::to_string(magcal::JointCode::FitNotOk),
+                               "no joint refinement: no 3-D fit to start from");
+    return;
+  }
+  const auto request = std::visit(
+      [&](const auto& f) -> magcal::JointReason<double> {
+        if constexpr (std::is_same_v<std::decay_t<decltype(f)>, std::monostate>)
+          return magcal::JointReason<double>::make(magcal::JointCode::FitNotOk);
+        else
+          return magcal::detail::check_joint_request(f, seq, mv, uv, o, tv);
+      },
+      fit);
+  if (request.code != magcal::JointCode::Ok) {
+    std::array<char, 224> text{};
+    magcal::render_reason(request, text.data(), text.size());
+    j["joint"] = joint_not_run(magcal::to_string(request.code), text.data());
+    if (request.code != magcal::JointCode::SequentialNotOk) warn(text.data());
+    return;
+  }
+  const magcal::JointResult<double> r = std::visit(
+      [&](const auto& f) -> magcal::JointResult<double> {
+        if constexpr (std::is_same_v<std::decay_t<decltype(f)>, std::monostate>)
+          return {};
+        else
+          return magcal::joint_refine(f, seq, mv, uv, o, tv);
+      },
+      fit);
+  nlohmann::json x = joint_json(r, o);
+  if (r.joint) {
+    x["hard_iron_sequential"] = j["hard_iron"];
+    x["correction_sequential"] = j["correction"];
+    const Eigen::Vector3d b = r.calibration.hard_iron();
+    j["hard_iron"] = {b(0), b(1), b(2)};
+    j["correction"] = matrix_json<3>(r.calibration.correction());
+    j["model"] = magcal::to_string(magcal::Model::Aligned);
+  } else {
+    warn(r.reason());
+  }
+  j["joint"] = x;
+}
+
 }  // namespace
 
 std::string add_alignment(const ImuColumns& imu, const LoadedSamples& loaded,
                           const std::vector<double>& values, std::optional<double> expected_dip_deg,
-                          nlohmann::json& j) {
+                          const Fit3& fit, bool joint, nlohmann::json& j) {
   Eigen::Matrix3Xd acc, gyr(3, 0);
   std::string error;
   if (!inertial_matrix(loaded, imu.accel, false, acc, error)) return error;
@@ -152,8 +269,9 @@ std::string add_alignment(const ImuColumns& imu, const LoadedSamples& loaded,
   // quasi-static samples alone.
   magcal::AlignmentResult<double> r;
   nlohmann::json tilt;
+  Eigen::Matrix3Xd up;
   if (gyr.cols() > 0) {
-    Eigen::Matrix3Xd up(3, mag.cols());
+    up.resize(3, mag.cols());
     tilt = smoothed_gravity(imu, loaded, acc, gyr, time, up);
     r = magcal::align<double>(cal, mag, up, o, time);  // a failed smoother leaves zero columns
   } else {
@@ -172,6 +290,15 @@ std::string add_alignment(const ImuColumns& imu, const LoadedSamples& loaded,
               << "); the calibration is the magnetometer's own\n";
   }
   j["alignment"] = x;
+  if (joint && gyr.cols() == 0)
+    j["joint"] = joint_not_run("no_gyro",
+                               "no joint refinement: it needs gravity at every sample (--gyro)");
+  else if (joint && !r.ok())
+    j["joint"] = joint_not_run(magcal::to_string(magcal::JointCode::SequentialNotOk),
+                               "no joint refinement: the sequential alignment is not Ok (see its "
+                               "reason)");
+  else if (joint)
+    add_joint(fit, r, o, mag, up, time, j);
   return {};
 }
 
