@@ -374,6 +374,140 @@ TEST_CASE("magcal fit --accel: the magnetometer's mounting rotation, and apply u
   CHECK(none_err.find("4 columns: t, mx, my, mz") != std::string::npos);
 }
 
+namespace {
+
+/// A log of a continuous motion with accelerometer and gyroscope: 3 s at rest, 60 s of
+/// tumbling (body rates varying smoothly), 3 s at rest, at 100 Hz; the calibrated magnetometer
+/// frame `mount` off the body frame, soft and hard iron `truth`, dip `dip_deg`, field 50.
+void write_motion_log(const std::string& path, const Calibration3d& truth, const Eigen::Matrix3d& mount,
+                      double dip_deg, std::mt19937_64& rng) {
+  std::normal_distribution<double> g(0.0, 1.0);
+  const double dip = deg_to_rad(dip_deg), field = 50.0, dt = 0.01;
+  const Eigen::Vector3d f_ned(std::cos(dip), 0.0, std::sin(dip)), up_ned(0.0, 0.0, -1.0);
+  Eigen::Matrix3d c = Eigen::AngleAxisd(0.3, Eigen::Vector3d(0.2, 1.0, -0.4).normalized()).toRotationMatrix();
+  std::FILE* f = std::fopen(path.c_str(), "w");
+  std::fprintf(f, "t,mx,my,mz,ax,ay,az,gx,gy,gz\n");
+  for (int k = 0; k < 6600; ++k) {
+    const double t = dt * k;
+    const double on = t < 3.0 || t > 63.0 ? 0.0 : 1.0;
+    const Eigen::Vector3d w = on * Eigen::Vector3d(1.2 * std::sin(0.50 * t), 0.9 * std::sin(0.37 * t + 1.0),
+                                                   1.0 * std::cos(0.23 * t));
+    const Eigen::Vector3d m = truth.distortion() * (mount.transpose() * c.transpose() * f_ned * field) +
+                              truth.hard_iron() + 0.05 * Eigen::Vector3d(g(rng), g(rng), g(rng));
+    const Eigen::Vector3d a = 9.81 * (c.transpose() * up_ned) + 0.02 * Eigen::Vector3d(g(rng), g(rng), g(rng));
+    const Eigen::Vector3d gy = w + 0.002 * Eigen::Vector3d(g(rng), g(rng), g(rng));
+    std::fprintf(f, "%.2f,%.10g,%.10g,%.10g,%.10g,%.10g,%.10g,%.10g,%.10g,%.10g\n", t, m(0), m(1), m(2), a(0),
+                 a(1), a(2), gy(0), gy(1), gy(2));
+    if (w.norm() > 0) c = c * Eigen::AngleAxisd(w.norm() * dt, w.normalized()).toRotationMatrix();
+  }
+  std::fclose(f);
+}
+
+}  // namespace
+
+TEST_CASE("magcal fit --accel --gyro: the joint refinement, taken or refused with its reason", "[cli][joint]") {
+  magcal::test::TempDir dir;
+  auto rng = magcal::test::seeded(34, "CLI joint");
+  const auto truth = sim::random_soft_iron_truth<3>(20.0, 0.05, 0.9, 1.1, rng);
+  const Eigen::Matrix3d mount =
+      Eigen::AngleAxisd(deg_to_rad(4.0), Eigen::Vector3d(0.5, 1.0, -1.5).normalized()).toRotationMatrix();
+  write_motion_log(dir.file("motion.csv"), truth, mount, 62.0, rng);
+  const std::string log = quote(dir.file("motion.csv"));
+  const std::string cmd = kCli + " fit --field 50 --accel ax,ay,az --gyro gx,gy,gz";
+
+  const auto r = magcal::test::run(cmd + " --output " + quote(dir.file("cal.json")) + " " + log,
+                                   dir.file("err.txt"));
+  const std::string err = magcal::test::slurp(dir.file("err.txt"));
+  INFO(err);
+  INFO(r.out.substr(0, 4000));
+  REQUIRE(r.exit_code == 0);
+  const auto j = nlohmann::json::parse(r.out);
+  REQUIRE(j["alignment"]["status"] == "ok");
+  REQUIRE(j.contains("joint"));
+  const auto& x = j["joint"];
+  CHECK(x["run"] == true);
+  REQUIRE(x["code"].is_string());
+  REQUIRE(x["reason"].is_string());
+  CHECK(!x["reason"].get<std::string>().empty());
+  for (const char* key : {"excitation", "min_excitation", "dip_change_deg", "max_dip_change_deg",
+                          "singular_value_change", "max_singular_value_change", "spread_ratio",
+                          "max_spread_ratio"})
+    CHECK(x["guards"][key].is_number());
+  // A clean log with a tumbling motion: no guard fires, the joint estimate is taken and written.
+  REQUIRE(x["taken"] == true);
+  CHECK(x["code"] == "ok");
+  CHECK(x["status"] == "ok");
+  CHECK(x["iterations"].get<int>() >= 1);
+  CHECK(x["cost_final"].get<double>() < x["cost_initial"].get<double>());
+  CHECK(err.find("joint") == std::string::npos);  // no warning when taken
+  CHECK(j["model"] == "aligned");
+  CHECK(x["hard_iron_sequential"].is_array());
+  CHECK(x["correction_sequential"].is_array());
+  CHECK(j["hard_iron"] != x["hard_iron_sequential"]);
+  CHECK(j["correction"] != x["correction_sequential"]);
+  // Against the truth: the joint rotation and dip within their sigmas (a margin for the
+  // smoothed gravity), the written W' = R_am W of the truth, the hard iron the truth's.
+  Eigen::Matrix3d rot, w;
+  Eigen::Vector3d b;
+  for (int i = 0; i < 3; ++i) {
+    b(i) = j["hard_iron"][i].get<double>();
+    for (int k = 0; k < 3; ++k) {
+      rot(i, k) = x["rotation_matrix"][i][k].get<double>();
+      w(i, k) = j["correction"][i][k].get<double>();
+    }
+  }
+  const Eigen::AngleAxisd e(rot * mount.transpose());
+  INFO("rotation error " << rad_to_deg(e.angle()) << " deg, dip " << x["dip_deg"].get<double>());
+  CHECK(rad_to_deg(e.angle()) < 0.3);
+  CHECK(std::abs(x["dip_deg"].get<double>() - 62.0) < 0.3);
+  CHECK((w - mount * truth.correction()).cwiseAbs().maxCoeff() < 0.01);
+  CHECK((b - truth.hard_iron()).norm() < 0.05);
+  // The file reads back: apply and heading accept it.
+  const auto ap = magcal::test::run(kCli + " apply --calibration " + quote(dir.file("cal.json")) + " " + log);
+  CHECK(ap.exit_code == 0);
+  const auto hd = magcal::test::run(kCli + " heading --calibration " + quote(dir.file("cal.json")) +
+                                    " --accel ax,ay,az " + log);
+  CHECK(hd.exit_code == 0);
+
+  // --no-joint: the sequential output, which is the default one without "joint" and with the
+  // sequential calibration.
+  const auto nj = magcal::test::run(cmd + " --no-joint " + log, dir.file("err.txt"));
+  REQUIRE(nj.exit_code == 0);
+  const auto jn = nlohmann::json::parse(nj.out);
+  CHECK(!jn.contains("joint"));
+  nlohmann::json back = j;
+  back.erase("joint");
+  back["hard_iron"] = x["hard_iron_sequential"];
+  back["correction"] = x["correction_sequential"];
+  CHECK(back == jn);
+
+  // A robust refinement has no noise sigma: the joint fit is refused before it runs, said in the
+  // JSON and on stderr, and the calibration stays the sequential one.
+  const auto rb = magcal::test::run(cmd + " --robust huber " + log, dir.file("err.txt"));
+  REQUIRE(rb.exit_code == 0);
+  const auto jr = nlohmann::json::parse(rb.out);
+  const std::string rb_err = magcal::test::slurp(dir.file("err.txt"));
+  INFO(rb_err);
+  REQUIRE(jr.contains("joint"));
+  CHECK(jr["joint"]["run"] == false);
+  CHECK(jr["joint"]["taken"] == false);
+  CHECK(jr["joint"]["code"] == "fit_not_ok");
+  CHECK(jr["joint"]["reason"].get<std::string>().find("robust") != std::string::npos);
+  CHECK(rb_err.find("warning: no joint refinement") != std::string::npos);
+  CHECK(jr["model"] == "aligned");
+  // --no-refine: no noise sigma either.
+  const auto nr = magcal::test::run(cmd + " --no-refine " + log, dir.file("err.txt"));
+  REQUIRE(nr.exit_code == 0);
+  CHECK(nlohmann::json::parse(nr.out)["joint"]["code"] == "fit_not_ok");
+
+  // Without a gyroscope there is no gravity at every sample: not run, said so.
+  const auto ac = magcal::test::run(kCli + " fit --field 50 --accel ax,ay,az " + log, dir.file("err.txt"));
+  REQUIRE(ac.exit_code == 0);
+  const auto ja = nlohmann::json::parse(ac.out);
+  CHECK(ja["joint"]["run"] == false);
+  CHECK(ja["joint"]["code"] == "no_gyro");
+}
+
 TEST_CASE("magcal heading: a level two-axis log, magnetic and true heading", "[cli][heading]") {
   magcal::test::TempDir dir;
   {
