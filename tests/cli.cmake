@@ -16,10 +16,19 @@ if(TARGET magcal_cli_core)
 endif()
 
 # Real recordings from ../shared/data (present in CI, absent on a user's machine: the test then
-# says so and passes). Reads them with the CLI's CSV reader.
+# says so and is reported as skipped). Reads them with the CLI's CSV reader, and runs `magcal fit`
+# on them when the CLI is built.
 if(TARGET magcal_cli_core)
   magcal_add_test(test_broad SOURCES test_broad.cpp LIBS magcal_cli_core SANITIZE_OPTIMISED)
   target_compile_definitions(test_broad PRIVATE MAGCAL_SHARED_DATA_DIR="${PROJECT_SOURCE_DIR}/../shared/data")
+  # The message each case prints without the recordings, which CTest matches to report skipped.
+  set_tests_properties(test_broad PROPERTIES SKIP_REGULAR_EXPRESSION "real-data test skipped")
+  if(TARGET magcal_cli)
+    find_package(nlohmann_json 3 REQUIRED CONFIG)
+    target_link_libraries(test_broad PRIVATE nlohmann_json::nlohmann_json)
+    target_compile_definitions(test_broad PRIVATE MAGCAL_CLI_PATH="$<TARGET_FILE:magcal_cli>")
+    add_dependencies(test_broad magcal_cli)
+  endif()
 endif()
 
 # magcal export: the conversion (apps/export.cpp, through magcal_cli_core) and the command.

@@ -1,7 +1,8 @@
 // Real recordings: the BROAD benchmark's magnet-disturbed trials (Laidig, Caruso, Cereatti,
 // Seel, "BROAD - A Benchmark for Robust Inertial Orientation Estimation", Data 6(7), 2021,
 // doi:10.3390/data6070072, CC BY 4.0). The files are read from ../shared/data/broad beside the
-// checkout (CI has them; they are not shipped); without them this test says so and passes.
+// checkout (CI has them; they are not shipped); without them this test says so and CTest
+// reports it as skipped (tests/cli.cmake matches the message).
 //
 // A magnet fixed to the IMU case from t ~ 33 s to ~ 97 s adds a strong hard iron that rotates
 // with the sensor. magcal fits the axis model to t in [45, 90] s with no field given (det W = 1)
@@ -13,6 +14,11 @@
 #include "catch.hpp"
 #include "csv.hpp"
 #include "test_support.hpp"
+#ifdef MAGCAL_CLI_PATH
+#include "cli_support.hpp"
+
+#include <nlohmann/json.hpp>
+#endif
 
 #include <magcal/attitude/alignment.hpp>
 #include <magcal/fit/auto_fit.hpp>
@@ -502,3 +508,80 @@ TEST_CASE("BROAD: the calibration window found by segmentation (issue 12 part 6)
     CHECK(found_on_found <= hand_on_found + 0.1);
   }
 }
+
+#ifdef MAGCAL_CLI_PATH
+TEST_CASE("BROAD: magcal fit --accel auto --gyro auto, joint refinement against the sequential "
+          "alignment (issue 34)",
+          "[real][broad][cli][joint]") {
+  const std::filesystem::path dir = std::filesystem::path(MAGCAL_SHARED_DATA_DIR) / "broad";
+  if (!std::filesystem::exists(dir / "32_disturbed_attached_magnet_1cm.csv")) {
+    WARN("BROAD recordings not found in " << dir.string() << ": real-data test skipped");
+    return;
+  }
+  const std::string cli = MAGCAL_CLI_PATH;
+  // The calibration `magcal fit` writes, read back from its JSON.
+  auto calibration = [](const nlohmann::json& j) {
+    Eigen::Vector3d b;
+    Eigen::Matrix3d w;
+    for (int i = 0; i < 3; ++i) {
+      b(i) = j["hard_iron"][static_cast<std::size_t>(i)].get<double>();
+      for (int k = 0; k < 3; ++k)
+        w(i, k) = j["correction"][static_cast<std::size_t>(i)][static_cast<std::size_t>(k)].get<double>();
+    }
+    return Calibration3d(b, w, Model::Aligned);
+  };
+  // The joint's heading error as measured with each window (deg), asserted with `margin`.
+  const double margin = 0.05;
+  struct Case {
+    const char* file;
+    double measured_default, measured_window;
+  };
+  magcal::test::TempDir tmp;
+  for (const Case c : {Case{"32_disturbed_attached_magnet_1cm.csv", 3.19, 3.06},
+                       Case{"33_disturbed_attached_magnet_2cm.csv", 2.80, 2.76}}) {
+    // Scored as the other BROAD cases: on [45, 90] s (inside the magnet's span), samples with a
+    // reference and |omega| < 1 rad/s.
+    ImuTrial scored;
+    REQUIRE(load_imu((dir / c.file).string(), 45.0, 90.0, scored));
+    double heading[2][2] = {};  // [no window, --window 45,90][sequential, joint]
+    nlohmann::json joint[2];
+    for (int wi = 0; wi < 2; ++wi) {
+      const std::string base = cli + " fit --accel auto --gyro auto" + (wi == 1 ? " --window 45,90" : "");
+      const std::string file = magcal::test::quote((dir / c.file).string());
+      const std::string err = tmp.file("err.txt");
+      const auto seq = magcal::test::run(base + " --no-joint " + file, err);
+      INFO(magcal::test::slurp(err));
+      REQUIRE(seq.exit_code == 0);
+      const auto jseq = nlohmann::json::parse(seq.out);
+      const auto jnt = magcal::test::run(base + " " + file, err);
+      INFO(magcal::test::slurp(err));
+      REQUIRE(jnt.exit_code == 0);
+      const auto jj = nlohmann::json::parse(jnt.out);
+      REQUIRE(jseq["alignment"]["status"] == "ok");
+      REQUIRE(!jseq.contains("joint"));
+      REQUIRE(jj.contains("joint"));
+      joint[wi] = jj["joint"];
+      const Calibration3d cs = calibration(jseq), cj = calibration(jj);
+      heading[wi][0] = azimuth_rms(scored, [&cs](const Eigen::Vector3d& m) { return Eigen::Vector3d(cs.apply(m)); });
+      heading[wi][1] = azimuth_rms(scored, [&cj](const Eigen::Vector3d& m) { return Eigen::Vector3d(cj.apply(m)); });
+      std::printf("\nBROAD %s, magcal fit --accel auto --gyro auto%s: window [%.2f, %.2f] s; "
+                  "heading RMS on [45, 90] s: sequential %.2f deg, joint %.2f deg (%s: %s)\n",
+                  c.file, wi == 1 ? " --window 45,90" : "",
+                  jj["window"].value("t0", 0.0), jj["window"].value("t1", 0.0), heading[wi][0], heading[wi][1],
+                  jj["joint"]["code"].get<std::string>().c_str(),
+                  jj["joint"]["reason"].get<std::string>().c_str());
+    }
+    INFO(c.file << ": joint without a window " << joint[0].dump() << "; with [45, 90] s " << joint[1].dump());
+    for (int wi = 0; wi < 2; ++wi) {
+      // Taken on both trials with either window, and better than the sequential alignment by
+      // more than the margin.
+      CHECK(joint[wi]["taken"] == true);
+      CHECK(joint[wi]["code"] == "ok");
+      for (double h : heading[wi]) CHECK(std::isfinite(h));
+      CHECK(heading[wi][1] < heading[wi][0] - margin);
+    }
+    CHECK(heading[0][1] <= c.measured_default + margin);
+    CHECK(heading[1][1] <= c.measured_window + margin);
+  }
+}
+#endif
