@@ -106,7 +106,7 @@ enum class AlignmentCode : std::uint8_t {
 };
 
 template <>
-constexpr AlignmentCode kUnsetReason<AlignmentCode> = AlignmentCode::TooFewSamples;
+inline constexpr AlignmentCode kUnsetReason<AlignmentCode> = AlignmentCode::TooFewSamples;
 
 /// The alignment's reason: direction has the five components of [phi; dip; delay].
 template <typename Scalar>

@@ -150,7 +150,7 @@ enum class JointCode : std::uint8_t {
 };
 
 template <>
-constexpr JointCode kUnsetReason<JointCode> = JointCode::TooFewSamples;
+inline constexpr JointCode kUnsetReason<JointCode> = JointCode::TooFewSamples;
 
 /// The joint refinement's reason.
 template <typename Scalar>

@@ -109,9 +109,9 @@ constexpr const char* to_string(ReasonCode c) noexcept {
 
 /// The code a reason holds before an estimator sets one (ReasonCode: NoSamples).
 template <typename Code>
-constexpr Code kUnsetReason = Code{};
+inline constexpr Code kUnsetReason = Code{};
 template <>
-constexpr ReasonCode kUnsetReason<ReasonCode> = ReasonCode::NoSamples;
+inline constexpr ReasonCode kUnsetReason<ReasonCode> = ReasonCode::NoSamples;
 
 /// A reason code with its numbers, in the estimator's scalar type (no conversion to double in
 /// the algebra): the one pattern of every result's account of itself. `Code` is the estimator's
