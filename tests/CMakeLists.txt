@@ -130,6 +130,8 @@ endif()
 # The one Levenberg-Marquardt solver (detail/lm.hpp) on small problems of known minimum.
 magcal_add_test(test_lm SOURCES test_lm.cpp OWN_INSTANCES)
 magcal_add_test(test_segments SOURCES test_segments.cpp)
+# The autopilots' standard rotations against their published test values.
+magcal_add_test(test_rotations SOURCES test_rotations.cpp OWN_INSTANCES)
 if(MAGCAL_TEST_CHOICE_ALIGNMENT)
   magcal_add_test(test_alignment SOURCES test_alignment.cpp SANITIZE_OPTIMISED)
   magcal_add_test(test_tilt SOURCES test_tilt.cpp SANITIZE_OPTIMISED)

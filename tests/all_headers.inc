@@ -6,6 +6,7 @@
 #include <magcal/attitude/gravity_track.hpp>
 #include <magcal/attitude/heading.hpp>
 #include <magcal/attitude/joint.hpp>
+#include <magcal/attitude/rotations.hpp>
 #include <magcal/attitude/swing.hpp>
 #include <magcal/attitude/tilt.hpp>
 #if __has_include(<magcal/baseline/ekf.hpp>)
