@@ -2,6 +2,8 @@
 // source file they come from, in docs/guide/autopilot-export.md.
 #include "export.hpp"
 
+#include <magcal/attitude/rotations.hpp>
+
 #include <Eigen/Geometry>
 #include <Eigen/LU>
 #include <Eigen/SVD>
@@ -65,9 +67,9 @@ bool unit_factor(const ExportInput& in, const char* firmware, double& tesla, std
 
 /// The symmetric part S of W = R S for ArduPilot and PX4, or the reason when R is more than the
 /// tolerance (or W mirrors an axis). `carrier` names the parameters that would have to hold R.
-bool symmetric_part(const ExportInput& in, const ExportOptions& opt, const std::string& params,
-                    const std::string& carrier, Eigen::Matrix3d& s, std::vector<std::string>& warnings,
-                    std::string& why) {
+bool symmetric_part(const ExportInput& in, const ExportOptions& opt, magcal::Autopilot autopilot,
+                    const std::string& params, const std::string& carrier, Eigen::Matrix3d& s,
+                    std::vector<std::string>& warnings, std::string& why) {
   Eigen::Matrix3d r;
   if (!polar_decomposition(in.correction, r, s)) {
     why = "the correction's determinant is not positive: it mirrors an axis, which " + params +
@@ -82,6 +84,12 @@ bool symmetric_part(const ExportInput& in, const ExportOptions& opt, const std::
           ") (W = R S), beyond --rotation-tolerance " + fmt("%g", opt.rotation_tolerance_deg) +
           " deg; " + params + " carry only a symmetric matrix: put the mounting rotation in " +
           carrier + " and export a fit without --accel";
+    const magcal::NearestRotation near = magcal::nearest_standard_rotation(autopilot, r);
+    if (near.best != nullptr && near.runner_up != nullptr)
+      why += " (the nearest " + std::string(magcal::to_string(autopilot)) + " standard rotation is " +
+             near.best->name + " = " + std::to_string(near.best->value) + ", " +
+             fmt("%.3g", near.best_deg) + " deg away; the next " + near.runner_up->name + ", " +
+             fmt("%.3g", near.runner_up_deg) + " deg)";
     return false;
   }
   if (angle > 1e-6)
@@ -110,7 +118,7 @@ ExportResult export_ardupilot(const ExportInput& in, const ExportOptions& opt) {
   if (!unit_factor(in, "ardupilot", tesla, why)) return refuse(why);
   ExportResult r;
   Eigen::Matrix3d s;
-  if (!symmetric_part(in, opt, "COMPASS_DIA" + n + "/ODI" + n, "COMPASS_ORIENT" + n +
+  if (!symmetric_part(in, opt, magcal::Autopilot::ArduPilot, "COMPASS_DIA" + n + "/ODI" + n, "COMPASS_ORIENT" + n +
                       " (external) or AHRS_ORIENTATION (internal)", s, r.warnings, why))
     return refuse(why);
   const double to_mg = tesla / kTeslaPerMilligauss;
@@ -167,7 +175,7 @@ ExportResult export_px4(const ExportInput& in, const ExportOptions& opt, bool sh
   if (!unit_factor(in, shell ? "px4-shell" : "px4", tesla, why)) return refuse(why);
   ExportResult r;
   Eigen::Matrix3d s;
-  if (!symmetric_part(in, opt, p + "{X,Y,Z}SCALE/ODIAG", p + "ROT (external) or SENS_BOARD_ROT (internal)", s,
+  if (!symmetric_part(in, opt, magcal::Autopilot::PX4, p + "{X,Y,Z}SCALE/ODIAG", p + "ROT (external) or SENS_BOARD_ROT (internal)", s,
                       r.warnings, why))
     return refuse(why);
   if (opt.device_id) {

@@ -369,6 +369,18 @@ TEST_CASE("export: a rotation in W refused for ardupilot and px4, naming it", "[
     REQUIRE_FALSE(r.ok);
     CHECK(r.reason.find("rotation of 5 deg about (0.188, -0.282, 0.941)") != std::string::npos);
     CHECK(r.reason.find(f == Firmware::ArduPilot ? "COMPASS_ORIENT" : "CAL_MAG0_ROT") != std::string::npos);
+    CHECK(r.reason.find("standard rotation is ROTATION_NONE = 0, 5 deg away") != std::string::npos);
+  }
+  // A sensor mounted upside down (roll 180) and 1 degree off: the nearest standard rotation
+  // named with its enum value.
+  const Eigen::Matrix3d roll180 = Eigen::Vector3d(1, -1, -1).asDiagonal();
+  in.correction = roll180 * rotation_about(Eigen::Vector3d(0, 1, 0), 1.0) * s;
+  for (Firmware f : {Firmware::ArduPilot, Firmware::PX4}) {
+    const ExportResult r = run_export(in, f);
+    REQUIRE_FALSE(r.ok);
+    INFO(r.reason);
+    CHECK(r.reason.find("rotation of 180 deg") != std::string::npos);
+    CHECK(r.reason.find("standard rotation is ROTATION_ROLL_180 = 8, 1 deg away") != std::string::npos);
   }
   // Within --rotation-tolerance: exported, S alone, with a warning.
   in.correction = rotation_about(Eigen::Vector3d(1, 0, 0), 0.05) * s;
