@@ -23,7 +23,9 @@ if(TARGET magcal_cli_core)
   target_compile_definitions(test_broad PRIVATE MAGCAL_SHARED_DATA_DIR="${PROJECT_SOURCE_DIR}/../shared/data")
   # The message each case prints without the recordings, which CTest matches to report skipped.
   set_tests_properties(test_broad PROPERTIES SKIP_REGULAR_EXPRESSION "real-data test skipped")
-  if(TARGET magcal_cli)
+  # The CLI on the recordings checks figures, which a sanitizer does not change; under it each
+  # run takes minutes (test_cli runs the same code sanitized on short logs).
+  if(TARGET magcal_cli AND NOT MAGCAL_SANITIZED_BUILD)
     find_package(nlohmann_json 3 REQUIRED CONFIG)
     target_link_libraries(test_broad PRIVATE nlohmann_json::nlohmann_json)
     target_compile_definitions(test_broad PRIVATE MAGCAL_CLI_PATH="$<TARGET_FILE:magcal_cli>")
