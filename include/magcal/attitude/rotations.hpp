@@ -36,8 +36,8 @@ struct StandardRotation {
 };
 
 namespace detail {
-// ArduPilot: AP_Math/rotations.h (value 38 with its tests' angles).
-inline constexpr StandardRotation kArduPilotRotations[] = {
+// Values 0-37: the same names and angles in both lists.
+inline constexpr StandardRotation kCommonRotations[] = {
     {0, "ROTATION_NONE", 0, 0, 0},
     {1, "ROTATION_YAW_45", 0, 0, 45},
     {2, "ROTATION_YAW_90", 0, 0, 90},
@@ -76,51 +76,15 @@ inline constexpr StandardRotation kArduPilotRotations[] = {
     {35, "ROTATION_ROLL_270_PITCH_270", 270, 270, 0},
     {36, "ROTATION_ROLL_90_PITCH_180_YAW_90", 90, 180, 90},
     {37, "ROTATION_ROLL_90_YAW_270", 90, 0, 270},
+};
+// From 38 on, each list's own (value 38: ArduPilot's tests' angles, PX4's rot_lookup[]).
+inline constexpr StandardRotation kArduPilotFrom38[] = {
     {38, "ROTATION_ROLL_90_PITCH_68_YAW_293", 90, 68.8, 293.3},
     {39, "ROTATION_PITCH_315", 0, 315, 0},
     {40, "ROTATION_ROLL_90_PITCH_315", 90, 315, 0},
     {41, "ROTATION_PITCH_7", 0, 7, 0},
 };
-// PX4: rotation.h, rot_lookup[].
-inline constexpr StandardRotation kPx4Rotations[] = {
-    {0, "ROTATION_NONE", 0, 0, 0},
-    {1, "ROTATION_YAW_45", 0, 0, 45},
-    {2, "ROTATION_YAW_90", 0, 0, 90},
-    {3, "ROTATION_YAW_135", 0, 0, 135},
-    {4, "ROTATION_YAW_180", 0, 0, 180},
-    {5, "ROTATION_YAW_225", 0, 0, 225},
-    {6, "ROTATION_YAW_270", 0, 0, 270},
-    {7, "ROTATION_YAW_315", 0, 0, 315},
-    {8, "ROTATION_ROLL_180", 180, 0, 0},
-    {9, "ROTATION_ROLL_180_YAW_45", 180, 0, 45},
-    {10, "ROTATION_ROLL_180_YAW_90", 180, 0, 90},
-    {11, "ROTATION_ROLL_180_YAW_135", 180, 0, 135},
-    {12, "ROTATION_PITCH_180", 0, 180, 0},
-    {13, "ROTATION_ROLL_180_YAW_225", 180, 0, 225},
-    {14, "ROTATION_ROLL_180_YAW_270", 180, 0, 270},
-    {15, "ROTATION_ROLL_180_YAW_315", 180, 0, 315},
-    {16, "ROTATION_ROLL_90", 90, 0, 0},
-    {17, "ROTATION_ROLL_90_YAW_45", 90, 0, 45},
-    {18, "ROTATION_ROLL_90_YAW_90", 90, 0, 90},
-    {19, "ROTATION_ROLL_90_YAW_135", 90, 0, 135},
-    {20, "ROTATION_ROLL_270", 270, 0, 0},
-    {21, "ROTATION_ROLL_270_YAW_45", 270, 0, 45},
-    {22, "ROTATION_ROLL_270_YAW_90", 270, 0, 90},
-    {23, "ROTATION_ROLL_270_YAW_135", 270, 0, 135},
-    {24, "ROTATION_PITCH_90", 0, 90, 0},
-    {25, "ROTATION_PITCH_270", 0, 270, 0},
-    {26, "ROTATION_PITCH_180_YAW_90", 0, 180, 90},
-    {27, "ROTATION_PITCH_180_YAW_270", 0, 180, 270},
-    {28, "ROTATION_ROLL_90_PITCH_90", 90, 90, 0},
-    {29, "ROTATION_ROLL_180_PITCH_90", 180, 90, 0},
-    {30, "ROTATION_ROLL_270_PITCH_90", 270, 90, 0},
-    {31, "ROTATION_ROLL_90_PITCH_180", 90, 180, 0},
-    {32, "ROTATION_ROLL_270_PITCH_180", 270, 180, 0},
-    {33, "ROTATION_ROLL_90_PITCH_270", 90, 270, 0},
-    {34, "ROTATION_ROLL_180_PITCH_270", 180, 270, 0},
-    {35, "ROTATION_ROLL_270_PITCH_270", 270, 270, 0},
-    {36, "ROTATION_ROLL_90_PITCH_180_YAW_90", 90, 180, 90},
-    {37, "ROTATION_ROLL_90_YAW_270", 90, 0, 270},
+inline constexpr StandardRotation kPx4From38[] = {
     {38, "ROTATION_ROLL_90_PITCH_68_YAW_293", 90, 68, 293},
     {39, "ROTATION_PITCH_315", 0, 315, 0},
     {40, "ROTATION_ROLL_90_PITCH_315", 90, 315, 0},
@@ -132,16 +96,32 @@ inline constexpr StandardRotation kPx4Rotations[] = {
     {46, "ROTATION_ROLL_270_YAW_225", 270, 0, 225},
     {47, "ROTATION_ROLL_270_YAW_315", 270, 0, 315},
 };
+
+/// A whole list: the common rows, then the list's own.
+struct RotationList {
+  StandardRotation rows[48];
+  std::size_t size;
+};
+template <std::size_t N>
+constexpr RotationList rotation_list(const StandardRotation (&own)[N]) noexcept {
+  RotationList out{};
+  constexpr std::size_t common = sizeof(kCommonRotations) / sizeof(StandardRotation);
+  static_assert(common + N <= sizeof(out.rows) / sizeof(StandardRotation), "list too long");
+  for (std::size_t i = 0; i < common; ++i) out.rows[i] = kCommonRotations[i];
+  for (std::size_t i = 0; i < N; ++i) out.rows[common + i] = own[i];
+  out.size = common + N;
+  return out;
+}
+inline constexpr RotationList kArduPilotRotations = rotation_list(kArduPilotFrom38);
+inline constexpr RotationList kPx4Rotations = rotation_list(kPx4From38);
 }  // namespace detail
 
 /// The autopilot's list of standard rotations (in enum order; `count` set to its length).
 inline const StandardRotation* standard_rotations(Autopilot a, std::size_t& count) noexcept {
-  if (a == Autopilot::ArduPilot) {
-    count = sizeof(detail::kArduPilotRotations) / sizeof(StandardRotation);
-    return detail::kArduPilotRotations;
-  }
-  count = sizeof(detail::kPx4Rotations) / sizeof(StandardRotation);
-  return detail::kPx4Rotations;
+  const detail::RotationList& list =
+      a == Autopilot::ArduPilot ? detail::kArduPilotRotations : detail::kPx4Rotations;
+  count = list.size;
+  return list.rows;
 }
 
 /// R = Rz(yaw) Ry(pitch) Rx(roll): sensor frame to vehicle frame.
