@@ -286,42 +286,24 @@ struct AlignmentResult : LmSummary<Scalar> {
 template <typename Scalar>
 InvalidOption<Scalar> invalid_option(const AlignmentOptions<Scalar>& options) noexcept {
   using O = AlignmentOptions<Scalar>;
+  using detail::at_least_one;
   using detail::finite_above;
-  using detail::finite_at_least;
+  using detail::finite_non_negative;
+  using detail::finite_positive;
   using detail::unit_fraction;
   static constexpr OptionCheck<O, Scalar> table[] = {
-      {"gravity",
-       [](const O& o, Scalar& v) noexcept { return finite_at_least(v = o.gravity, Scalar(0)); }},
-      {"static_accel_tolerance",
-       [](const O& o, Scalar& v) noexcept {
-         return finite_above(v = o.static_accel_tolerance, Scalar(0));
-       }},
-      {"static_rate_max",
-       [](const O& o, Scalar& v) noexcept {
-         return finite_above(v = o.static_rate_max, Scalar(0));
-       }},
+      {"gravity", finite_non_negative<O, Scalar, &O::gravity>},
+      {"static_accel_tolerance", finite_positive<O, Scalar, &O::static_accel_tolerance>},
+      {"static_rate_max", finite_positive<O, Scalar, &O::static_rate_max>},
       {"anchor_gain",
        [](const O& o, Scalar& v) noexcept {
          return finite_above(v = o.anchor_gain, Scalar(0)) && v <= Scalar(1);
        }},
-      {"max_carry_s",
-       [](const O& o, Scalar& v) noexcept {
-         return finite_at_least(v = o.max_carry_s, Scalar(0));
-       }},
-      {"max_iterations",
-       [](const O& o, Scalar& v) noexcept { return (v = Scalar(o.max_iterations)) >= Scalar(1); }},
-      {"cost_tolerance",
-       [](const O& o, Scalar& v) noexcept {
-         return finite_at_least(v = o.cost_tolerance, Scalar(0));
-       }},
-      {"step_tolerance",
-       [](const O& o, Scalar& v) noexcept {
-         return finite_at_least(v = o.step_tolerance, Scalar(0));
-       }},
-      {"initial_damping",
-       [](const O& o, Scalar& v) noexcept {
-         return finite_above(v = o.initial_damping, Scalar(0));
-       }},
+      {"max_carry_s", finite_non_negative<O, Scalar, &O::max_carry_s>},
+      {"max_iterations", at_least_one<O, Scalar, &O::max_iterations>},
+      {"cost_tolerance", finite_non_negative<O, Scalar, &O::cost_tolerance>},
+      {"step_tolerance", finite_non_negative<O, Scalar, &O::step_tolerance>},
+      {"initial_damping", finite_positive<O, Scalar, &O::initial_damping>},
       // value: the largest |entry| of R'R - I.
       {"initial_rotation",
        [](const O& o, Scalar& v) noexcept {
@@ -329,23 +311,16 @@ InvalidOption<Scalar> invalid_option(const AlignmentOptions<Scalar>& options) no
          v = (r.transpose() * r - Eigen::Matrix<Scalar, 3, 3>::Identity()).cwiseAbs().maxCoeff();
          return r.allFinite() && v < Scalar(1e-3) && r.determinant() > Scalar(0);
        }},
-      {"max_delay_s",
-       [](const O& o, Scalar& v) noexcept { return finite_above(v = o.max_delay_s, Scalar(0)); }},
+      {"max_delay_s", finite_positive<O, Scalar, &O::max_delay_s>},
       {"min_excitation",
        [](const O& o, Scalar& v) noexcept { return unit_fraction(v = o.min_excitation); }},
-      {"max_angle_sigma_rad",
-       [](const O& o, Scalar& v) noexcept {
-         return finite_above(v = o.max_angle_sigma_rad, Scalar(0));
-       }},
+      {"max_angle_sigma_rad", finite_positive<O, Scalar, &O::max_angle_sigma_rad>},
       {"expected_dip_rad",
        [](const O& o, Scalar& v) noexcept {
          v = o.expected_dip_rad;
          return std::isnan(v) || std::abs(v) <= pi<Scalar> / Scalar(2);
        }},
-      {"max_dip_error_rad",
-       [](const O& o, Scalar& v) noexcept {
-         return finite_above(v = o.max_dip_error_rad, Scalar(0));
-       }},
+      {"max_dip_error_rad", finite_positive<O, Scalar, &O::max_dip_error_rad>},
       {"max_dip_unreferenced_rad",
        [](const O& o, Scalar& v) noexcept {
          return finite_above(v = o.max_dip_unreferenced_rad, Scalar(0)) &&

@@ -97,25 +97,17 @@ struct JointOptions {
 template <typename Scalar>
 InvalidOption<Scalar> invalid_option(const JointOptions<Scalar>& options) noexcept {
   using O = JointOptions<Scalar>;
-  using detail::finite_above;
-  using detail::finite_at_least;
+  using detail::at_least_one;
+  using detail::finite_non_negative;
+  using detail::finite_positive;
   using detail::unit_fraction;
   // The guards' limits may be infinite (the guard is off), not NaN.
   static constexpr OptionCheck<O, Scalar> table[] = {
-      {"dip_weight",
-       [](const O& o, Scalar& v) noexcept { return finite_at_least(v = o.dip_weight, Scalar(0)); }},
-      {"max_iterations",
-       [](const O& o, Scalar& v) noexcept { return (v = Scalar(o.max_iterations)) >= Scalar(1); }},
-      {"cost_tolerance",
-       [](const O& o, Scalar& v) noexcept {
-         return finite_at_least(v = o.cost_tolerance, Scalar(0));
-       }},
-      {"initial_damping",
-       [](const O& o, Scalar& v) noexcept {
-         return finite_above(v = o.initial_damping, Scalar(0));
-       }},
-      {"max_delay_s",
-       [](const O& o, Scalar& v) noexcept { return finite_above(v = o.max_delay_s, Scalar(0)); }},
+      {"dip_weight", finite_non_negative<O, Scalar, &O::dip_weight>},
+      {"max_iterations", at_least_one<O, Scalar, &O::max_iterations>},
+      {"cost_tolerance", finite_non_negative<O, Scalar, &O::cost_tolerance>},
+      {"initial_damping", finite_positive<O, Scalar, &O::initial_damping>},
+      {"max_delay_s", finite_positive<O, Scalar, &O::max_delay_s>},
       {"min_excitation",
        [](const O& o, Scalar& v) noexcept { return unit_fraction(v = o.min_excitation); }},
       {"max_dip_change_rad",

@@ -62,6 +62,21 @@ template <typename Scalar>
 bool unit_fraction(Scalar v) noexcept {
   return v >= Scalar(0) && v < Scalar(1);
 }
+
+/// The rows most options share, for a member M of the options type O: finite and >= 0, finite
+/// and > 0, an integer count >= 1.
+template <typename O, typename Scalar, Scalar O::*M>
+bool finite_non_negative(const O& o, Scalar& v) noexcept {
+  return finite_at_least(v = o.*M, Scalar(0));
+}
+template <typename O, typename Scalar, Scalar O::*M>
+bool finite_positive(const O& o, Scalar& v) noexcept {
+  return finite_above(v = o.*M, Scalar(0));
+}
+template <typename O, typename Scalar, int O::*M>
+bool at_least_one(const O& o, Scalar& v) noexcept {
+  return (v = Scalar(o.*M)) >= Scalar(1);
+}
 }  // namespace detail
 
 }  // namespace magcal

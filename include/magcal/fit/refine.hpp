@@ -123,29 +123,16 @@ struct RefineOptions {
 template <typename Scalar>
 InvalidOption<Scalar> invalid_option(const RefineOptions<Scalar>& options) noexcept {
   using O = RefineOptions<Scalar>;
-  using detail::finite_above;
-  using detail::finite_at_least;
+  using detail::at_least_one;
+  using detail::finite_non_negative;
+  using detail::finite_positive;
   static constexpr OptionCheck<O, Scalar> table[] = {
-      {"max_iterations",
-       [](const O& o, Scalar& v) noexcept { return (v = Scalar(o.max_iterations)) >= Scalar(1); }},
-      {"cost_tolerance",
-       [](const O& o, Scalar& v) noexcept {
-         return finite_at_least(v = o.cost_tolerance, Scalar(0));
-       }},
-      {"step_tolerance",
-       [](const O& o, Scalar& v) noexcept {
-         return finite_at_least(v = o.step_tolerance, Scalar(0));
-       }},
-      {"gradient_tolerance",
-       [](const O& o, Scalar& v) noexcept {
-         return finite_at_least(v = o.gradient_tolerance, Scalar(0));
-       }},
-      {"initial_damping",
-       [](const O& o, Scalar& v) noexcept {
-         return finite_above(v = o.initial_damping, Scalar(0));
-       }},
-      {"loss_scale",
-       [](const O& o, Scalar& v) noexcept { return finite_at_least(v = o.loss_scale, Scalar(0)); }},
+      {"max_iterations", at_least_one<O, Scalar, &O::max_iterations>},
+      {"cost_tolerance", finite_non_negative<O, Scalar, &O::cost_tolerance>},
+      {"step_tolerance", finite_non_negative<O, Scalar, &O::step_tolerance>},
+      {"gradient_tolerance", finite_non_negative<O, Scalar, &O::gradient_tolerance>},
+      {"initial_damping", finite_positive<O, Scalar, &O::initial_damping>},
+      {"loss_scale", finite_non_negative<O, Scalar, &O::loss_scale>},
       {"loss",
        [](const O& o, Scalar& v) noexcept {
          v = Scalar(static_cast<int>(o.loss));
