@@ -3,8 +3,7 @@
 // cells, line numbers and values, and refuse the same ones with the same line and message; the
 // input is also fed to the new reader in small pieces (the block boundaries of a pipe). Nothing
 // crashes or hangs.
-#include "csv.hpp"
-#include "csv_reference.hpp"
+#include "csv_compare.hpp"
 
 #include <algorithm>
 #include <cmath>
@@ -22,43 +21,9 @@ namespace {
   std::abort();
 }
 
-/// A stream buffer that hands out at most `piece` bytes per read.
-class Trickle : public std::streambuf {
- public:
-  Trickle(const std::string& text, std::size_t piece) : text_(text), piece_(piece) {}
-
- protected:
-  std::streamsize xsgetn(char* s, std::streamsize n) override {
-    const std::size_t k = std::min({static_cast<std::size_t>(n), piece_, text_.size() - at_});
-    std::memcpy(s, text_.data() + at_, k);
-    at_ += k;
-    return static_cast<std::streamsize>(k);
-  }
-  int_type underflow() override {
-    return at_ < text_.size() ? traits_type::to_int_type(text_[at_]) : traits_type::eof();
-  }
-
- private:
-  const std::string& text_;
-  std::size_t piece_;
-  std::size_t at_ = 0;
-};
-
 void same(const magcal_cli_reference::Table& ref, const magcal_cli::CsvTable& table) {
-  if (table.header != ref.header) fail("headers differ");
-  if (table.row_count() != ref.rows.size()) fail("row counts differ");
-  for (std::size_t r = 0; r < ref.rows.size(); ++r) {
-    if (table.line_number(r) != ref.line_numbers[r]) fail("line numbers differ");
-    for (std::size_t c = 0; c < ref.header.size(); ++c) {
-      const std::string& want = ref.rows[r][c];
-      if (table.cell(r, c) != want) fail("cells differ");
-      double a = 0, b = 0;
-      const bool ok = magcal_cli::parse_number(table.cell(r, c), a);
-      if (ok != magcal_cli_reference::parse_number(want, b)) fail("a cell parses on one side only");
-      if (ok && !(a == b || (std::isnan(a) && std::isnan(b)))) fail("values differ");
-      if (ok && std::signbit(a) != std::signbit(b)) fail("signs differ");
-    }
-  }
+  long long row = 0, column = 0;
+  if (const char* what = magcal_cli_reference::first_difference(ref, table, row, column)) fail(what);
 }
 }  // namespace
 
@@ -81,7 +46,7 @@ extern "C" int LLVMFuzzerTestOneInput(const std::uint8_t* data, std::size_t size
   }
 
   // The same text through a stream, a few bytes at a time.
-  Trickle trickle(text, 1 + (size > 0 ? data[0] % 7 : 0));
+  magcal_cli_reference::Trickle trickle(text, 1 + (size > 0 ? data[0] % 7 : 0));
   std::istream in(&trickle);
   magcal_cli::CsvTable streamed;
   magcal_cli::CsvError streamed_error;

@@ -3,8 +3,7 @@
 // files, with the same values to the bit, the same cells, line numbers and messages: a list of
 // tricky cells and files, then random ones built from the characters that matter.
 #include "catch.hpp"
-#include "csv.hpp"
-#include "csv_reference.hpp"
+#include "csv_compare.hpp"
 
 #include <algorithm>
 #include <cmath>
@@ -61,42 +60,15 @@ bool same_number(const std::string& cell) {
   return ok;
 }
 
-/// A stream buffer that hands out at most `piece` bytes per read, as a pipe may.
-class Trickle : public std::streambuf {
- public:
-  Trickle(const std::string& text, std::size_t piece) : text_(text), piece_(piece) {}
+using magcal_cli_reference::Trickle;
 
- protected:
-  std::streamsize xsgetn(char* s, std::streamsize n) override {
-    const std::size_t k = std::min({static_cast<std::size_t>(n), piece_, text_.size() - at_});
-    std::memcpy(s, text_.data() + at_, k);
-    at_ += k;
-    return static_cast<std::streamsize>(k);
-  }
-  int_type underflow() override {
-    return at_ < text_.size() ? traits_type::to_int_type(text_[at_]) : traits_type::eof();
-  }
-
- private:
-  const std::string& text_;
-  std::size_t piece_;
-  std::size_t at_ = 0;
-};
-
-/// The new reader's table equals the reference's: header, cells, line numbers.
+/// The new reader's table equals the reference's: header, cells, line numbers, each row joined
+/// back, each cell's value.
 void check_same_table(const magcal_cli_reference::Table& ref, const magcal_cli::CsvTable& table) {
-  REQUIRE(table.header == ref.header);
-  REQUIRE(table.row_count() == ref.rows.size());
-  for (std::size_t r = 0; r < ref.rows.size(); ++r) {
-    INFO("row " << r);
-    REQUIRE(table.line_number(r) == ref.line_numbers[r]);
-    for (std::size_t c = 0; c < ref.header.size(); ++c) REQUIRE(std::string(table.cell(r, c)) == ref.rows[r][c]);
-    std::string joined;
-    table.append_row(joined, r);
-    std::string want;
-    for (std::size_t c = 0; c < ref.header.size(); ++c) want += (c ? "," : "") + ref.rows[r][c];
-    REQUIRE(joined == want);
-  }
+  long long row = 0, column = 0;
+  const char* what = magcal_cli_reference::first_difference(ref, table, row, column);
+  INFO("row " << row << ", column " << column);
+  REQUIRE(what == nullptr);
 }
 
 /// The path of a private file holding `text`, removed at destruction.
