@@ -2,7 +2,10 @@
 //            [--field-model igrf14|wmm2025] [--unit uT|nT|G|mG|T]] [--columns mx,my,mz]
 //            [--window T0,T1|auto|all] [--model sphere|axis|full|auto] [--no-refine]
 //            [--robust none|huber|cauchy] [--strict] [--output F] [--plot F.svg]
-//            [--accel AX,AY,AZ|auto [--gyro GX,GY,GZ|auto [--no-joint]] [--time T]] FILE.csv|-
+//            [--accel AX,AY,AZ|auto [--gyro GX,GY,GZ|auto [--no-joint]] [--time T]]
+//            [--instance N] FILE.csv|FILE.ulg|FILE.bin|FILE.log|-
+// A PX4 ULog or ArduPilot DataFlash log is recognised by its first bytes (log_input.hpp) and its
+// magnetometer --instance N fitted; its GPS gives the reference field's place and date.
 // Without --columns the field columns are found by their common names (csv.hpp), and a unit
 // suffix in their names (mx_uT) is the data's unit.
 // Fits a calibration model by the two-step estimator (batch QR), refines it by maximum
@@ -17,6 +20,7 @@
 #include "csv.hpp"
 #include "fit_alignment.hpp"
 #include "fit_json.hpp"
+#include "log_input.hpp"
 #include "plot_svg.hpp"
 
 #ifdef MAGCAL_HAVE_GEOMAG
@@ -60,6 +64,7 @@ struct FitArgs {
   std::string gyro;   // GX,GY,GZ (rad/s): carry gravity through the motion, estimate the delay
   std::string time;   // the time column (s) for --gyro; default t or t_s
   bool no_joint = false;  // --no-joint: the sequential alignment only (joint.hpp not run)
+  int instance = 0;       // --instance: the magnetometer of a log
 #ifdef MAGCAL_HAVE_GEOMAG
   FieldOptions where;
 #endif
@@ -216,6 +221,7 @@ struct FitInput {
   std::optional<double> t0, t1;  // --window T0,T1
   nlohmann::json window = {{"source", "all"}};
   std::string unit;
+  InputDescription description;  // the log's format, magnetometer and position (CSV: none)
 };
 
 /// Reads the log: the field columns (named by --columns, else found by their common names,
@@ -244,7 +250,10 @@ std::string read_input(const FitArgs& a, FitInput& in) {
   selection.strict = a.strict;
   LoadedSamples& loaded = in.loaded;
   std::string error;
-  if (!load_samples(a.file, selection, loaded, error)) return error;
+  LogOptions log_options;
+  log_options.instance = a.instance;
+  if (a.unit_given) log_options.unit = a.unit;
+  if (!load_input(a.file, selection, log_options, loaded, in.description, error)) return error;
   if (in.t0) {
     in.window = {{"source", "given"}, {"t0", *in.t0}, {"t1", *in.t1}, {"samples", loaded.rows.size()}};
   } else if (a.window != "all") {
@@ -274,13 +283,30 @@ struct ReferenceField {
 
 /// Fills `f` from --field or --location (in the data's `unit`). Returns an empty string or a
 /// usage error.
-std::string reference_field(const FitArgs& a, const std::string& unit, ReferenceField& f) {
+std::string reference_field(const FitArgs& a, const std::string& unit, const InputDescription& log,
+                            ReferenceField& f) {
   f.strength = a.field;
   f.source = a.field ? "given" : "estimated";
+  // A log's GPS position and date stand in for --location and --date; its failures are warnings.
+  const bool from_log = !a.field && log.location && log.date;
 #ifdef MAGCAL_HAVE_GEOMAG
-  if (!a.where.location.empty()) {
+  if (!a.field && a.where.location.empty() && log.location && !log.date)
+    std::cerr << "magcal fit: warning: the log's GPS has a position but no UTC date: the field is "
+                 "estimated (give --location and --date for the model's)\n";
+  if (!a.where.location.empty() || (from_log && a.where.location.empty())) {
     if (a.field) return "--field and --location exclude each other";
-    const auto resolved = resolve_field(a.where);
+    FieldOptions where = a.where;
+    const bool logged = where.location.empty();
+    if (logged) {
+      where.location = *log.location;
+      where.date = *log.date;
+    }
+    const auto resolved = resolve_field(where);
+    if (!resolved && logged) {
+      std::cerr << "magcal fit: warning: the field at the log's GPS position (" << where.location << ", "
+                << where.date << "): " << resolved.message() << "; the field is estimated\n";
+      return {};
+    }
     if (!resolved) return resolved.message();
     const auto strength = reference_strength(resolved.value(), a.dim, unit);
     if (!strength) return "unknown --unit '" + unit + "' (uT, nT, G, mG or T)";
@@ -288,9 +314,13 @@ std::string reference_field(const FitArgs& a, const std::string& unit, Reference
     f.strength = *strength;
     f.source = magcal::to_string(resolved->model);
     f.model = field_to_json(resolved.value());
+    if (logged) f.model["from_log"] = true;
   }
 #else
   (void)unit;
+  if (from_log)
+    std::cerr << "magcal fit: warning: built without GeographicLib: the field at the log's GPS "
+                 "position is not computed (it is estimated; --field gives it)\n";
 #endif
   return {};
 }
@@ -332,6 +362,7 @@ void describe_input(const FitInput& in, const ReferenceField& f, nlohmann::json&
   j["window"] = in.window;
   j["skipped_rows"] = in.loaded.skipped;
   j["rows"] = static_cast<std::int64_t>(in.loaded.table.row_count());
+  if (!in.description.log.is_null()) j["log"] = in.description.log;
 }
 
 /// --plot FILE.svg: the locus before and after the fit `j` (when Ok). Returns an empty string
@@ -365,7 +396,7 @@ int run_fit(const FitArgs& a) {
   why = read_input(a, in);
   if (!why.empty()) return usage_error(why);
   ReferenceField f;
-  why = reference_field(a, in.unit, f);
+  why = reference_field(a, in.unit, in.description, f);
   if (!why.empty()) return usage_error(why);
 
   bool ok = false;
@@ -397,8 +428,15 @@ int run_fit(const FitArgs& a) {
 
 CLI::App* add_fit_command(CLI::App& app, int* exit_code) {
   auto args = std::make_shared<FitArgs>();
-  CLI::App* cmd = app.add_subcommand("fit", "Fit a calibration to a CSV log of magnetometer readings");
-  cmd->add_option("FILE", args->file, "CSV file with a header line ('-': standard input)")->required();
+  CLI::App* cmd = app.add_subcommand("fit", "Fit a calibration to a log of magnetometer readings");
+  cmd->add_option("FILE", args->file,
+                  "CSV file with a header line, PX4 ULog (.ulg) or ArduPilot DataFlash (.bin, "
+                  "text .log), told apart by their first bytes ('-': standard input)")
+      ->required();
+  cmd->add_option("--instance", args->instance,
+                  "the magnetometer of a ULog or DataFlash log (0, 1, ...; default 0): PX4 "
+                  "sensor_mag's instance, ArduPilot MAG's I (or MAG2, MAG3)")
+      ->check(CLI::Range(0, 255));
   cmd->add_option("--dim", args->dim, "2 (level two-axis pair) or 3 (triad); default 3")
       ->check(CLI::IsMember({2, 3}));
   cmd->add_option("--model", args->model,

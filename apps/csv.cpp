@@ -673,6 +673,23 @@ bool load_samples(const std::string& path, const SampleSelection& selection, Loa
             err.message;
     return false;
   }
+  return select_samples(label, selection, out, error);
+}
+
+bool load_samples_text(std::string text, const std::string& label, const SampleSelection& selection,
+                       LoadedSamples& out, std::string& error) {
+  out = LoadedSamples{};
+  CsvError err;
+  if (!read_csv(std::move(text), out.table, err)) {
+    error = label + (err.line > 0 ? ":" + std::to_string(err.line) : std::string()) + ": " +
+            err.message;
+    return false;
+  }
+  return select_samples(label, selection, out, error);
+}
+
+bool select_samples(const std::string& label, const SampleSelection& selection, LoadedSamples& out,
+                    std::string& error) {
   const auto& table = out.table;
   out.names = selection.columns;
   if (out.names.empty() && selection.find_dim > 0) {

@@ -166,4 +166,13 @@ bool find_inertial_columns(const CsvTable& table, bool gyro, std::vector<std::st
 bool load_samples(const std::string& path, const SampleSelection& selection, LoadedSamples& out,
                   std::string& error);
 
+/// The same, on text already in memory (standard input read whole, a log's table); `label`
+/// names it in messages.
+bool load_samples_text(std::string text, const std::string& label, const SampleSelection& selection,
+                       LoadedSamples& out, std::string& error);
+
+/// The selection's readings of `out.table` (already read) into `out`, as load_samples() takes them.
+bool select_samples(const std::string& label, const SampleSelection& selection, LoadedSamples& out,
+                    std::string& error);
+
 }  // namespace magcal_cli
