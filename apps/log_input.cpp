@@ -298,13 +298,45 @@ bool load_input(const std::string& path, const SampleSelection& selection, const
       text += ',';
     }
     for (int a = 0; a < 3; ++a) {
-      append(text, k == 1 ? m->xyz[3 * i + std::size_t(a)] : m->xyz[3 * i + std::size_t(a)] * k);
+      append(text, m->xyz[3 * i + std::size_t(a)] * k);
       text += a < 2 ? ',' : '\n';
     }
   }
   describe(log, *m, unit, description);
   for (const auto& w : description.warnings) std::cerr << "magcal fit: warning: " << label << ": " << w << '\n';
-  return load_samples_text(std::move(text), label, selection, out, error);
+  // The table's cells are the values below printed exactly (shortest round trip): the readings
+  // are taken from the values, as select_samples() would take them from the cells.
+  out = LoadedSamples{};
+  CsvError csv_error;
+  if (!read_csv(std::move(text), out.table, csv_error)) {
+    error = label + ": " + csv_error.message;  // not expected: the table is written above
+    return false;
+  }
+  out.names = {"mx_" + unit, "my_" + unit, "mz_" + unit};
+  out.unit = unit;
+  for (std::size_t c = 0; c < 3; ++c) out.columns.push_back(c + (timed ? 1 : 0));
+  if (selection.t0 && !timed) {
+    error = label + ": --window needs the readings' times, which this log does not give";
+    return false;
+  }
+  out.values.reserve(m->xyz.size());
+  out.rows.reserve(m->t.size());
+  for (std::size_t r = 0; r < m->t.size(); ++r) {
+    if (selection.t0 && (m->t[r] < *selection.t0 || m->t[r] > *selection.t1)) continue;
+    ++out.in_window;
+    const double v[3] = {m->xyz[3 * r] * k, m->xyz[3 * r + 1] * k, m->xyz[3 * r + 2] * k};
+    if (!(std::isfinite(v[0]) && std::isfinite(v[1]) && std::isfinite(v[2]))) {
+      if (selection.strict) {
+        error = label + ": reading " + std::to_string(r + 1) + " of " + m->source + " is not finite (--strict)";
+        return false;
+      }
+      if (out.skipped++ == 0) out.first_skipped_line = out.table.line_number(r);
+      continue;
+    }
+    out.values.insert(out.values.end(), v, v + 3);
+    out.rows.push_back(r);
+  }
+  return true;
 }
 
 }  // namespace magcal_cli

@@ -43,6 +43,9 @@ nlohmann::json run_speed(const Settings& s, bool& ok);
 /// bytes and the reader it replaced, and the CLI's whole fit on it; prints the figures and the
 /// targets (bench/csv_speed.cpp).
 nlohmann::json run_csv_speed(const Settings& s, bool& ok);
+/// The native ULog and DataFlash readers, and `magcal fit` on a DataFlash log, with their
+/// targets (bench/csv_speed.cpp).
+nlohmann::json run_log_speed(const Settings& s, bool& ok);
 
 /// The machine the benchmark runs on: CPU model, cores, compiler, flags.
 nlohmann::json machine_info();

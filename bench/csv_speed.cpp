@@ -1,6 +1,9 @@
 // magcal benchmark: the CLI's CSV reader (apps/csv.cpp) on a log of 10^6 rows, against the floor
 // of reading its bytes, the line-by-line reader it replaced (tests/csv_reference.hpp) and the
-// whole `magcal fit --model axis --no-refine` on the same file.
+// whole `magcal fit --model axis --no-refine` on the same file. Then the native log readers
+// (apps/log_reader.hpp) on a generated ArduPilot DataFlash and PX4 ULog of as many readings
+// (tests/log_writer.hpp: with an attitude, a GPS fix and a battery report every 10th), and
+// `magcal fit FILE.bin` end to end with its defaults.
 //
 // The log is three field columns (mx,my,mz) of 10^6 readings (10^4 in smoke mode) printed with
 // five decimals, as a logger writes them (28 bytes a row), in a private temporary directory.
@@ -10,6 +13,8 @@
 
 #include "csv.hpp"
 #include "csv_reference.hpp"
+#include "log_reader.hpp"
+#include "log_writer.hpp"
 
 #include <fcntl.h>
 #include <sys/resource.h>
@@ -266,6 +271,93 @@ nlohmann::json run_csv_speed(const Settings& s, bool& ok) {
   return {{"rows", rows},       {"megabytes", mb}, {"repetitions", reps}, {"results", results},
           {"cli", cli},         {"targets", targets},
           {"byte_sum", byte_sum}};  // the floor's result, kept so that its loop is not dropped
+}
+
+nlohmann::json run_log_speed(const Settings& s, bool& ok) {
+  const long rows = s.mode == Mode::Smoke ? 10000 : 1000000;
+  const int reps = s.mode == Mode::Smoke ? 1 : (s.mode == Mode::Full ? 9 : 5);
+  std::mt19937_64 rng(s.seed + 36);
+  std::uniform_real_distribution<double> uz(-1.0, 1.0), uphi(0.0, 2.0 * 3.14159265358979323846);
+  std::normal_distribution<double> noise(0.0, 1.0);
+  std::vector<double> raw;  // mG: an axis distortion of a 500 mG field over the sphere
+  std::vector<float> gauss;
+  raw.reserve(static_cast<std::size_t>(rows) * 3);
+  for (long k = 0; k < rows; ++k) {
+    const double z = uz(rng), phi = uphi(rng), r = std::sqrt(1.0 - z * z);
+    const double v[3] = {525 * r * std::cos(phi) + 125 + noise(rng), 485 * r * std::sin(phi) - 72 + noise(rng),
+                         500 * z + 30 + noise(rng)};
+    for (double x : v) {
+      raw.push_back(x);
+      gauss.push_back(static_cast<float>(x * 1e-3));
+    }
+  }
+  magcal::test::VehicleCalibration cal;
+  cal.ofs[0] = -120, cal.ofs[1] = 75, cal.ofs[2] = 210;
+  cal.dia[0] = 1.05, cal.dia[1] = 0.97, cal.dia[2] = 1.02;
+  cal.odi[0] = 0.02, cal.odi[1] = -0.01, cal.odi[2] = 0.015;
+  cal.scale = 1.1;
+  const std::string bin = magcal::test::synthetic_dataflash(raw, 100.0, cal);
+  const std::string ulg = magcal::test::synthetic_ulog(gauss, 100.0);
+  std::printf("\n== Log reading: %ld readings, DataFlash %.1f MB, ULog %.1f MB, CPU time, smallest of %d ==\n",
+              rows, static_cast<double>(bin.size()) / 1e6, static_cast<double>(ulg.size()) / 1e6, reps);
+  nlohmann::json results = nlohmann::json::array();
+  const auto time_reader = [&](const char* what, const std::string& bytes, auto reader) {
+    std::size_t got = 0;
+    const double sec = best_of(reps, [&] {
+      const double t0 = cpu_seconds();
+      magcal_cli::LogData log;
+      std::string error;
+      const bool read = reader(bytes.data(), bytes.size(), log, error);
+      got = read && !log.mags.empty() ? log.mags[0].t.size() : 0;
+      return cpu_seconds() - t0;
+    });
+    if (got != static_cast<std::size_t>(rows)) {
+      std::printf("%s: read %zu of %ld readings\n", what, got, rows);
+      ok = false;
+    }
+    const double mb = static_cast<double>(bytes.size()) / 1e6;
+    const double per_million = sec / static_cast<double>(rows) * 1e6;
+    std::printf("%-52s %9.1f ms %8.0f MB/s %8.3f s per 10^6 readings\n", what, sec * 1e3, mb / sec, per_million);
+    results.push_back({{"case", what}, {"ms", sec * 1e3}, {"mb_per_s", mb / sec}, {"s_per_million", per_million}});
+    return mb / sec;
+  };
+  const double df_rate = time_reader("read_dataflash (calibration undone)", bin, magcal_cli::read_dataflash);
+  const double ulog_rate = time_reader("read_ulog", ulg, magcal_cli::read_ulog);
+
+  nlohmann::json cli = nullptr;
+  ChildTime fit;
+  const std::string binary = MAGCAL_BENCH_CLI_PATH;
+  if (!binary.empty() && std::filesystem::exists(binary)) {
+    TempDir dir;
+    const std::string path = (dir.path / "flight.bin").string();
+    {
+      std::ofstream out(path, std::ios::binary);
+      out << bin;
+    }
+    fit = time_command({binary, "fit", path}, reps);
+    if (fit.ok) {
+      std::printf("%-52s %9.1f ms CPU, %.1f ms wall (smallest of %d)\n", "magcal fit FLIGHT.bin (its defaults)",
+                  fit.cpu * 1e3, fit.wall * 1e3, reps);
+      cli = {{"cpu_ms", fit.cpu * 1e3}, {"wall_ms", fit.wall * 1e3}};
+    } else {
+      std::printf("magcal fit failed on the generated DataFlash log\n");
+      ok = false;
+    }
+  }
+  nlohmann::json targets = nlohmann::json::array();
+  if (s.mode != Mode::Smoke) {
+    std::printf("-- log targets\n");
+    const auto target = [&](const std::string& what, double value, double limit, bool less) {
+      const bool pass = std::isfinite(value) && (less ? value <= limit : value >= limit);
+      std::printf("%-52s %10.2f %s %-6g %s\n", what.c_str(), value, less ? "<=" : ">=", limit, pass ? "PASS" : "MISS");
+      targets.push_back({{"target", what}, {"value", value}, {"limit", limit},
+                         {"comparison", less ? "<=" : ">="}, {"result", pass ? "PASS" : "MISS"}});
+    };
+    target("read_dataflash [MB/s]", df_rate, 50.0, false);
+    target("read_ulog [MB/s]", ulog_rate, 50.0, false);
+    if (fit.ok) target("magcal fit FLIGHT.bin, 10^6 readings, wall [s]", fit.wall, 2.0, true);
+  }
+  return {{"readings", rows}, {"repetitions", reps}, {"results", results}, {"cli", cli}, {"targets", targets}};
 }
 
 }  // namespace magcal::bench

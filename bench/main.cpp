@@ -133,6 +133,7 @@ int main(int argc, char** argv) {
     if (s.speed && wanted("speed")) j["speed"] = run_speed(s, ok);
 #ifdef MAGCAL_BENCH_CSV
     if (s.speed && (wanted("speed") || wanted("csv"))) j["csv"] = run_csv_speed(s, ok);
+    if (s.speed && (wanted("speed") || wanted("csv"))) j["logs"] = run_log_speed(s, ok);
 #endif
 #else
     if (s.speed && wanted("speed"))

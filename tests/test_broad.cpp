@@ -13,6 +13,7 @@
 // yaw offset, as the data's README prescribes).
 #include "catch.hpp"
 #include "csv.hpp"
+#include "log_reader.hpp"
 #include "test_support.hpp"
 #ifdef MAGCAL_CLI_PATH
 #include "cli_support.hpp"
@@ -34,6 +35,7 @@
 #include <cstdio>
 #include <filesystem>
 #include <fstream>
+#include <iterator>
 #include <string>
 #include <utility>
 #include <vector>
@@ -585,3 +587,90 @@ TEST_CASE("BROAD: magcal fit --accel auto --gyro auto, joint refinement against 
   }
 }
 #endif
+
+// ---- public flight logs (../shared/data/logs, README.md there): the native readers -----------
+
+namespace {
+
+bool read_log(const std::string& path, magcal_cli::LogData& log) {
+  std::ifstream in(path, std::ios::binary);
+  const std::string bytes((std::istreambuf_iterator<char>(in)), std::istreambuf_iterator<char>());
+  std::string error;
+  const auto f = magcal_cli::detect_log_format(std::string_view(bytes).substr(0, 4096), path);
+  const bool ok = f == magcal_cli::LogFormat::ULog        ? magcal_cli::read_ulog(bytes.data(), bytes.size(), log, error)
+                  : f == magcal_cli::LogFormat::DataFlash ? magcal_cli::read_dataflash(bytes.data(), bytes.size(), log, error)
+                                                          : magcal_cli::read_dataflash_text(bytes.data(), bytes.size(), log, error);
+  INFO(path << ": " << error);
+  return ok;
+}
+
+struct Expected {
+  const char* file;
+  int instance;
+  const char* source;
+  std::size_t samples;
+  double t0, first[3], t1, last[3];
+};
+
+}  // namespace
+
+TEST_CASE("Public flight logs: the native readers give what pyulog and pymavlink give", "[real][logs]") {
+  const std::filesystem::path dir = std::filesystem::path(MAGCAL_SHARED_DATA_DIR) / "logs";
+  if (!std::filesystem::exists(dir / "README.md")) {
+    WARN("public logs not found in " << dir.string() << ": real-data test skipped");
+    return;
+  }
+  // First and last readings as pymagcal.readers (pyulog 1.3.0, pymavlink 2.4.50) returns them, the
+  // DataFlash ones with the vehicle's calibration undone; MAG2/MAG3, sensor_combined and the text
+  // log (which pymagcal does not read) as pymavlink's m - o - MOfs and pyulog's distinct
+  // timestamp + magnetometer_timestamp_relative give them.
+  const Expected cases[] = {
+      {"ardupilot/flightdata_pilot_0004.BIN", 0, "MAG[0]", 979, 4.835992, {714, -313, 55}, 104.298206,
+       {429.307105037216, -154.00923813161177, 128.08100908440656}},
+      {"ardupilot/pymavlink_test.BIN", 0, "MAG", 8, 81.875635, {278.08065746397483, 134.43882203974238, -547.5010097355442},
+       82.690217, {279.05505182452043, 132.43582254171207, -549.2366955731525}},
+      {"ardupilot/pymavlink_test.BIN", 2, "MAG3", 8, 81.875635, {207 + 78, 224 - 316, -515 + 241}, 82.690217, {0, 0, 0}},
+      {"ardupilot/ardupilot_LogAnalyzer_nan.log", 0, "MAG", 141, 95.98, {-338, 58, -77}, 125.28, {-308, -10, -27}},
+      {"ardupilot/ardupilot_LogAnalyzer_nan.log", 1, "MAG2", 141, 95.98, {-282, -19, 236}, 125.28, {-257, -80, 290}},
+      {"px4/foxglove_mcap_test_ulog.ulg", 0, "sensor_mag[0]", 6, 28.056385,
+       {-0.280303031206131, 0.2651515007019043, 1.0166666507720947}, 33.067862,
+       {0.1409090906381607, -0.1772727221250534, 1.0446969270706177}},
+      {"px4/foxglove_mcap_test_ulog.ulg", 1, "sensor_mag[1]", 6, 28.067756,
+       {-0.2075757533311844, 0.25757575035095215, 0.29469695687294006}, 33.062511,
+       {0.19696968793869019, -0.12878787517547607, 0.38863635063171387}},
+      {"px4/pyulog_sample.ulg", 0, "sensor_combined.magnetometer_ga", 6759, 112.609118,
+       {0.1216617226600647, 0.14503791928291321, 0.44688117504119873}, 181.489117,
+       {0.11607174575328827, 0.14639939367771149, 0.43165966868400574}},
+  };
+  for (const Expected& e : cases) {
+    INFO(e.file << " instance " << e.instance);
+    magcal_cli::LogData log;
+    REQUIRE(read_log((dir / e.file).string(), log));
+    const magcal_cli::MagSeries* m = magcal_cli::find_instance(log, e.instance);
+    REQUIRE(m);
+    CHECK(m->source == e.source);
+    REQUIRE(m->t.size() == e.samples);
+    CHECK(std::abs(m->t.front() - e.t0) < 1e-9);
+    CHECK(std::abs(m->t.back() - e.t1) < 1e-9);
+    for (int a = 0; a < 3; ++a) {
+      CHECK(std::abs(m->xyz[std::size_t(a)] - e.first[a]) < 1e-9);
+      if (e.last[0] != 0) CHECK(std::abs(m->xyz[3 * (e.samples - 1) + std::size_t(a)] - e.last[a]) < 1e-9);
+    }
+    CHECK(log.damaged == 0);
+    // The two .BIN files end inside a message (pilot_0004 with a header alone, the pymavlink
+    // test log cut at 64 KiB): reported, not hidden.
+    CHECK(log.truncated == (std::string(e.file).find(".BIN") != std::string::npos));
+  }
+  magcal_cli::LogData log;
+  REQUIRE(read_log((dir / "px4/foxglove_mcap_test_ulog.ulg").string(), log));
+  CHECK(log.mags[0].device_id == 396321);
+  CHECK(log.attitude == 131);
+  CHECK(log.battery == 34);
+  CHECK(log.gps.size() == 13);  // vehicle_gps_position, preferred to sensor_gps (6)
+  REQUIRE(read_log((dir / "px4/pyulog_sample.ulg").string(), log));
+  CHECK(log.attitude == 6461);
+  REQUIRE(read_log((dir / "ardupilot/flightdata_pilot_0004.BIN").string(), log));
+  CHECK(log.attitude == 2375);
+  CHECK(log.gps.size() == 461);
+  CHECK(log.params.at("COMPASS_SCALE") == static_cast<double>(1.128987193107605f));
+}

@@ -5,6 +5,7 @@
 // sigma sqrt(3/N) = 0.0025% of the field on the full sphere.)
 #include "catch.hpp"
 #include "cli_support.hpp"
+#include "log_writer.hpp"
 #include "test_support.hpp"
 
 #include <nlohmann/json.hpp>
@@ -16,6 +17,7 @@
 #include <fstream>
 #include <cstdio>
 #include <random>
+#include <tuple>
 
 using namespace magcal;
 using magcal::test::quote;
@@ -640,4 +642,118 @@ TEST_CASE("every calibration magcal fit writes reads back in apply and heading",
     CHECK(hd.exit_code == 0);
     CHECK(std::count(hd.out.begin(), hd.out.end(), '\n') == 501);
   }
+}
+
+TEST_CASE("magcal fit on flight logs: ULog and DataFlash by their bytes, refusals that say why", "[cli][logs]") {
+  magcal::test::TempDir dir;
+  auto rng = magcal::test::seeded(34, "CLI flight logs");
+  // Raw readings in mG (a 500 mG field), distorted by a known axis calibration.
+  const double field = 500.0;
+  const Calibration3d truth = sim::random_axis_truth<3>(400.0, 0.85, 1.15, rng);
+  const auto h = sim::readings<double, 3>(truth, field, 0.002 * field, sim::cap_directions(3000, 180, rng), rng);
+  const std::vector<double> raw(h.data(), h.data() + h.size());
+  const auto hard_iron_error = [&](const nlohmann::json& j, double unit_per_mg) {
+    double worst = 0;
+    for (int i = 0; i < 3; ++i)
+      worst = std::max(worst, std::abs(j["hard_iron"][i].get<double>() / unit_per_mg - truth.hard_iron()(i)));
+    return worst;
+  };
+
+  // DataFlash with the vehicle's own calibration applied: the fit sees the raw field again.
+  magcal::test::VehicleCalibration cal;
+  cal.ofs[0] = -120, cal.ofs[1] = 75, cal.ofs[2] = 210;
+  cal.dia[0] = 1.05, cal.dia[1] = 0.97, cal.dia[2] = 1.02;
+  cal.odi[0] = 0.02, cal.odi[1] = -0.01, cal.odi[2] = 0.015;
+  cal.scale = 1.1;
+  const std::string bin = dir.file("flight.bin");
+  {
+    std::ofstream out(bin, std::ios::binary);
+    out << magcal::test::synthetic_dataflash(raw, 50.0, cal, 1, false);  // MAG2: compass 1, ArduPilot 3.x
+  }
+  auto r = magcal::test::run(kCli + " fit --instance 1 --model axis --field 500 --window all " + quote(bin));
+  REQUIRE(r.exit_code == 0);
+  auto j = nlohmann::json::parse(r.out);
+  REQUIRE(j["status"] == "ok");
+  CHECK(j["unit"] == "mG");
+  CHECK(j["log"]["format"] == "DataFlash");
+  CHECK(j["log"]["source"] == "MAG2");
+  CHECK(j["log"]["calibration_undone"] == 3000);
+  CHECK(j["log"]["samples"] == 3000);
+  CHECK(j["log"]["position"]["date"] == "2025-06-11");
+  const double err_bin = hard_iron_error(j, 1.0);
+  std::printf("magcal fit flight.bin: hard iron error %.3f mG of %.0f\n", err_bin, field);
+  CHECK(err_bin < 0.5);
+  // Without --field, a build with the field model takes the place and date from the log's GPS.
+  r = magcal::test::run(kCli + " fit --instance 1 --window all " + quote(bin));
+#ifdef MAGCAL_CLI_HAS_GEOMAG
+  REQUIRE(r.exit_code == 0);
+  j = nlohmann::json::parse(r.out);
+  CHECK(j["field_source"] == "igrf14");
+  CHECK(j["reference_field"]["from_log"] == true);
+  CHECK(std::abs(j["reference_field"]["latitude"].get<double>() + 35.3632621) < 1e-6);
+#endif
+  // --unit converts the log's unit.
+  r = magcal::test::run(kCli + " fit --instance 1 --model axis --field 50 --unit uT --window all " + quote(bin));
+  REQUIRE(r.exit_code == 0);
+  j = nlohmann::json::parse(r.out);
+  CHECK(j["unit"] == "uT");
+  CHECK(hard_iron_error(j, 0.1) < 0.5);
+
+  // ULog through standard input (gauss), the same readings.
+  std::vector<float> gauss(raw.size());
+  for (std::size_t i = 0; i < raw.size(); ++i) gauss[i] = static_cast<float>(raw[i] * 1e-3);
+  const std::string ulg = dir.file("flight.ulg");
+  const std::string ulog_bytes = magcal::test::synthetic_ulog(gauss, 50.0);
+  {
+    std::ofstream out(ulg, std::ios::binary);
+    out << ulog_bytes;
+  }
+  r = magcal::test::run(kCli + " fit --model axis --field 0.5 --window all - < " + quote(ulg));
+  REQUIRE(r.exit_code == 0);
+  j = nlohmann::json::parse(r.out);
+  CHECK(j["unit"] == "G");
+  CHECK(j["log"]["format"] == "ULog");
+  CHECK(j["log"]["device_id"] == 0x4321);
+  CHECK(j["log"]["position"]["date"] == "2025-06-15");
+  const double err_ulg = hard_iron_error(j, 1e-3);
+  std::printf("magcal fit - < flight.ulg: hard iron error %.3f mG\n", err_ulg);
+  CHECK(err_ulg < 0.15);  // sigma sqrt(3 / 3000) x 1 mG = 0.03 mG
+
+  // Half a ULog: read up to the cut, said on stderr and in the JSON.
+  const std::string half = dir.file("half.ulg");
+  {
+    std::ofstream out(half, std::ios::binary);
+    out << ulog_bytes.substr(0, ulog_bytes.size() / 2 + 5);
+  }
+  const std::string err = dir.file("err.txt");
+  r = magcal::test::run(kCli + " fit --field 0.5 --window all " + quote(half), err);
+  REQUIRE(r.exit_code == 0);
+  CHECK(nlohmann::json::parse(r.out)["log"]["truncated"] == true);
+  CHECK(magcal::test::slurp(err).find("truncated") != std::string::npos);
+
+  // Refusals: an unknown binary, an empty .ulg, a missing instance, a ROS bag; none is a CSV message.
+  const std::string elf = dir.file("program"), empty = dir.file("empty.ulg"), bag = dir.file("x.bag");
+  {
+    std::ofstream(elf, std::ios::binary) << std::string("\x7f" "ELF\x02\x01\x01\x00\x00\x00", 10);
+    std::ofstream(empty, std::ios::binary) << "";
+    std::ofstream(bag, std::ios::binary) << "#ROSBAG V2.0\n";
+  }
+  for (const auto& [file, args, want] :
+       std::vector<std::tuple<std::string, std::string, std::string>>{
+           {elf, "", "not a log magcal reads"},
+           {empty, "", "the file is empty (a ULog starts with the bytes 'ULog' 01 12 35)"},
+           {ulg, "--instance 3", "no magnetometer instance 3 in this ULog (instances: 0 (sensor_mag[0], 3000 readings)"},
+           {bag, "", "a ROS 1 bag"},
+           {ulg, "--columns a,b,c", "--columns names CSV columns"}}) {
+    r = magcal::test::run(kCli + " fit " + args + " " + quote(file), err);
+    CHECK(r.exit_code == 2);
+    const std::string message = magcal::test::slurp(err);
+    INFO(message);
+    CHECK(message.find(want) != std::string::npos);
+    CHECK(message.find("header") == std::string::npos);
+  }
+  r = magcal::test::run(kCli + " fit - < " + quote(elf), err);
+  CHECK(r.exit_code == 2);
+  CHECK(magcal::test::slurp(err).find("<stdin>: not a log magcal reads (magcal fit reads CSV text, PX4 ULog") !=
+        std::string::npos);
 }
