@@ -70,6 +70,11 @@ double char_value(const char* p, char c) {
   }
 }
 
+/// `v` as an int, `fallback` when it is not finite or outside [-2^31, 2^31) (a damaged field).
+int small_int(double v, int fallback) {
+  return v >= -2147483648.0 && v < 2147483648.0 ? static_cast<int>(v) : fallback;
+}
+
 enum class Role { Other, Mag, Att, Gps, Bat, Parm };
 
 /// What a message type is read for, and the columns read from it (-1: absent).
@@ -369,7 +374,7 @@ class BinReader {
         break;
       }
       case Role::Mag: {
-        const int instance = l.inst >= 0 ? static_cast<int>(col(t, p, l.inst)) : l.instance;
+        const int instance = l.inst >= 0 ? small_int(col(t, p, l.inst), -1) : l.instance;
         double m[3], o[3], mo[3];
         for (int a = 0; a < 3; ++a) {
           m[a] = col(t, p, l.v[a]);
@@ -388,7 +393,7 @@ class BinReader {
         break;
       case Role::Gps:
         if (l.inst >= 0 && col(t, p, l.inst) != 0) break;
-        sink_.gps(time, static_cast<int>(col(t, p, l.status)), col(t, p, l.v[0]), col(t, p, l.v[1]),
+        sink_.gps(time, small_int(col(t, p, l.status), 0), col(t, p, l.v[0]), col(t, p, l.v[1]),
                   col(t, p, l.v[2]), col(t, p, l.week), col(t, p, l.tow));
         break;
       case Role::Bat:
@@ -490,7 +495,7 @@ bool read_dataflash_text(const char* data, std::size_t size, LogData& out, std::
     switch (l.role) {
       case Role::Parm: sink.parm(std::string(cells[static_cast<std::size_t>(l.name) + 1]), col(l.value)); break;
       case Role::Mag: {
-        const int instance = l.inst >= 0 ? static_cast<int>(col(l.inst)) : l.instance;
+        const int instance = l.inst >= 0 ? small_int(col(l.inst), -1) : l.instance;
         double m[3], o[3], mo[3];
         for (int a = 0; a < 3; ++a) {
           m[a] = col(l.v[a]);
@@ -509,7 +514,7 @@ bool read_dataflash_text(const char* data, std::size_t size, LogData& out, std::
         break;
       case Role::Gps:
         if (l.inst >= 0 && col(l.inst) != 0) break;
-        sink.gps(time, static_cast<int>(col(l.status)), col(l.v[0]), col(l.v[1]), col(l.v[2]), col(l.week),
+        sink.gps(time, small_int(col(l.status), 0), col(l.v[0]), col(l.v[1]), col(l.v[2]), col(l.week),
                  col(l.tow));
         break;
       case Role::Bat:

@@ -73,6 +73,14 @@ double value_at(const char* p, Basic b) {
   return std::numeric_limits<double>::quiet_NaN();
 }
 
+/// `v` as an integer of type T, 0 when it is not finite or out of T's range (a damaged field).
+template <typename T>
+T small_int(double v) {
+  return v >= static_cast<double>(std::numeric_limits<T>::min()) && v <= static_cast<double>(std::numeric_limits<T>::max())
+             ? static_cast<T>(v)
+             : T(0);
+}
+
 /// A field of a flattened format ("q[2]", "x", "nested.field"): its offset and type.
 struct Field {
   int offset = -1;
@@ -422,7 +430,7 @@ class UlogReader {
         m.xyz.push_back(v(1));
         m.xyz.push_back(v(2));
         if (s.dev.ok() && m.device_id == 0)
-          m.device_id = static_cast<std::uint32_t>(value_at(q + s.dev.offset, s.dev.type));
+          m.device_id = small_int<std::uint32_t>(value_at(q + s.dev.offset, s.dev.type));
         break;
       }
       case Topic::Attitude:
@@ -438,7 +446,7 @@ class UlogReader {
         g.latitude = s.gps_double ? v(0) : v(0) * 1e-7;
         g.longitude = s.gps_double ? v(1) : v(1) * 1e-7;
         g.altitude = s.gps_double ? v(2) : v(2) * 1e-3;
-        g.fix = s.fix.ok() ? static_cast<int>(value_at(q + s.fix.offset, s.fix.type)) : 0;
+        g.fix = s.fix.ok() ? small_int<int>(value_at(q + s.fix.offset, s.fix.type)) : 0;
         g.utc = s.utc.ok() ? value_at(q + s.utc.offset, s.utc.type) * 1e-6 : 0;
         (s.topic == Topic::Gps ? gps_ : sensor_gps_).push_back(g);
         break;

@@ -29,7 +29,8 @@ target_link_options(magcal_fuzz_flags INTERFACE -fsanitize=fuzzer,address,undefi
 target_include_directories(magcal_fuzz_flags INTERFACE "${MAGCAL_ROOT}/include")
 target_link_libraries(magcal_fuzz_flags INTERFACE Eigen3::Eigen)
 
-set(MAGCAL_FUZZ_TARGETS fuzz_csv fuzz_calibration fuzz_two_step fuzz_accumulator fuzz_ekf)
+set(MAGCAL_FUZZ_TARGETS fuzz_csv fuzz_calibration fuzz_two_step fuzz_accumulator fuzz_ekf fuzz_ulog
+                        fuzz_dataflash)
 add_executable(fuzz_csv fuzz_csv.cpp "${MAGCAL_ROOT}/apps/csv.cpp")
 target_include_directories(fuzz_csv PRIVATE "${MAGCAL_ROOT}/apps" "${MAGCAL_ROOT}/tests")
 # The calibration-file reader (calibration_file.cpp; its log helpers need csv.cpp to link).
@@ -37,6 +38,13 @@ add_executable(fuzz_calibration fuzz_calibration.cpp "${MAGCAL_ROOT}/apps/calibr
                                 "${MAGCAL_ROOT}/apps/csv.cpp")
 target_include_directories(fuzz_calibration PRIVATE "${MAGCAL_ROOT}/apps")
 target_link_libraries(fuzz_calibration PRIVATE nlohmann_json::nlohmann_json)
+# The native log readers (apps/log_*.cpp); seeds: tests/log_writer.hpp's synthetic logs of 30
+# readings, damaged and cut copies, and the text DataFlash excerpt of tests/test_cli_csv.cpp.
+add_executable(fuzz_ulog fuzz_ulog.cpp "${MAGCAL_ROOT}/apps/log_ulog.cpp")
+add_executable(fuzz_dataflash fuzz_dataflash.cpp "${MAGCAL_ROOT}/apps/log_dataflash.cpp")
+foreach(t fuzz_ulog fuzz_dataflash)
+  target_include_directories(${t} PRIVATE "${MAGCAL_ROOT}/apps")
+endforeach()
 add_executable(fuzz_two_step fuzz_two_step.cpp)
 add_executable(fuzz_accumulator fuzz_accumulator.cpp)
 add_executable(fuzz_ekf fuzz_ekf.cpp)

@@ -59,7 +59,7 @@ step_fuzz() {
   # the run is a fixed number of inputs.
   cmake -S fuzz -B build/fuzz -G Ninja -DCMAKE_CXX_COMPILER=clang++ -DCMAKE_BUILD_TYPE=RelWithDebInfo \
     "-DCMAKE_CXX_FLAGS_RELWITHDEBINFO=-O1 -g1 -DNDEBUG"
-  targets="${MAGCAL_FUZZ_TARGETS:-fuzz_csv fuzz_calibration fuzz_two_step fuzz_accumulator fuzz_ekf}"
+  targets="${MAGCAL_FUZZ_TARGETS:-fuzz_csv fuzz_calibration fuzz_two_step fuzz_accumulator fuzz_ekf fuzz_ulog fuzz_dataflash}"
   # shellcheck disable=SC2086  # the target names are words
   cmake --build build/fuzz -j2 --target $targets
   # The targets run side by side (each is one process, one thread; a fixed seed and run count,

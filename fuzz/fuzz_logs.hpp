@@ -1,0 +1,34 @@
+// The invariants both log fuzz targets check on a reader's output (apps/log_reader.hpp).
+#pragma once
+
+#include "log_reader.hpp"
+
+#include <cstdio>
+#include <cstdlib>
+#include <string>
+
+namespace magcal_fuzz {
+
+[[noreturn]] inline void fail(const char* what) {
+  std::fprintf(stderr, "magcal log fuzz: invariant violated: %s\n", what);
+  std::abort();
+}
+
+/// A read either fails with a message or gives series whose sizes agree and damage within the file.
+inline void check(bool ok, const magcal_cli::LogData& log, const std::string& error, std::size_t size) {
+  if (!ok) {
+    if (error.empty()) fail("failure without a message");
+    return;
+  }
+  if (!error.empty()) fail("success with a message");
+  for (const auto& m : log.mags) {
+    if (m.xyz.size() != 3 * m.t.size()) fail("a series' readings and times differ in count");
+    if (m.undone + m.not_undone > static_cast<std::int64_t>(m.t.size())) fail("more undone than read");
+  }
+  if (log.damaged < 0 || log.damaged_bytes < 0 || static_cast<std::size_t>(log.damaged_bytes) > size)
+    fail("damage outside the file");
+  if (log.attitude_q.size() != 4 * log.attitude_t.size()) fail("attitude sizes differ");
+  if (log.battery_current.size() != log.battery_t.size()) fail("battery sizes differ");
+}
+
+}  // namespace magcal_fuzz
