@@ -757,3 +757,61 @@ TEST_CASE("magcal fit on flight logs: ULog and DataFlash by their bytes, refusal
   CHECK(magcal::test::slurp(err).find("<stdin>: not a log magcal reads (magcal fit reads CSV text, PX4 ULog") !=
         std::string::npos);
 }
+
+TEST_CASE("magcal fit: flight logs that are cut, damaged, hold NaN or a singular calibration", "[cli][logs]") {
+  magcal::test::TempDir dir;
+  const std::string err = dir.file("err.txt");
+  const auto has = [](const std::string& text, const std::string& part) { return text.find(part) != std::string::npos; };
+  std::vector<double> raw;
+  std::vector<float> gauss;
+  for (int i = 0; i < 400; ++i) {
+    const double u = 0.37 * i, v = 0.11 * i;
+    const double x[3] = {120 + 450 * std::cos(u) * std::cos(v), -80 + 430 * std::sin(u) * std::cos(v),
+                         40 + 470 * std::sin(v)};
+    for (double y : x) {
+      raw.push_back(y);
+      gauss.push_back(static_cast<float>(y * 1e-3));
+    }
+  }
+  const auto write = [&](const std::string& name, const std::string& bytes) {
+    std::ofstream(dir.file(name), std::ios::binary) << bytes;
+    return dir.file(name);
+  };
+  // NaN readings in a ULog: skipped and counted as a CSV's are; --strict refuses them.
+  for (int k = 50; k < 300; k += 50) gauss[3 * static_cast<std::size_t>(k) + 1] = std::nanf("");
+  const std::string ulg = write("nan.ulg", magcal::test::synthetic_ulog(gauss, 50.0));
+  auto r = magcal::test::run(kCli + " fit --field 0.5 --window all " + quote(ulg), err);
+  CHECK(r.exit_code == 0);
+  auto j = nlohmann::json::parse(r.out);
+  CHECK(j["skipped_rows"] == 5);
+  CHECK(j["samples"] == 395);
+  CHECK(has(magcal::test::slurp(err), "warning: skipped 5 row(s)"));
+  CHECK_FALSE(has(r.out, "nan"));
+  r = magcal::test::run(kCli + " fit --strict --field 0.5 " + quote(ulg), err);
+  CHECK(r.exit_code == 2);
+  CHECK(has(magcal::test::slurp(err), "reading 51 of sensor_mag[0] is not finite (--strict)"));
+
+  // A damaged stretch of a DataFlash log: skipped, counted, warned about; a cut one read to the cut.
+  magcal::test::VehicleCalibration plain;
+  std::string bin = magcal::test::synthetic_dataflash(raw, 25.0, plain);
+  for (std::size_t k = 0; k < 40; ++k) bin[bin.size() / 2 + k] = '\x11';
+  r = magcal::test::run(kCli + " fit --field 500 --window all " + quote(write("damaged.bin", bin)), err);
+  CHECK(r.exit_code == 0);
+  j = nlohmann::json::parse(r.out);
+  CHECK(j["log"]["damaged"].get<int>() >= 1);
+  CHECK(j["log"]["damaged_bytes"].get<int>() >= 40);
+  CHECK(has(magcal::test::slurp(err), "damaged message(s) skipped"));
+  r = magcal::test::run(kCli + " fit --field 500 --window all " + quote(write("cut.bin", bin.substr(0, bin.size() / 3 + 5))), err);
+  CHECK(r.exit_code == 0);
+  CHECK(nlohmann::json::parse(r.out)["log"]["truncated"] == true);
+  CHECK(has(magcal::test::slurp(err), "the log ends inside a message"));
+
+  // COMPASS_DIA/ODI that make a singular matrix: the readings are left as logged, and said so.
+  magcal::test::VehicleCalibration singular;
+  for (int a = 0; a < 3; ++a) singular.dia[a] = singular.odi[a] = 0.5;
+  r = magcal::test::run(kCli + " fit --window all " + quote(write("singular.bin", magcal::test::synthetic_dataflash(raw, 25.0, singular))), err);
+  CHECK((r.exit_code == 0 || r.exit_code == 3));
+  CHECK(nlohmann::json::parse(r.out)["log"]["calibration_undone"] == 0);
+  CHECK(has(magcal::test::slurp(err), "400 reading(s) left as logged: the COMPASS_DIA/ODI matrix is singular"));
+  CHECK_FALSE(has(r.out, "nan"));
+}
