@@ -293,7 +293,7 @@ std::string reference_field(const FitArgs& a, const std::string& unit, const Inp
   if (!a.field && a.where.location.empty() && log.location && !log.date)
     std::cerr << "magcal fit: warning: the log's GPS has a position but no UTC date: the field is "
                  "estimated (give --location and --date for the model's)\n";
-  if (!a.where.location.empty() || (from_log && a.where.location.empty())) {
+  if (!a.where.location.empty() || from_log) {
     if (a.field) return "--field and --location exclude each other";
     FieldOptions where = a.where;
     const bool logged = where.location.empty();

@@ -187,7 +187,11 @@ LogFormat detect_log_format(std::string_view head, std::string_view path) {
   if (starts(head, "#ROSBAG")) return LogFormat::Ros1Bag;
   if (starts(head, "\x89MCAP")) return LogFormat::Ros2Mcap;
   if (starts(head, std::string_view("SQLite format 3\0", 16))) return LogFormat::Sqlite;
-  if (head.find('\0') != std::string_view::npos) return LogFormat::Unknown;
+  // A binary: control bytes in the first line (a CSV header is text; a NUL in a later cell is
+  // the CSV reader's to report, with its line).
+  const std::string_view first = head.substr(0, head.find('\n'));
+  for (const char c : first)
+    if ((static_cast<unsigned char>(c) < 0x20 && c != '\t' && c != '\r') || c == '\x7f') return LogFormat::Unknown;
   if (ends_with(path, ".ulg") || ends_with(path, ".bin") || ends_with(path, ".bag") || ends_with(path, ".mcap") ||
       ends_with(path, ".db3"))
     return LogFormat::Unknown;  // text under a binary format's name

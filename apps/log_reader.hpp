@@ -36,8 +36,9 @@ enum class LogFormat { Csv, ULog, DataFlash, DataFlashText, Ros1Bag, Ros2Mcap, S
 
 /// The format of a file from its first bytes (`head`: at least its first 4 KiB, or all of it)
 /// and, where the bytes do not settle it, its name: ULog magic, the DataFlash header 0xA3 0x95,
-/// a text line "FMT, 128, 89, FMT", the ROS bag and MCAP magics, SQLite (a ROS 2 .db3); text
-/// without NUL bytes is CSV; anything else Unknown.
+/// a text line "FMT, 128, 89, FMT", the ROS bag and MCAP magics, SQLite (a ROS 2 .db3); a first
+/// line with control bytes (a binary) or text under a binary format's name (.ulg, .bin, .bag,
+/// .mcap, .db3) is Unknown; other text is CSV.
 LogFormat detect_log_format(std::string_view head, std::string_view path);
 
 /// "ULog", "DataFlash", ...: the format's name in messages.

@@ -580,6 +580,7 @@ TEST_CASE("DataFlash reader: truncated, damaged, text and unknown files", "[cli]
   CHECK(magcal_cli::detect_log_format("mx,my,mz\n1,2,3\n", "x.log") == LogFormat::Csv);
   CHECK(magcal_cli::detect_log_format("mx,my,mz\n1,2,3\n", "x.ulg") == LogFormat::Unknown);
   CHECK(magcal_cli::detect_log_format(std::string("\x7f" "ELF\x02\x01\x00", 7), "x") == LogFormat::Unknown);
+  CHECK(magcal_cli::detect_log_format(std::string("mx,my\n1,\0\n", 11), "x.csv") == LogFormat::Csv);
   CHECK(magcal_cli::detect_log_format("", "x.ulg") == LogFormat::ULog);
   CHECK(magcal_cli::detect_log_format("", "x.csv") == LogFormat::Csv);
 }
