@@ -190,6 +190,45 @@ class Sink {
     out_.gps.push_back(g);
   }
 
+  /// One message of type `name` with layout `l`: `col(c)` gives column c's value in the log's
+  /// units, `str(c)` a text column (both readers call this).
+  template <typename Col, typename Str>
+  void message(const std::string& name, const Layout& l, const Col& col, const Str& str) {
+    const double time = l.time >= 0 ? col(l.time) * l.time_scale : kNaN;
+    switch (l.role) {
+      case Role::Parm: parm(str(l.name), col(l.value)); break;
+      case Role::Mag: {
+        const int instance = l.inst >= 0 ? small_int(col(l.inst), -1) : l.instance;
+        double m[3], o[3], mo[3];
+        for (int a = 0; a < 3; ++a) {
+          m[a] = col(l.v[a]);
+          o[a] = l.ofs[a] >= 0 ? col(l.ofs[a]) : 0;
+          mo[a] = l.mot[a] >= 0 ? col(l.mot[a]) : 0;
+        }
+        const std::size_t before = out_.mags.size();
+        mag(instance, time, m, o, mo);
+        if (out_.mags.size() != before) out_.mags.back().source = l.inst >= 0 ? name + "[" + std::to_string(instance) + "]" : name;
+        break;
+      }
+      case Role::Att:
+        ++out_.attitude;
+        out_.attitude_t.push_back(time);
+        out_.attitude_q.insert(out_.attitude_q.end(), {col(l.v[0]), col(l.v[1]), col(l.v[2]), 0.0});
+        break;
+      case Role::Gps:
+        if (l.inst >= 0 && col(l.inst) != 0) break;
+        gps(time, small_int(col(l.status), 0), col(l.v[0]), col(l.v[1]), col(l.v[2]), col(l.week), col(l.tow));
+        break;
+      case Role::Bat:
+        if (l.inst >= 0 && col(l.inst) != 0) break;
+        ++out_.battery;
+        out_.battery_t.push_back(time);
+        out_.battery_current.push_back(col(l.v[0]));
+        break;
+      case Role::Other: break;
+    }
+  }
+
   void finish() {
     for (const auto& s : out_.mags)
       if (s.not_undone > 0)
@@ -241,11 +280,6 @@ class Sink {
   LogData& out_;
   std::vector<Calib> cal_;
 };
-
-/// The source name of a magnetometer message: "MAG[1]" (instance field) or "MAG2".
-std::string mag_source(const std::string& name, const Layout& l, int instance) {
-  return l.inst >= 0 ? name + "[" + std::to_string(instance) + "]" : name;
-}
 
 // ---- binary -------------------------------------------------------------------------------------
 
@@ -357,53 +391,15 @@ class BinReader {
     types_[static_cast<std::size_t>(type)] = std::move(t);
   }
 
-  double col(const BinType& t, const char* p, int c) const {
-    if (c < 0) return kNaN;
-    return char_value(p + t.offsets[static_cast<std::size_t>(c)], t.format[static_cast<std::size_t>(c)]);
-  }
-
   void message(const BinType& t, const char* p) {
-    const Layout& l = t.layout;
-    const double time = l.time >= 0 ? col(t, p, l.time) * l.time_scale : kNaN;
-    switch (l.role) {
-      case Role::Parm: {
-        const int c = l.name;
-        const char f = t.format[static_cast<std::size_t>(c)];
-        const std::string name = text(p + t.offsets[static_cast<std::size_t>(c)], static_cast<std::size_t>(char_size(f)));
-        sink_.parm(name, col(t, p, l.value));
-        break;
-      }
-      case Role::Mag: {
-        const int instance = l.inst >= 0 ? small_int(col(t, p, l.inst), -1) : l.instance;
-        double m[3], o[3], mo[3];
-        for (int a = 0; a < 3; ++a) {
-          m[a] = col(t, p, l.v[a]);
-          o[a] = l.ofs[a] >= 0 ? col(t, p, l.ofs[a]) : 0;
-          mo[a] = l.mot[a] >= 0 ? col(t, p, l.mot[a]) : 0;
-        }
-        const std::size_t before = out_.mags.size();
-        sink_.mag(instance, time, m, o, mo);
-        if (out_.mags.size() != before) out_.mags.back().source = mag_source(t.name, l, instance);
-        break;
-      }
-      case Role::Att:
-        ++out_.attitude;
-        out_.attitude_t.push_back(time);
-        out_.attitude_q.insert(out_.attitude_q.end(), {col(t, p, l.v[0]), col(t, p, l.v[1]), col(t, p, l.v[2]), 0.0});
-        break;
-      case Role::Gps:
-        if (l.inst >= 0 && col(t, p, l.inst) != 0) break;
-        sink_.gps(time, small_int(col(t, p, l.status), 0), col(t, p, l.v[0]), col(t, p, l.v[1]),
-                  col(t, p, l.v[2]), col(t, p, l.week), col(t, p, l.tow));
-        break;
-      case Role::Bat:
-        if (l.inst >= 0 && col(t, p, l.inst) != 0) break;
-        ++out_.battery;
-        out_.battery_t.push_back(time);
-        out_.battery_current.push_back(col(t, p, l.v[0]));
-        break;
-      case Role::Other: break;
-    }
+    const auto col = [&](int c) {
+      return c < 0 ? kNaN : char_value(p + t.offsets[static_cast<std::size_t>(c)], t.format[static_cast<std::size_t>(c)]);
+    };
+    const auto str = [&](int c) {
+      return text(p + t.offsets[static_cast<std::size_t>(c)],
+                  static_cast<std::size_t>(char_size(t.format[static_cast<std::size_t>(c)])));
+    };
+    sink_.message(t.name, t.layout, col, str);
   }
 
   const char* d_;
@@ -489,42 +485,9 @@ bool read_dataflash_text(const char* data, std::size_t size, LogData& out, std::
       continue;
     }
     ++out.messages;
-    const Layout& l = t.layout;
     const auto col = [&](int c) { return c < 0 ? kNaN : number(cells[static_cast<std::size_t>(c) + 1]); };
-    const double time = l.time >= 0 ? col(l.time) * l.time_scale : kNaN;
-    switch (l.role) {
-      case Role::Parm: sink.parm(std::string(cells[static_cast<std::size_t>(l.name) + 1]), col(l.value)); break;
-      case Role::Mag: {
-        const int instance = l.inst >= 0 ? small_int(col(l.inst), -1) : l.instance;
-        double m[3], o[3], mo[3];
-        for (int a = 0; a < 3; ++a) {
-          m[a] = col(l.v[a]);
-          o[a] = l.ofs[a] >= 0 ? col(l.ofs[a]) : 0;
-          mo[a] = l.mot[a] >= 0 ? col(l.mot[a]) : 0;
-        }
-        const std::size_t before = out.mags.size();
-        sink.mag(instance, time, m, o, mo);
-        if (out.mags.size() != before) out.mags.back().source = mag_source(name, l, instance);
-        break;
-      }
-      case Role::Att:
-        ++out.attitude;
-        out.attitude_t.push_back(time);
-        out.attitude_q.insert(out.attitude_q.end(), {col(l.v[0]), col(l.v[1]), col(l.v[2]), 0.0});
-        break;
-      case Role::Gps:
-        if (l.inst >= 0 && col(l.inst) != 0) break;
-        sink.gps(time, small_int(col(l.status), 0), col(l.v[0]), col(l.v[1]), col(l.v[2]), col(l.week),
-                 col(l.tow));
-        break;
-      case Role::Bat:
-        if (l.inst >= 0 && col(l.inst) != 0) break;
-        ++out.battery;
-        out.battery_t.push_back(time);
-        out.battery_current.push_back(col(l.v[0]));
-        break;
-      case Role::Other: break;
-    }
+    const auto str = [&](int c) { return std::string(cells[static_cast<std::size_t>(c) + 1]); };
+    sink.message(name, t.layout, col, str);
   }
   if (fmts == 0) {
     error = "not a text DataFlash log (no line 'FMT, ...' describes its messages)";
