@@ -61,6 +61,8 @@ if(MAGCAL_TEST_AXIS_REGRESSION AND
    (NOT CMAKE_CROSSCOMPILING OR CMAKE_SYSTEM_PROCESSOR MATCHES "^(x86_64|AMD64|amd64)$"))
   magcal_add_test(test_axis_regression SOURCES test_axis_regression.cpp)
   target_compile_definitions(test_axis_regression PRIVATE MAGCAL_TEST_DATA_DIR="${CMAKE_CURRENT_SOURCE_DIR}/data")
+  # The message it prints where the golden outputs cannot match, which CTest reports as skipped.
+  set_tests_properties(test_axis_regression PROPERTIES SKIP_REGULAR_EXPRESSION "axis regression skipped")
 endif()
 magcal_add_test(test_models SOURCES test_models.cpp)
 # Model choice (auto_fit's F tests) and the magnetometer-to-IMU alignment: logic in double over
