@@ -32,6 +32,7 @@
 #endif
 #include <magcal/fit/diagnostics.hpp>
 #include <magcal/fit/fit_result.hpp>
+#include <magcal/fit/quality.hpp>
 #include <magcal/fit/refine.hpp>
 #include <magcal/fit/sample_buffer.hpp>
 #include <magcal/fit/segments.hpp>

@@ -4,9 +4,14 @@
 #include "test_support.hpp"
 
 #include <magcal/fit/auto_fit.hpp>
+#include <magcal/fit/quality.hpp>
+
+#include <Eigen/Geometry>
 
 #include <cmath>
+#include <optional>
 #include <string>
+#include <utility>
 
 using namespace magcal;
 
@@ -253,4 +258,306 @@ TEST_CASE("diagnostics: coverage cells, sides, weakest direction, predicted sigm
     CHECK(std::abs(d.radius / 44.0 - 1.0) < 0.15);
     CHECK(std::abs(d.unit_ratio * 49822.0 / 44.0 - 1.0) < 0.15);
   }
+}
+
+// ---- Acceptance gates (quality.hpp): every gate fires on a case made for it, and clean data
+// (full sphere, 90-degree caps) pass every gate.
+
+namespace {
+
+/// |a - b| <= rel |b| (Catch's Approx is spelt differently in v2 and v3).
+bool near(double a, double b, double rel) { return std::abs(a - b) <= rel * std::abs(b); }
+
+/// The field directions of a yaw-only swing (two turns) at `dip_deg`, with roll and pitch
+/// wobbling sinusoidally by `wobble_deg` (amplitude) at two unrelated frequencies.
+Eigen::Matrix3Xd yaw_swing(Eigen::Index n, double dip_deg, double wobble_deg) {
+  const double dip = deg_to_rad(dip_deg), w = deg_to_rad(wobble_deg);
+  const Eigen::Vector3d earth(std::cos(dip), 0.0, std::sin(dip));
+  Eigen::Matrix3Xd d(3, n);
+  for (Eigen::Index k = 0; k < n; ++k) {
+    const double t = double(k) / double(n);
+    const double yaw = 4.0 * pi<double> * t;
+    const double roll = w * std::sin(2.0 * pi<double> * 7.3 * t);
+    const double pitch = w * std::sin(2.0 * pi<double> * 11.9 * t + 1.0);
+    const Eigen::Matrix3d r = (Eigen::AngleAxisd(yaw, Eigen::Vector3d::UnitZ()) *
+                               Eigen::AngleAxisd(pitch, Eigen::Vector3d::UnitY()) *
+                               Eigen::AngleAxisd(roll, Eigen::Vector3d::UnitX()))
+                                  .toRotationMatrix();
+    d.col(k) = r.transpose() * earth;
+  }
+  return d;
+}
+
+/// Prints every failed gate of `q` (so a failure names what fired).
+template <typename Scalar>
+void print_quality(const char* what, const Quality<Scalar>& q) {
+  std::printf("  %s: %s", what, to_string(q.verdict));
+  for (const auto& g : q.gates)
+    if (!g.pass)
+      std::printf("; %s %s %.4g [%.4g, %.4g]", g.name(), g.hard ? "hard" : "soft", double(g.value),
+                  double(g.lower), double(g.upper));
+  std::printf("\n");
+}
+
+/// The failed gates of `q` as a bit mask (bit i: Gate i).
+template <typename Scalar>
+unsigned failed_mask(const Quality<Scalar>& q) {
+  unsigned m = 0;
+  for (int i = 0; i < kGateCount; ++i)
+    if (!q.gates[std::size_t(i)].pass) m |= 1u << i;
+  return m;
+}
+
+unsigned bit(Gate g) { return 1u << static_cast<int>(g); }
+
+AutoFitResult<double, 3> auto_fit_of(const Eigen::Matrix3Xd& h, std::optional<double> field = {},
+                                     std::optional<double> mg_per_unit = {}) {
+  AutoOptions<double> opt;
+  opt.fit.field_strength = field;
+  opt.quality.milligauss_per_unit = mg_per_unit;
+  return auto_fit<double, 3>(h, opt);
+}
+
+}  // namespace
+
+TEST_CASE("quality: clean full-sphere and 90-degree-cap logs pass every gate", "[quality]") {
+  // Axis and soft-iron truths of the benchmark's grid (hard iron up to the field), caps about
+  // random poles, 0.5 % and 2 % noise, N = 300; field given (unit unknown) and estimated (nT).
+  const double field = 50000.0;
+  auto rng = magcal::test::seeded(850, "quality: clean logs");
+  int trials = 0, accepted = 0;
+  for (double cap : {180.0, 90.0})
+    for (double noise : {0.005, 0.02})
+      for (int t = 0; t < 10; ++t) {
+        const Calibration3d truth = t % 2 ? magcal::test::grid::soft_truth<3>(field, rng)
+                                          : magcal::test::grid::axis_truth<3>(field, rng);
+        const auto h = sim::readings<double, 3>(
+            truth, field, noise * field, magcal::test::grid::cap_about_random_pole(300, cap, rng), rng);
+        const bool estimated = t % 3 == 0;
+        const auto r = estimated ? auto_fit_of(h, {}, 0.01) : auto_fit_of(h, field);
+        REQUIRE(r.ok());
+        ++trials;
+        if (r.quality.accepted()) {
+          ++accepted;
+        } else {
+          INFO("cap " << cap << " noise " << noise << " trial " << t);
+          print_quality("false alarm", r.quality);
+        }
+        CHECK(r.quality.accepted());
+        CHECK(r.quality[Gate::SingleAxis].evaluated);
+        CHECK(r.quality[Gate::FieldRange].evaluated == estimated);
+      }
+  std::printf("  clean logs: %d of %d accepted\n", accepted, trials);
+}
+
+TEST_CASE("quality: a yaw-only swing fails single_axis whatever the tilt wobble", "[quality]") {
+  // Flat yaw is refused by the fit itself (Degenerate); with 3-10 degrees of wobble the fit is
+  // Ok and its hard iron is 5 to 180 % of the field off: the gate must fire.
+  const double field = 50000.0;
+  auto rng = magcal::test::seeded(851, "quality: yaw-only swings");
+  for (double wobble : {3.0, 5.0, 10.0}) {
+    const Calibration3d truth = magcal::test::grid::axis_truth<3>(0.3 * field, rng);
+    const auto h = sim::readings<double, 3>(truth, field, 0.005 * field, yaw_swing(600, 60.0, wobble), rng);
+    const auto r = auto_fit_of(h);
+    INFO("wobble " << wobble << " deg");
+    REQUIRE(r.ok());
+    print_quality("yaw swing", r.quality);
+    CHECK(r.quality.verdict == Verdict::Reject);
+    CHECK(r.quality.failed(Gate::SingleAxis));
+    CHECK(r.quality[Gate::SingleAxis].hard);
+    CHECK(r.quality[Gate::SingleAxis].value < 8.0);
+  }
+  // Exactly flat: the fit's own refusal, which the `fit` gate carries.
+  const Calibration3d truth = magcal::test::grid::axis_truth<3>(0.3 * field, rng);
+  const auto flat = auto_fit_of(sim::readings<double, 3>(truth, field, 0.005 * field, yaw_swing(600, 60.0, 0.0), rng));
+  CHECK(flat.status() == Status::Degenerate);
+  CHECK(flat.quality.verdict == Verdict::Reject);
+  CHECK(failed_mask(flat.quality) == bit(Gate::Fit));
+}
+
+TEST_CASE("quality: 4 and 6 samples, a normalised log, a non-converged refinement", "[quality]") {
+  const double field = 50000.0;
+  auto rng = magcal::test::seeded(852, "quality: tiny, normalised, not converged");
+  const Calibration3d truth = magcal::test::grid::axis_truth<3>(0.3 * field, rng);
+  // 4 samples: refused by the fit itself (3-D needs 2 Dim = 6), which the `fit` gate carries.
+  const auto h4 = sim::readings<double, 3>(truth, field, 0.005 * field, sim::cap_directions(4, 180.0, rng), rng);
+  const auto r4 = auto_fit_of(h4, field);
+  CHECK(r4.status() == Status::TooFewSamples);
+  CHECK(failed_mask(r4.quality) == bit(Gate::Fit));
+  CHECK(r4.quality.verdict == Verdict::Reject);
+  // 6 samples: auto takes the sphere, determined (2 degrees of freedom) but 1.5 samples per
+  // parameter; the axis model on them is exactly determined (6 parameters): not a calibration.
+  const auto h6 = sim::readings<double, 3>(truth, field, 0.005 * field, sim::cap_directions(6, 180.0, rng), rng);
+  const auto r6 = auto_fit_of(h6);
+  REQUIRE(r6.ok());
+  print_quality("6 samples", r6.quality);
+  CHECK(!r6.quality.failed(Gate::Determined));
+  CHECK(r6.quality.failed(Gate::SamplesPerParameter));
+  CHECK(near(r6.quality[Gate::SamplesPerParameter].value, 1.5, 1e-12));
+  CHECK(r6.quality.verdict == Verdict::Reject);
+  const auto a6 = model_fit<model::Axis, double, 3>(h6, AutoOptions<double>{});
+  REQUIRE(a6.ok());
+  const auto q6 = assess(a6, diagnose<model::Axis>(a6, h6), h6);
+  print_quality("6 samples, axis model", q6);
+  CHECK(q6.failed(Gate::Determined));
+  CHECK(q6[Gate::Determined].value == 0.0);
+  CHECK(q6.verdict == Verdict::Reject);
+
+  // A driver that normalises every reading to 1e-4 (tesla): the fit is "perfect" and means nothing.
+  Eigen::Matrix3Xd unit_h = sim::cap_directions(500, 180.0, rng) * 1e-4;
+  const auto rn = auto_fit_of(unit_h);
+  REQUIRE(rn.ok());
+  print_quality("normalised", rn.quality);
+  CHECK(rn.quality.failed(Gate::MagnitudeSpread));
+  CHECK(rn.quality[Gate::MagnitudeSpread].value < 1e-12);
+  CHECK(rn.quality.verdict == Verdict::Reject);
+
+  // The refinement at its iteration limit: model_fit keeps it as Ok, the gate says so (soft).
+  const auto hc = sim::readings<double, 3>(truth, field, 0.005 * field, sim::cap_directions(300, 180.0, rng), rng);
+  AutoOptions<double> opt;
+  opt.fit.field_strength = field;
+  opt.refinement.max_iterations = 1;  // and no tolerance that the first step could meet
+  opt.refinement.cost_tolerance = opt.refinement.step_tolerance = opt.refinement.gradient_tolerance = 0.0;
+  const auto rc = auto_fit<double, 3>(hc, opt);
+  REQUIRE(rc.ok());
+  print_quality("1 iteration", rc.quality);
+  CHECK(rc.visit([](const auto& x) { return x.refinement.termination; }) == Termination::MaxIterations);
+  CHECK(failed_mask(rc.quality) == bit(Gate::Converged));
+  CHECK(rc.quality.verdict == Verdict::Warn);
+}
+
+TEST_CASE("quality: the gates on W, the field, the hard iron and its sigma", "[quality]") {
+  const double field = 52000.0;  // nT
+  auto rng = magcal::test::seeded(853, "quality: W, field, hard iron");
+  const Eigen::Vector3d b(3000.0, -2000.0, 1500.0);
+  auto log = [&](const Eigen::Matrix3d& w, const Eigen::Vector3d& hard_iron, double cap, double noise) {
+    return sim::readings<double, 3>(Calibration3d(hard_iron, w, Model::Full), field, noise * field,
+                                    magcal::test::grid::cap_about_random_pole(400, cap, rng), rng);
+  };
+  auto model = [](const Eigen::Matrix3Xd& h, std::optional<double> f, std::optional<double> mg) {
+    AutoOptions<double> opt;
+    opt.fit.field_strength = f;
+    opt.fit.min_coverage = 0.01;  // the raw spread ratio of W's 0.05 case is 0.05
+    const auto r = model_fit<model::Full, double, 3>(h, opt);
+    QualityOptions<double> qo;
+    qo.milligauss_per_unit = mg;
+    return std::make_pair(r, assess(r, diagnose<model::Full>(r, h), h, qo));
+  };
+
+  // A full-model W with an eigenvalue of 0.05 along (1, 1, 1): its diagonal (0.68) and
+  // off-diagonal (0.32) pass ArduPilot's checks; the eigenvalue gate does not.
+  const Eigen::Vector3d axis = Eigen::Vector3d::Ones().normalized();
+  const Eigen::Matrix3d w05 = Eigen::Matrix3d::Identity() - 0.95 * axis * axis.transpose();
+  const auto [r05, q05] = model(log(w05, b, 180.0, 0.005), field, {});
+  REQUIRE(r05.ok());
+  print_quality("W eigenvalue 0.05", q05);
+  CHECK(!q05.failed(Gate::CorrectionDiagonal));
+  CHECK(!q05.failed(Gate::CorrectionOffDiagonal));
+  CHECK(q05.failed(Gate::CorrectionEigenvalues));
+  CHECK(near(q05[Gate::CorrectionEigenvalues].value, 0.05, 0.02));
+  CHECK(q05.verdict == Verdict::Reject);
+
+  // A sensor whose gain is 37x too low (a PX4 log fitted with the field estimated: 1,408 nT for
+  // an IGRF field of 52,000): estimated, the field is outside ArduPilot's 150-950 mGauss; given,
+  // the correction's entries of 37 are.
+  const Eigen::Matrix3d w37 = Eigen::Matrix3d::Identity() * (52000.0 / 1408.0);
+  const auto h37 = sim::readings<double, 3>(Calibration3d(b / 37.0, w37, Model::Full), field, 0.005 * 1408.0,
+                                            sim::cap_directions(400, 180.0, rng), rng);
+  const auto [re, qe] = model(h37, {}, 0.01);
+  REQUIRE(re.ok());
+  CHECK(near(re.field_strength, 1408.0, 0.01));
+  print_quality("field estimated 1408 nT", qe);
+  CHECK(qe.failed(Gate::FieldRange));
+  CHECK(near(qe[Gate::FieldRange].value, 14.08, 0.01));  // mGauss
+  CHECK(qe.verdict == Verdict::Reject);
+  const auto [rg, qg] = model(h37, field, 0.01);
+  REQUIRE(rg.ok());
+  print_quality("field given 52000 nT", qg);
+  CHECK(qg.failed(Gate::FieldRange));
+  CHECK(qg.failed(Gate::CorrectionDiagonal));
+  CHECK(qg.failed(Gate::CorrectionEigenvalues));
+  CHECK(near(qg[Gate::CorrectionDiagonal].value, 52000.0 / 1408.0, 0.01));
+  // The same data with the unit unknown: the radius range is not evaluated.
+  const auto [ru, qu] = model(h37, {}, {});
+  CHECK(!qu[Gate::FieldRange].evaluated);
+
+  // Off-diagonal 1.1 (eigenvalues 0.9, 1, 3.1): ArduPilot's off-diagonal check and the soft scale.
+  Eigen::Matrix3d woff = Eigen::Matrix3d::Identity() * 2.0;
+  woff(2, 2) = 1.0;
+  woff(0, 1) = woff(1, 0) = 1.1;
+  const auto [ro, qo] = model(log(woff, b, 180.0, 0.005), field, {});
+  REQUIRE(ro.ok());
+  print_quality("off-diagonal 1.1", qo);
+  CHECK(failed_mask(qo) == (bit(Gate::CorrectionOffDiagonal) | bit(Gate::ScaleFactor)));
+  // A scale of 1.8 on one axis: the soft gate alone, a Warn.
+  Eigen::Matrix3d w18 = Eigen::Matrix3d::Identity();
+  w18(0, 0) = 1.8;
+  const auto [rs, qs] = model(log(w18, b, 180.0, 0.005), field, {});
+  print_quality("scale 1.8", qs);
+  CHECK(failed_mask(qs) == bit(Gate::ScaleFactor));
+  CHECK(qs.verdict == Verdict::Warn);
+
+  // Hard iron 3x the field: beyond ArduPilot's earlier 1000 mGauss (2 R) but within
+  // COMPASS_OFFS_MAX (3.6 R): a Warn; 4x the field: a Reject.
+  const Eigen::Vector3d b3(3.0 * field, 0.2 * field, -0.1 * field);
+  const auto [r3, q3] = model(log(Eigen::Matrix3d::Identity(), b3, 180.0, 0.005), field, {});
+  REQUIRE(r3.ok());
+  print_quality("hard iron 3 R", q3);
+  CHECK(failed_mask(q3) == bit(Gate::HardIron));
+  CHECK(near(q3[Gate::HardIron].value, 3.0, 0.01));
+  CHECK(q3.verdict == Verdict::Warn);
+  const auto [r4, q4] = model(log(Eigen::Matrix3d::Identity(), 4.0 / 3.0 * b3, 180.0, 0.005), field, 0.01);
+  print_quality("hard iron 4 R (nT)", q4);
+  CHECK(q4.failed(Gate::HardIronMax));
+  CHECK(near(q4[Gate::HardIronMax].value, 2080.0, 0.01));  // mGauss
+  CHECK(q4.verdict == Verdict::Reject);
+
+  // The residual: 5 % noise against ArduPilot's 16 mGauss at 520 mGauss (3.1 %).
+  const auto [rn, qn] = model(log(Eigen::Matrix3d::Identity(), b, 180.0, 0.05), field, 0.01);
+  print_quality("noise 5 %", qn);
+  CHECK(qn.failed(Gate::Residual));
+  CHECK(qn[Gate::Residual].value > 16.0);
+
+  // The hard-iron sigma: a full model on a 45-degree cap at 2 % noise (the issue's case)
+  // determines the hard iron to tens of percent of the field: both sigma gates fire, and only
+  // they (its W is sane). On a 20-degree cap the full model's W is absurd, which those gates fire on.
+  const auto [r45, q45] = model(log(Eigen::Matrix3d::Identity(), b, 45.0, 0.02), field, {});
+  REQUIRE(r45.ok());
+  print_quality("full model, 45-degree cap", q45);
+  CHECK(failed_mask(q45) == (bit(Gate::HardIronSigma) | bit(Gate::HardIronSigmaMax)));
+  CHECK(q45[Gate::HardIronSigma].value > 0.1);
+  CHECK(q45.verdict == Verdict::Reject);
+  const auto [r20, q20] = model(log(Eigen::Matrix3d::Identity(), b, 20.0, 0.02), field, {});
+  REQUIRE(r20.ok());
+  print_quality("full model, 20-degree cap", q20);
+  CHECK(q20.failed(Gate::CorrectionEigenvalues));
+  CHECK(q20.verdict == Verdict::Reject);
+}
+
+TEST_CASE("quality: 2-D and float", "[quality]") {
+  // A level pair over a full circle passes; normalised, it fails magnitude_spread. The 3-D
+  // gates (single_axis, field_range) are not evaluated in 2-D.
+  const float field = 20000.0f;
+  auto rng = magcal::test::seeded(854, "quality: 2-D float");
+  const auto truth = magcal::test::grid::axis_truth<2>(0.3 * double(field), rng);
+  const auto dirs = sim::arc_directions(300, 360.0, rng);
+  const auto h = sim::readings<float, 2>(truth, double(field), 0.005 * double(field), dirs, rng);
+  TwoStepOptions<float> fo;
+  fo.field_strength = field;
+  const auto start = TwoStep<float, 2, model::Axis>().fit(h, fo);
+  REQUIRE(start.ok());
+  const auto r = refine<model::Axis>(h, start, RefineOptions<float>{});
+  REQUIRE(r.ok());
+  const auto q = assess(r, Diagnostics<float, 2>{}, h);
+  print_quality("2-D float circle", q);
+  CHECK(q.accepted());
+  CHECK(!q[Gate::SingleAxis].evaluated);
+  CHECK(!q[Gate::FieldRange].evaluated);
+  const Eigen::Matrix2Xf flat = dirs.cast<float>() * 0.5f;
+  const auto rf = TwoStep<float, 2, model::Axis>().fit(flat, TwoStepOptions<float>{});
+  REQUIRE(rf.ok());
+  const auto qf = assess(rf, Diagnostics<float, 2>{}, flat);
+  print_quality("2-D float normalised", qf);
+  CHECK(qf.failed(Gate::MagnitudeSpread));
+  CHECK(qf.verdict == Verdict::Reject);
 }

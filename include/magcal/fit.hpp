@@ -1,6 +1,6 @@
 // magcal: the calibration (Eigen only): the core types, the models, the two-step fit and its
 // streaming accumulator, the maximum-likelihood refinement, the model choice, the diagnostics,
-// the Cramer-Rao bound, the sample buffer and the window search.
+// the acceptance gates, the Cramer-Rao bound, the sample buffer and the window search.
 #pragma once
 
 #include "magcal/core/assert.hpp"
@@ -16,6 +16,7 @@
 #include "magcal/fit/crlb.hpp"
 #include "magcal/fit/diagnostics.hpp"
 #include "magcal/fit/fit_result.hpp"
+#include "magcal/fit/quality.hpp"
 #include "magcal/fit/refine.hpp"
 #include "magcal/fit/sample_buffer.hpp"
 #include "magcal/fit/segments.hpp"

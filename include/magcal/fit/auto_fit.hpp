@@ -49,6 +49,7 @@
 #include "magcal/detail/small_dense.hpp"
 #include "magcal/fit/diagnostics.hpp"
 #include "magcal/fit/fit_result.hpp"
+#include "magcal/fit/quality.hpp"
 #include "magcal/fit/refine.hpp"
 #include "magcal/fit/two_step.hpp"
 
@@ -77,6 +78,7 @@ struct AutoOptions {
   /// whose refinement is not Ok keeps its two-step fit (its `refinement` says what happened).
   bool refine = true;
   RefineOptions<Scalar> refinement;  ///< the refinement's options (loss, tolerances)
+  QualityOptions<Scalar> quality;    ///< the limits of the chosen model's gates (quality.hpp)
 };
 
 /// The first of AutoOptions' own levels out of (0, 0.5] (index -1: none), from the table of
@@ -130,6 +132,7 @@ struct AutoFitResult {
   /// Full against sphere, computed only when the axis candidate failed (nested as well).
   ModelTest<Scalar> full_vs_sphere;
   Diagnostics<Scalar, Dim> diagnostics;  ///< of the chosen model
+  Quality<Scalar> quality;               ///< the chosen model's gates and verdict (quality.hpp)
 
   Status status() const noexcept { return visit([](const auto& r) { return r.status; }); }
   bool ok() const noexcept { return status() == Status::Ok; }
@@ -273,11 +276,12 @@ AutoFitResult<Scalar, Dim> auto_fit(
     const Eigen::Ref<const Eigen::Matrix<Scalar, Dim, Eigen::Dynamic>>& samples,
     const AutoOptions<Scalar>& options = {}) {
   AutoFitResult<Scalar, Dim> out;
-  auto refuse = [&out](const Reason<Scalar>& why) {
+  auto refuse = [&out, &samples, &options](const Reason<Scalar>& why) {
     out.sphere.set(Status::InvalidOption, why);
     out.axis.set(Status::InvalidOption, why);
     out.full.set(Status::InvalidOption, why);
     out.chosen = Model::AxisAligned;
+    out.quality = assess(out.axis, out.diagnostics, samples, options.quality);
     return out;
   };
   if (const InvalidOption<Scalar> bad = invalid_option(options))
@@ -319,6 +323,9 @@ AutoFitResult<Scalar, Dim> auto_fit(
   else if (out.chosen == Model::Sphere)
     out.diagnostics = diagnose<model::Sphere>(out.sphere, samples, options.diagnostics);
   else out.diagnostics = diagnose<model::Axis>(out.axis, samples, options.diagnostics);
+  out.quality = out.visit([&](const auto& r) {
+    return assess(r, out.diagnostics, samples, options.quality);
+  });
   return out;
 }
 
