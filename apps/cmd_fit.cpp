@@ -1,7 +1,7 @@
 // magcal fit [--dim 2|3] [--field R | --location LAT,LON,ALT_M --date YYYY-MM-DD
 //            [--field-model igrf14|wmm2025] [--unit uT|nT|G|mG|T]] [--columns mx,my,mz]
 //            [--window T0,T1|auto|all] [--model sphere|axis|full|auto] [--no-refine]
-//            [--robust none|huber|cauchy] [--strict] [--output F] [--plot F.svg]
+//            [--robust none|huber|cauchy] [--accept strict|warn] [--strict] [--output F] [--plot F.svg]
 //            [--accel AX,AY,AZ|auto [--gyro GX,GY,GZ|auto [--no-joint]] [--time T]]
 //            [--instance N] FILE.csv|FILE.ulg|FILE.bin|FILE.log|-
 // A PX4 ULog or ArduPilot DataFlash log is recognised by its first bytes (log_input.hpp) and its
@@ -9,7 +9,8 @@
 // Without --columns the field columns are found by their common names (csv.hpp), and a unit
 // suffix in their names (mx_uT) is the data's unit.
 // Fits a calibration model by the two-step estimator (batch QR), refines it by maximum
-// likelihood (refine.hpp) unless --no-refine, and prints one JSON object.
+// likelihood (refine.hpp) unless --no-refine, and prints one JSON object. The fit's acceptance
+// gates (quality.hpp) are in its "quality"; a failed hard gate exits 3 under --accept strict.
 //
 // The command: its options (add_fit_command) and run_fit's steps, in order: the arguments'
 // own checks, the log's rows (the window, the unit), the reference field, the fit, the
@@ -56,6 +57,7 @@ struct FitArgs {
   std::string plot;  // --plot FILE.svg
   std::string unit = "nT";
   bool unit_given = false;  // --unit on the command line (else a column name's unit, else nT)
+  std::string accept = "strict";  // --accept: strict (a failed hard gate exits 3) or warn
   bool strict = false;
   bool no_refine = false;
   std::string robust = "none";
@@ -81,6 +83,7 @@ struct FitContext {
   magcal::RefineOptions<double> refinement;
   std::string field_source;
   std::string unit;
+  magcal::QualityOptions<double> quality;  // the gates' limits (the unit when it is known)
   Fit3* kept = nullptr;  // where the 3-D fit's result is kept for the joint refinement
 };
 
@@ -106,9 +109,9 @@ nlohmann::json fit_model(const Eigen::Ref<const Eigen::Matrix<double, Dim, Eigen
   ok = r.ok();
   keep_fit<Dim>(r, c);
   nlohmann::json j = result_json<Dim>(r);
-  if (r.ok())
-    j["diagnostics"] = diagnostics_json<Dim>(magcal::diagnose<Model>(r, h), r.field_strength,
-                                             c.field_source, c.unit);
+  const auto d = magcal::diagnose<Model>(r, h);
+  if (r.ok()) j["diagnostics"] = diagnostics_json<Dim>(d, r.field_strength, c.field_source, c.unit);
+  j["quality"] = quality_json(magcal::assess(r, d, h, c.quality));
   return j;
 }
 
@@ -119,6 +122,7 @@ nlohmann::json fit_auto(const Eigen::Ref<const Eigen::Matrix<double, Dim, Eigen:
   opt.fit = c.options;
   opt.refine = c.refine;
   opt.refinement = c.refinement;
+  opt.quality = c.quality;
   const auto r = magcal::auto_fit<double, Dim>(h, opt);
   ok = r.ok();
   r.visit([&c](const auto& x) { keep_fit<Dim>(x, c); });
@@ -128,6 +132,7 @@ nlohmann::json fit_auto(const Eigen::Ref<const Eigen::Matrix<double, Dim, Eigen:
     j["diagnostics"] = diagnostics_json<Dim>(r.diagnostics,
                                              r.visit([](const auto& x) { return x.field_strength; }),
                                              c.field_source, c.unit);
+  j["quality"] = quality_json(r.quality);
   return j;
 }
 
@@ -222,6 +227,7 @@ struct FitInput {
   nlohmann::json window = {{"source", "all"}};
   std::string unit;
   InputDescription description;  // the log's format, magnetometer and position (CSV: none)
+  bool unit_known = false;  // --unit given or a column name's suffix (else nT is assumed)
 };
 
 /// Reads the log: the field columns (named by --columns, else found by their common names,
@@ -262,6 +268,7 @@ std::string read_input(const FitArgs& a, FitInput& in) {
   }
   // The unit a column name carries (mx_uT) is the data's unit unless --unit says otherwise.
   in.unit = a.unit;
+  in.unit_known = a.unit_given || !loaded.unit.empty();
   if (!loaded.unit.empty()) {
     if (a.unit_given && a.unit != loaded.unit)
       return "--unit " + a.unit + " but the columns' names say " + loaded.unit + " (" + loaded.names[0] + ")";
@@ -340,6 +347,7 @@ nlohmann::json fit_rows(const FitArgs& a, const FitInput& in, const ReferenceFie
                                                    : magcal::Loss::None;
   context.field_source = f.source.get<std::string>();
   context.unit = in.unit;
+  if (in.unit_known) context.quality.milligauss_per_unit = milligauss_per_unit(in.unit);
   const std::vector<double>& values = in.loaded.values;
   nlohmann::json j = a.dim == 3 ? fit_samples<3>(values, a.model, context, ok)
                                 : fit_samples<2>(values, a.model, context, ok);
@@ -421,7 +429,18 @@ int run_fit(const FitArgs& a) {
     if (!(out << text)) return usage_error("cannot write '" + a.output + "'");
   }
   std::cout << text;
-  return ok ? kExitOk : kExitCannotCalibrate;
+  if (!ok) return kExitCannotCalibrate;
+  // The failed gates, with their numbers, on stderr; a failed hard gate is exit 3 when strict.
+  const auto& quality = j["quality"];
+  for (const std::string& line : quality_messages(quality))
+    std::cerr << "magcal fit: " << line << '\n';
+  const bool rejected = quality["verdict"] == "reject";
+  if (rejected && a.accept == "strict") {
+    std::cerr << "magcal fit: rejected: a hard acceptance gate failed (--accept warn to accept "
+                 "it anyway; the JSON's \"quality\" lists every gate)\n";
+    return kExitCannotCalibrate;
+  }
+  return kExitOk;
 }
 
 }  // namespace
@@ -466,6 +485,10 @@ CLI::App* add_fit_command(CLI::App& app, int* exit_code) {
                   "loss of the refinement: none (the default, least squares), huber or cauchy "
                   "(logs with spikes; also protects the two-step start)")
       ->check(CLI::IsMember({"none", "huber", "cauchy"}));
+  cmd->add_option("--accept", args->accept,
+                  "strict (the default): exit 3 when a hard acceptance gate fails (docs/guide/"
+                  "quality.md); warn: print the failed gates on stderr and exit 0")
+      ->check(CLI::IsMember({"strict", "warn"}));
   cmd->add_flag("--strict", args->strict, "refuse rows with NaN or Inf instead of skipping them");
   cmd->add_option("--accel", args->accel,
                   "AX,AY,AZ: accelerometer columns (or auto: found by their common names, ax, "

@@ -231,6 +231,65 @@ nlohmann::json diagnostics_json(const magcal::Diagnostics<double, Dim>& d, doubl
   return j;
 }
 
+double milligauss_per_unit(const std::string& unit) {
+  if (unit == "nT") return 0.01;
+  if (unit == "uT") return 10.0;
+  if (unit == "mG") return 1.0;
+  if (unit == "G") return 1000.0;
+  if (unit == "T") return 1.0e7;
+  return 0.0;
+}
+
+nlohmann::json quality_json(const magcal::Quality<double>& q) {
+  auto number = [](double v) { return std::isfinite(v) ? nlohmann::json(v) : nlohmann::json(nullptr); };
+  nlohmann::json gates = nlohmann::json::array();
+  for (const auto& g : q.gates) {
+    nlohmann::json x;
+    x["name"] = g.name();
+    x["value"] = g.evaluated ? number(g.value) : nlohmann::json(nullptr);
+    if (g.has_lower() && g.has_upper())
+      x["limit"] = {g.lower, g.upper};
+    else
+      x["limit"] = g.has_lower() ? number(g.lower) : number(g.upper);
+    x["bound"] = g.has_lower() && g.has_upper() ? "range" : (g.has_lower() ? "min" : "max");
+    x["unit"] = magcal::to_string(g.unit);
+    x["pass"] = g.pass;
+    x["hard"] = g.hard;
+    x["evaluated"] = g.evaluated;
+    if (!g.pass) x["meaning"] = magcal::describe_failure(g.id);
+    gates.push_back(x);
+  }
+  return {{"verdict", magcal::to_string(q.verdict)},
+          {"hard_failures", q.failures(true)},
+          {"soft_failures", q.failures(false)},
+          {"gates", gates}};
+}
+
+std::vector<std::string> quality_messages(const nlohmann::json& quality) {
+  std::vector<std::string> out;
+  auto text = [](const nlohmann::json& v, const std::string& unit) {
+    std::string s = v.is_number() ? format_short(v.get<double>()) : std::string("unknown");
+    return unit.empty() || !v.is_number() ? s : s + " " + unit;
+  };
+  for (const auto& g : quality["gates"]) {
+    if (g["pass"].get<bool>()) continue;
+    const std::string unit = g["unit"].get<std::string>();
+    const std::string bound = g["bound"].get<std::string>();
+    std::string line = "gate " + g["name"].get<std::string>() + " failed (" +
+                       (g["hard"].get<bool>() ? "hard" : "soft") + "): " + text(g["value"], unit);
+    if (bound == "range")
+      line += ", limits " + text(g["limit"][0], "") + " to " + text(g["limit"][1], unit);
+    else
+      line += std::string(bound == "min" ? ", at least " : ", at most ") + text(g["limit"], unit);
+    out.push_back(line + "; " + g["meaning"].get<std::string>());
+  }
+  if (!out.empty())
+    out.push_back("quality: " + quality["verdict"].get<std::string>() + " (" +
+                  std::to_string(quality["hard_failures"].get<int>()) + " hard, " +
+                  std::to_string(quality["soft_failures"].get<int>()) + " soft gate(s) failed)");
+  return out;
+}
+
 template <int Dim>
 nlohmann::json model_choice_json(const magcal::AutoFitResult<double, Dim>& r) {
   const bool refined = r.axis.refinement.refined && r.full.refinement.refined;

@@ -11,6 +11,7 @@
 #include <nlohmann/json.hpp>
 
 #include <string>
+#include <vector>
 
 namespace magcal_cli {
 
@@ -32,6 +33,18 @@ nlohmann::json result_json(const magcal::FitResult<double, Dim, Model>& r);
 template <int Dim>
 nlohmann::json diagnostics_json(const magcal::Diagnostics<double, Dim>& d, double field,
                                 const std::string& field_source, const std::string& unit);
+
+/// A fit's acceptance gates (quality.hpp): the verdict, the counts of failed hard and soft gates,
+/// and every gate with its name, value, limit (a number, or [min, max] for a range), unit, pass,
+/// hard and evaluated (value null when not evaluated or unknown).
+nlohmann::json quality_json(const magcal::Quality<double>& q);
+
+/// One line per failed gate of `quality_json`'s object ("gate single_axis failed (hard): 2.9
+/// deg, at least 8 deg"), then the verdict; nothing when every gate passed.
+std::vector<std::string> quality_messages(const nlohmann::json& quality);
+
+/// mGauss per unit of "nT", "uT", "mG", "G", "T" (the gates' absolute limits); 0 otherwise.
+double milligauss_per_unit(const std::string& unit);
 
 /// auto_fit()'s choice: the criterion, the three candidates and the F tests between them.
 template <int Dim>

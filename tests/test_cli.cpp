@@ -146,6 +146,92 @@ TEST_CASE("magcal fit: data that cannot be calibrated exit with 3 and say why", 
   CHECK(j["hard_iron"].is_null());
 }
 
+TEST_CASE("magcal fit: the acceptance gates in the JSON, on stderr and in the exit code", "[cli][quality]") {
+  magcal::test::TempDir dir;
+  // A clean full-sphere log: every gate passes, the unit (a column suffix) makes the mGauss
+  // limits absolute and the field-range gate evaluated.
+  {
+    auto rng = magcal::test::seeded(860, "CLI quality: clean");
+    const Calibration3d truth = sim::random_axis_truth<3>(0.3 * 48500.0, 0.9, 1.1, rng);
+    const auto h = sim::readings<double, 3>(truth, 48500.0, 0.005 * 48500.0, sim::cap_directions(600, 180.0, rng), rng);
+    std::FILE* f = std::fopen(dir.file("clean.csv").c_str(), "w");
+    std::fprintf(f, "mx_nT,my_nT,mz_nT\n");
+    for (Eigen::Index k = 0; k < h.cols(); ++k) std::fprintf(f, "%.10g,%.10g,%.10g\n", h(0, k), h(1, k), h(2, k));
+    std::fclose(f);
+  }
+  const auto clean = magcal::test::run(kCli + " fit " + quote(dir.file("clean.csv")), dir.file("clean.err"));
+  CHECK(clean.exit_code == 0);
+  const auto jc = nlohmann::json::parse(clean.out);
+  CHECK(jc["quality"]["verdict"] == "accept");
+  CHECK(jc["quality"]["gates"].size() == std::size_t(kGateCount));
+  for (const auto& g : jc["quality"]["gates"]) {
+    CHECK(g.contains("name"));
+    CHECK(g.contains("value"));
+    CHECK(g.contains("limit"));
+    CHECK(g["pass"] == true);
+    CHECK(g["hard"].is_boolean());
+    if (g["name"] == "field_range") {
+      CHECK(g["evaluated"] == true);
+      CHECK(g["unit"] == "mG");
+      CHECK(std::abs(g["value"].get<double>() - 485.0) < 15.0);
+      CHECK(g["limit"] == nlohmann::json::array({150.0, 950.0}));
+    }
+  }
+  CHECK(magcal::test::slurp(dir.file("clean.err")).find("gate") == std::string::npos);
+
+  // A yaw-only swing with 5 degrees of wobble: Ok, and rejected by single_axis (exit 3 by
+  // default, named on stderr with its numbers; --accept warn: the same lines, exit 0).
+  {
+    auto rng = magcal::test::seeded(861, "CLI quality: yaw swing");
+    const Calibration3d truth = sim::random_axis_truth<3>(0.3 * 48500.0, 0.9, 1.1, rng);
+    const double dip = deg_to_rad(60.0), w = deg_to_rad(5.0);
+    Eigen::Matrix3Xd dirs(3, 600);
+    for (Eigen::Index k = 0; k < dirs.cols(); ++k) {
+      const double t = double(k) / double(dirs.cols());
+      const Eigen::Matrix3d r = (Eigen::AngleAxisd(4.0 * pi<double> * t, Eigen::Vector3d::UnitZ()) *
+                                 Eigen::AngleAxisd(w * std::sin(2.0 * pi<double> * 11.9 * t + 1.0), Eigen::Vector3d::UnitY()) *
+                                 Eigen::AngleAxisd(w * std::sin(2.0 * pi<double> * 7.3 * t), Eigen::Vector3d::UnitX()))
+                                    .toRotationMatrix();
+      dirs.col(k) = r.transpose() * Eigen::Vector3d(std::cos(dip), 0.0, std::sin(dip));
+    }
+    const auto h = sim::readings<double, 3>(truth, 48500.0, 0.005 * 48500.0, dirs, rng);
+    std::FILE* f = std::fopen(dir.file("yaw.csv").c_str(), "w");
+    std::fprintf(f, "mx,my,mz\n");
+    for (Eigen::Index k = 0; k < h.cols(); ++k) std::fprintf(f, "%.10g,%.10g,%.10g\n", h(0, k), h(1, k), h(2, k));
+    std::fclose(f);
+  }
+  const auto strict = magcal::test::run(kCli + " fit " + quote(dir.file("yaw.csv")), dir.file("strict.err"));
+  CHECK(strict.exit_code == 3);
+  const auto js = nlohmann::json::parse(strict.out);
+  CHECK(js["status"] == "ok");
+  CHECK(js["quality"]["verdict"] == "reject");
+  bool named = false;
+  for (const auto& g : js["quality"]["gates"])
+    if (g["name"] == "single_axis") {
+      named = true;
+      CHECK(g["pass"] == false);
+      CHECK(g["hard"] == true);
+      CHECK(g["value"].get<double>() < 8.0);
+      CHECK(g["limit"] == 8.0);
+      CHECK(g["unit"] == "deg");
+    }
+  CHECK(named);
+  const std::string err = magcal::test::slurp(dir.file("strict.err"));
+  INFO(err);
+  CHECK(err.find("gate single_axis failed (hard): ") != std::string::npos);
+  CHECK(err.find("at least 8 deg") != std::string::npos);
+  CHECK(err.find("rejected") != std::string::npos);
+  const auto warn = magcal::test::run(kCli + " fit --accept warn " + quote(dir.file("yaw.csv")), dir.file("warn.err"));
+  CHECK(warn.exit_code == 0);
+  CHECK(nlohmann::json::parse(warn.out)["quality"] == js["quality"]);
+  CHECK(magcal::test::slurp(dir.file("warn.err")).find("gate single_axis failed (hard)") != std::string::npos);
+  // One model (--model): its gates too.
+  const auto one = magcal::test::run(kCli + " fit --model sphere " + quote(dir.file("yaw.csv")), dir.file("one.err"));
+  CHECK(one.exit_code == 3);
+  CHECK(nlohmann::json::parse(one.out)["quality"]["verdict"] == "reject");
+  CHECK(magcal::test::run(kCli + " fit --accept maybe " + quote(dir.file("yaw.csv")), dir.file("bad.err")).exit_code == 2);
+}
+
 TEST_CASE("magcal fit: the refinement's sigmas, --no-refine and --robust", "[cli]") {
   magcal::test::TempDir dir;
   const auto log = write_log(dir.file("log.csv"), 90.0, 0.005, 15);
@@ -588,8 +674,10 @@ TEST_CASE("every calibration magcal fit writes reads back in apply and heading",
       for (const std::string field : {" --field 50", ""}) {
         INFO("--dim " << dim << " --model " << model << field);
         const std::string cal = dir.file("cal.json");
-        const auto fit = magcal::test::run(kCli + " fit --dim " + std::to_string(dim) + " --model " + model +
-                                           field + " --output " + quote(cal) + " " + quote(log));
+        // --accept warn: the sphere model leaves residuals the soft-iron truth's size, which the
+        // residual gate refuses; the file it writes must read back all the same.
+        const auto fit = magcal::test::run(kCli + " fit --accept warn --dim " + std::to_string(dim) + " --model " +
+                                           model + field + " --output " + quote(cal) + " " + quote(log));
         REQUIRE(fit.exit_code == 0);
         const auto j = nlohmann::json::parse(fit.out);
         CHECK(j["dim"] == dim);
@@ -630,8 +718,9 @@ TEST_CASE("every calibration magcal fit writes reads back in apply and heading",
   for (const std::string model : {"sphere", "axis", "full"}) {
     INFO("--accel, --model " << model);
     const std::string cal = dir.file("aligned.json");
-    const auto fit = magcal::test::run(kCli + " fit --field 50 --model " + model + " --accel ax,ay,az --output " +
-                                       quote(cal) + " " + quote(dir.file("imu.csv")));
+    // --accept warn: as above, the sphere model's residuals on a soft-iron truth fail a gate.
+    const auto fit = magcal::test::run(kCli + " fit --accept warn --field 50 --model " + model +
+                                       " --accel ax,ay,az --output " + quote(cal) + " " + quote(dir.file("imu.csv")));
     REQUIRE(fit.exit_code == 0);
     const auto j = nlohmann::json::parse(fit.out);
     CHECK(j["model"] == "aligned");

@@ -363,9 +363,11 @@ TEST_CASE("fit: the field columns are found by their common names, with a unit s
                         {{"x", "y", "z"}, "nT"}};
   for (const auto& c : cases) {
     const auto f = write_file("named.csv", renamed_csv(3, 300, c.names));
-    const Run r = magcal({"fit", "--field", "50", f});
+    // --accept warn: a field of 50 is not the Earth's in mG or G, which the field_range gate says.
+    const Run r = magcal({"fit", "--accept", "warn", "--field", "50", f});
     INFO(c.names[0] << ": " << r.err);
     REQUIRE(r.code == kOk);
+    if (c.unit == "mG" || c.unit == "G") CHECK(has(r.err, "gate field_range failed (hard)"));
     const auto j = r.json();
     CHECK(j["columns"] == nlohmann::json(c.names));
     CHECK(j["unit"] == c.unit);
