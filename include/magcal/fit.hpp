@@ -22,6 +22,7 @@
 #include "magcal/fit/segments.hpp"
 #include "magcal/fit/two_step.hpp"
 #include "magcal/fit/two_step_accumulator.hpp"
+#include "magcal/fit/vector_fit.hpp"
 #include "magcal/models/axis.hpp"
 #include "magcal/models/full.hpp"
 #include "magcal/models/sphere.hpp"
