@@ -6,9 +6,13 @@
 #include <magcal/attitude/gravity_track.hpp>
 #include <magcal/attitude/heading.hpp>
 #include <magcal/attitude/joint.hpp>
+#include <magcal/attitude/mount.hpp>
 #include <magcal/attitude/rotations.hpp>
 #include <magcal/attitude/swing.hpp>
 #include <magcal/attitude/tilt.hpp>
+#if __has_include(<magcal/baseline/flight.hpp>)
+#include <magcal/baseline/flight.hpp>
+#endif
 #if __has_include(<magcal/baseline/ekf.hpp>)
 #include <magcal/baseline/ekf.hpp>
 #endif
@@ -38,6 +42,7 @@
 #include <magcal/fit/segments.hpp>
 #include <magcal/fit/two_step.hpp>
 #include <magcal/fit/two_step_accumulator.hpp>
+#include <magcal/fit/vector_fit.hpp>
 #include <magcal/magcal.hpp>
 #include <magcal/models/axis.hpp>
 #include <magcal/models/full.hpp>

@@ -7,5 +7,6 @@
 #include "magcal/attitude/gravity_track.hpp"
 #include "magcal/attitude/heading.hpp"
 #include "magcal/attitude/joint.hpp"
+#include "magcal/attitude/mount.hpp"
 #include "magcal/attitude/swing.hpp"
 #include "magcal/attitude/tilt.hpp"
