@@ -13,7 +13,7 @@ endif()
 # the test preset does, for CI's time (its smoke run then checks the accuracy studies only);
 # the demo preset, the README's main command, builds and runs it.
 option(MAGCAL_BENCH_SPEED "Build the benchmark's speed study (bench/speed.cpp)" ON)
-add_executable(magcal_bench main.cpp accuracy.cpp models.cpp refine.cpp)
+add_executable(magcal_bench main.cpp accuracy.cpp models.cpp refine.cpp vector.cpp)
 if(MAGCAL_BENCH_SPEED)
   target_sources(magcal_bench PRIVATE speed.cpp)
   # The CLI's CSV reader against the bytes' floor and the reader it replaced, and the CLI's whole

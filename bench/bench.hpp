@@ -36,6 +36,9 @@ nlohmann::json run_refine(const Settings& s, bool& ok);
 /// place and 2,000 km away (bench/swing.cpp; needs magcal::geomag).
 nlohmann::json run_swing(const Settings& s, bool& ok);
 
+/// Runs the vector fit's study on simulated flights (bench/vector.cpp).
+nlohmann::json run_vector(const Settings& s, bool& ok);
+
 /// Runs the speed study with Google Benchmark; prints the ratios and targets, writes speed.csv.
 nlohmann::json run_speed(const Settings& s, bool& ok);
 

@@ -5,7 +5,7 @@
 //   magcal_bench --full       the long grid (400 trials per cell, longer timing)
 //   magcal_bench --smoke      the smallest run; checks that it completes with finite numbers (CTest)
 //   --out DIR                 where CSV, JSON and plots go (default ./bench-results)
-//   --only speed,swing        only these studies (accuracy, models, refine, swing, speed; csv:
+//   --only speed,swing        only these studies (accuracy, models, refine, swing, vector, speed; csv:
 //                             the speed study's CSV reading alone)
 //
 // See docs/guide/benchmark.md for what every column means.
@@ -91,8 +91,8 @@ int main(int argc, char** argv) {
   app.add_flag("--no-speed", no_speed, "skip the speed study");
   app.add_flag("--no-plots", no_plots, "do not call gnuplot");
   std::vector<std::string> only;
-  app.add_option("--only", only, "run only these studies (accuracy, models, refine, swing, speed; csv: the speed study's CSV reading alone)")
-      ->check(CLI::IsMember({"accuracy", "models", "refine", "swing", "speed", "csv"}))
+  app.add_option("--only", only, "run only these studies (accuracy, models, refine, swing, vector, speed; csv: the speed study's CSV reading alone)")
+      ->check(CLI::IsMember({"accuracy", "models", "refine", "swing", "vector", "speed", "csv"}))
       ->delimiter(',');
   CLI11_PARSE(app, argc, argv);
   auto wanted = [&](const char* study) {
@@ -122,6 +122,7 @@ int main(int argc, char** argv) {
     if (wanted("accuracy")) j["accuracy"] = run_accuracy(s, ok);
     if (wanted("models")) j["models"] = run_models(s, ok);
     if (wanted("refine")) j["refine"] = run_refine(s, ok);
+    if (wanted("vector")) j["vector"] = run_vector(s, ok);
 #ifdef MAGCAL_BENCH_SWING
     if (wanted("swing")) j["swing"] = run_swing(s, ok);
 #else
