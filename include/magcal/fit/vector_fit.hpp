@@ -8,8 +8,11 @@
 // weighted linear least-squares fit of h_kj on x_k (docs/theory/vector-fit.md). With Gaussian
 // noise in h the least-squares estimate is the maximum-likelihood one, its covariance
 // sigma^2 (X'WX)^-1 is the Cramer-Rao bound of the model, and no iterative refinement changes
-// it; an error in the logged attitude enters through u_k and biases M only at second order in
-// that error (errors in variables: about 1 - sigma_theta^2, 3e-5 for 0.3 deg).
+// it. An error in the logged attitude is another matter: it enters through the regressors u_k
+// (errors in variables) and shrinks M along each body axis by about sigma_theta^2 / s^2, s the
+// RMS spread of u_k / |B| along that axis (3e-3 for 0.3 deg on a hovering multirotor, s ~ 0.09),
+// which moves b by that fraction of M e_axis mean(u); VectorFitOptions::attitude_sigma_rad
+// corrects the normal equations for it (VectorAccumulator::solve()).
 //
 // Two forms: vector_fit() over a batch (coverage weights from MAGFit's direction bins; the
 // solution by column-pivoting Householder QR on the weighted design), and VectorAccumulator, the
