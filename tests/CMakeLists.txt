@@ -134,8 +134,9 @@ magcal_add_test(test_lm SOURCES test_lm.cpp OWN_INSTANCES)
 magcal_add_test(test_segments SOURCES test_segments.cpp)
 # The autopilots' standard rotations against their published test values.
 magcal_add_test(test_rotations SOURCES test_rotations.cpp OWN_INSTANCES)
-# The vector fit, the mounting rotation and the interference report on simulated flights.
-magcal_add_test(test_vector SOURCES test_vector.cpp OWN_INSTANCES)
+# The vector fit, the mounting rotation and the interference report on simulated flights (at -O0
+# its sanitized run took 73 s: SANITIZE_OPTIMISED keeps -O1).
+magcal_add_test(test_vector SOURCES test_vector.cpp OWN_INSTANCES SANITIZE_OPTIMISED)
 if(MAGCAL_TEST_CHOICE_ALIGNMENT)
   magcal_add_test(test_alignment SOURCES test_alignment.cpp SANITIZE_OPTIMISED)
   magcal_add_test(test_tilt SOURCES test_tilt.cpp SANITIZE_OPTIMISED)

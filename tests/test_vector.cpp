@@ -232,7 +232,7 @@ TEST_CASE("vector fit: the accumulator equals the batch, merges exactly, allocat
 }
 
 TEST_CASE("mount: the standard rotation found whenever it beats the runner-up by 2x, none wrongly") {
-  int found = 0, oracle = 0, wrong = 0, trials = 0;
+  int found = 0, oracle = 0, wrong = 0, trials = 0, refused = 0;
   for (Autopilot list : {Autopilot::ArduPilot, Autopilot::PX4}) {
     std::size_t n = 0;
     const StandardRotation* rows = standard_rotations(list, n);
@@ -254,7 +254,11 @@ TEST_CASE("mount: the standard rotation found whenever it beats the runner-up by
         acc.add(h, f.logged[k], f.current[k], f.temperature[k]);
       }
       const MountDetection<double> d = detect_mount(acc, list);
-      REQUIRE(d.fit.ok());
+      if (!d.fit.ok()) {  // a short hover can be too level to separate M's z column from b
+        CHECK(d.fit.why().code == VectorCode::AttitudeUnexcited);
+        ++refused;
+        continue;
+      }
       // The oracle: the true rotation's constrained cost against every other rotation's.
       const M3 truth = rotation_matrix<double>(rows[r]);
       const double own = constrained_mount_cost(acc, truth);
@@ -280,9 +284,10 @@ TEST_CASE("mount: the standard rotation found whenever it beats the runner-up by
       }
     }
   }
-  std::printf("mount detection: %d trials, truth beats the runner-up by 2x in %d, found %d, wrong %d\n",
-              trials, oracle, found, wrong);
+  std::printf("mount detection: %d trials (%d more refused as too level), truth beats the runner-up by 2x "
+              "in %d, found %d, wrong %d\n", trials, refused, oracle, found, wrong);
   CHECK(wrong == 0);
+  CHECK(refused <= 4);  // 0 with g++ 12, 2 with clang 14 (the flights differ in the last bits)
   CHECK(oracle >= trials - 4);  // only near-duplicates (ROTATION_PITCH_7 beside NONE) are close
 }
 

@@ -781,8 +781,8 @@ VectorFitResult<Scalar> vector_fit(const VectorSample<Scalar>* samples, std::siz
 
 /// A constant error in the logged yaw (logged minus true, degrees), fitted with the vector fit:
 /// R_true = Rz(-delta) R_logged, so u_k = R_logged' Rz(delta) B. For each delta the linear fit is
-/// solved exactly (variable projection); the cost is minimised over delta by a scan at 1 deg
-/// then golden-section search to 1e-4 deg (about 40 passes over the samples). Needs attitudes that are not turns about the vertical
+/// solved exactly (variable projection); the cost is minimised over delta by a scan at 2 deg
+/// then golden-section search to 1e-4 deg (about 55 passes over the samples for +-30 deg). Needs attitudes that are not turns about the vertical
 /// only (a yaw offset is a declination error: with tilt it leaves residuals M cannot absorb).
 template <typename Scalar>
 struct YawOffsetFit {
@@ -815,11 +815,11 @@ YawOffsetFit<Scalar> fit_yaw_offset(const VectorSample<Scalar>* samples, std::si
     return r.ok() ? r.cost : std::numeric_limits<Scalar>::infinity();
   };
   Scalar best = Scalar(0), best_cost = cost(Scalar(0));
-  for (Scalar d = -max_offset_deg; d <= max_offset_deg; d += Scalar(1)) {
+  for (Scalar d = -max_offset_deg; d <= max_offset_deg; d += Scalar(2)) {
     const Scalar c = cost(d);
     if (c < best_cost) best_cost = c, best = d;
   }
-  Scalar lo = best - Scalar(1), hi = best + Scalar(1);
+  Scalar lo = best - Scalar(2), hi = best + Scalar(2);
   const Scalar g = (std::sqrt(Scalar(5)) - Scalar(1)) / Scalar(2);
   Scalar x1 = hi - g * (hi - lo), x2 = lo + g * (hi - lo);
   Scalar f1 = cost(x1), f2 = cost(x2);
