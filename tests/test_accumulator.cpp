@@ -39,6 +39,7 @@ TEMPLATE_TEST_CASE("double: streamed solution equals the batch QR solution to 1e
       const auto h = sim::readings<double, Dim>(truth, field, noise * field, directions<Dim>(5000, span, rng), rng);
       TwoStepOptions<double> opt;
       opt.field_strength = field;
+      opt.solver = TwoStepSolver::QR;  // the accumulator ignores it
       const auto batch = two_step_fit<double, Dim>(h, opt);
       const auto streamed = stream<double, Dim>(h).solve(opt);
       REQUIRE(batch.ok());

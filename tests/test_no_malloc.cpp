@@ -171,16 +171,22 @@ TEMPLATE_TEST_CASE("a batch fit does not allocate, whatever the number of sample
   else u = sim::arc_directions(1000, 360.0, rng);
   const auto h = sim::readings<Scalar, Dim>(truth, 1.0, 0.01, u, rng);
   TwoStep<Scalar, Dim> solver;
-  const auto warm = two_step_fit<Scalar, Dim>(h);
-  REQUIRE(warm.ok());
-  FitResult<Scalar, Dim> r;
-  {
-    NoMalloc guard;
-    r = solver.fit(h);
+  // Every solver: the normal equations (Auto here), refined (Normal in float) or not, and the QR.
+  for (const TwoStepSolver how : {TwoStepSolver::Auto, TwoStepSolver::Normal, TwoStepSolver::QR}) {
+    TwoStepOptions<Scalar> opt;
+    opt.solver = how;
+    const auto warm = two_step_fit<Scalar, Dim>(h, opt);
+    INFO(to_string(how));
+    REQUIRE(warm.ok());
+    FitResult<Scalar, Dim> r;
+    {
+      NoMalloc guard;
+      r = solver.fit(h, opt);
+    }
+    CHECK(NoMalloc::count() == 0);
+    CHECK(r.ok());
+    CHECK(r.calibration.hard_iron() == warm.calibration.hard_iron());
   }
-  CHECK(NoMalloc::count() == 0);
-  CHECK(r.ok());
-  CHECK(r.calibration.hard_iron() == warm.calibration.hard_iron());
 }
 
 // The automatic choice in double only: its float instances are the Python module's

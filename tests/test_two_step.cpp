@@ -14,7 +14,14 @@
 
 #include <Eigen/QR>
 
+#include <algorithm>
 #include <cmath>
+#include <limits>
+#include <optional>
+#include <string>
+#include <type_traits>
+#include <utility>
+#include <vector>
 
 using namespace magcal;
 using magcal::test::Case;
@@ -259,4 +266,244 @@ TEST_CASE("the simulation's cap rotation equals Eigen's FromTwoVectors", "[sim]"
   CHECK(sim::detail::rotation_from_z(-Eigen::Vector3d::UnitZ()) ==
         Eigen::Quaterniond::FromTwoVectors(Eigen::Vector3d::UnitZ(), -Eigen::Vector3d::UnitZ())
             .toRotationMatrix());
+}
+
+// ---------------------------------------------------------------------------------------------
+// The solvers of step one: the normal equations (Auto, Normal) against the QR.
+
+namespace {
+
+/// The largest difference of two fits' calibrations: hard iron and field relative to the
+/// field, the correction W absolutely (it is O(1)).
+template <typename A, typename B>
+double calibration_difference(const A& a, const B& b, double field) {
+  const double db = (a.calibration.hard_iron().template cast<double>() -
+                     b.calibration.hard_iron().template cast<double>()).cwiseAbs().maxCoeff();
+  const double dw = (a.calibration.correction().template cast<double>() -
+                     b.calibration.correction().template cast<double>()).cwiseAbs().maxCoeff();
+  const double df = std::abs(double(a.field_strength) - double(b.field_strength));
+  return std::max({db / field, dw, df / field});
+}
+
+template <int Dim>
+Eigen::Matrix<double, Dim, Eigen::Dynamic> span_directions(Eigen::Index n, double span, std::mt19937_64& rng) {
+  if constexpr (Dim == 3) return sim::cap_directions(n, span, rng, sim::random_unit_vector(rng));
+  else {
+    std::uniform_real_distribution<double> start(0.0, 360.0);
+    return sim::arc_directions(n, 2.0 * span, rng, start(rng));  // an arc of twice the cap angle
+  }
+}
+
+template <typename Scalar, int Dim, typename Model>
+FitResult<Scalar, Dim, Model> fit_with(const Eigen::Matrix<Scalar, Dim, Eigen::Dynamic>& h,
+                                       std::optional<double> field, TwoStepSolver how) {
+  TwoStepOptions<Scalar> o;
+  if (field) o.field_strength = Scalar(*field);
+  o.solver = how;
+  return two_step_fit<Scalar, Dim, Model>(h, o);
+}
+
+struct SolverWorst {
+  double normal = 0;  // Normal against QR
+  int fitted = 0;
+};
+
+/// Double: on caps of 30, 45, 90 and 180 degrees about random poles (2-D: arcs of 60 to 360
+/// degrees), noise 0, 0.1 % and 2 % of the field, hard iron up to the field and 100 times it,
+/// field known and estimated: Auto and Normal equal the QR within 1e-9 of the field, and Auto
+/// equals Normal to the bit (it took the normal equations).
+template <int Dim, typename Model>
+void check_normal_against_qr(std::uint64_t seed, SolverWorst& worst) {
+  const double field = 0.5;
+  auto rng = magcal::test::seeded(seed, "normal equations against the QR");
+  for (double span : {30.0, 45.0, 90.0, 180.0})
+    for (double noise : {0.0, 0.001, 0.02})
+      for (double offset : {1.0, 100.0}) {
+        const auto truth = sim::random_soft_iron_truth<Dim>(offset * field, 0.1, 0.8, 1.2, rng);
+        const auto h = sim::readings<double, Dim>(truth, field, noise * field,
+                                                  span_directions<Dim>(1500, span, rng), rng);
+        for (const bool known : {true, false}) {
+          const std::optional<double> f = known ? std::optional<double>(field) : std::nullopt;
+          const auto qr = fit_with<double, Dim, Model>(h, f, TwoStepSolver::QR);
+          const auto normal = fit_with<double, Dim, Model>(h, f, TwoStepSolver::Normal);
+          const auto automatic = fit_with<double, Dim, Model>(h, f, TwoStepSolver::Auto);
+          INFO(to_string(Model::kind) << " " << Dim << "-D span " << span << " noise " << noise
+                                      << " offset " << offset << " known " << known << ": QR "
+                                      << qr.reason() << "; normal " << normal.reason());
+          CHECK(automatic.status == qr.status);
+          if (!qr.ok()) continue;
+          REQUIRE(normal.ok());
+          const double d = calibration_difference(normal, qr, field);
+          worst.normal = std::max(worst.normal, d);
+          ++worst.fitted;
+          CHECK(d <= 1e-9);
+          CHECK(calibration_difference(automatic, normal, field) == 0.0);
+          CHECK(automatic.residual_max_known);
+          CHECK(std::abs(double(automatic.residual_rms - qr.residual_rms)) <= 1e-9 * field);
+          CHECK(std::abs(double(automatic.residual_max - qr.residual_max)) <= 1e-9 * field);
+        }
+      }
+}
+}  // namespace
+
+TEST_CASE("the normal equations equal the QR within 1e-9 of the field (double, every model)",
+          "[two_step][solver]") {
+  SolverWorst w;
+  check_normal_against_qr<3, model::Axis>(5100, w);
+  check_normal_against_qr<3, model::Full>(5101, w);
+  check_normal_against_qr<3, model::Sphere>(5102, w);
+  check_normal_against_qr<2, model::Axis>(5103, w);
+  check_normal_against_qr<2, model::Full>(5104, w);
+  check_normal_against_qr<2, model::Sphere>(5105, w);
+  std::printf("normal equations against the QR, double: %d fits, largest difference %.3g of the field\n",
+              w.fitted, w.normal);
+  CHECK(w.fitted > 200);
+}
+
+namespace {
+/// Float: the normal equations (refined) are as accurate as the float QR, both against the
+/// double QR of the same readings: within 4 times the float QR's error plus 2e-5 of the field
+/// (measured over these cases: at most 7 times where the QR's error is 3e-6, and up to 40 times
+/// smaller where the float QR loses digits).
+template <int Dim, typename Model>
+void check_float_normal(std::uint64_t seed, double& worst_ratio) {
+  const double field = 0.5;
+  auto rng = magcal::test::seeded(seed, "float normal equations against the float QR");
+  for (double span : {30.0, 45.0, 90.0, 180.0})
+    for (double noise : {0.001, 0.02}) {
+      const auto truth = sim::random_soft_iron_truth<Dim>(field, 0.1, 0.8, 1.2, rng);
+      const auto hd = sim::readings<double, Dim>(truth, field, noise * field,
+                                                 span_directions<Dim>(1500, span, rng), rng);
+      const Eigen::Matrix<float, Dim, Eigen::Dynamic> hf = hd.template cast<float>();
+      const auto ref = fit_with<double, Dim, Model>(hf.template cast<double>(), field, TwoStepSolver::QR);
+      const auto qr = fit_with<float, Dim, Model>(hf, field, TwoStepSolver::QR);
+      const auto automatic = fit_with<float, Dim, Model>(hf, field, TwoStepSolver::Auto);
+      INFO(to_string(Model::kind) << " float " << Dim << "-D span " << span << " noise " << noise
+                                  << ": QR " << qr.reason() << "; auto " << automatic.reason());
+      CHECK(automatic.status == qr.status);
+      if (!qr.ok() || !ref.ok()) continue;
+      const double eq = calibration_difference(qr, ref, field);
+      const double ea = calibration_difference(automatic, ref, field);
+      INFO("float QR off the double QR by " << eq << ", Auto by " << ea);
+      CHECK(ea <= 4.0 * eq + 2e-5);
+      worst_ratio = std::max(worst_ratio, ea / std::max(eq, 1e-7));
+    }
+}
+}  // namespace
+
+TEST_CASE("float: the normal equations are as accurate as the float QR (every model)", "[two_step][solver]") {
+  double worst = 0;
+  check_float_normal<3, model::Axis>(5200, worst);
+  check_float_normal<3, model::Full>(5201, worst);
+  check_float_normal<3, model::Sphere>(5202, worst);
+  check_float_normal<2, model::Axis>(5203, worst);
+  check_float_normal<2, model::Full>(5204, worst);
+  check_float_normal<2, model::Sphere>(5205, worst);
+  std::printf("float normal equations: largest error / float QR's error %.3g\n", worst);
+}
+
+TEMPLATE_TEST_CASE("an ill-conditioned first step takes the QR (Auto), and a 10-degree cap 100x "
+                   "the field off matches it (double)", "[two_step][solver]", float, double) {
+  using Scalar = TestType;
+  const double field = 0.5;
+  auto rng = magcal::test::seeded(5300 + sizeof(Scalar), "ill-conditioned first step");
+  // The full model on noise-free readings of a narrow cap, the hard iron 100 times the field:
+  // centred, the offset costs the normal equations nothing, the narrow cap does. In float a
+  // 30-degree cap (a condition number of 1.1e4, past float's 1 / sqrt(eps) = 2.9e3; at 10 degrees
+  // it is 1.2e6 and every solver refuses); in double 3 degrees (near 2e9, past 6.7e7). The
+  // coverage check off (min_coverage 0: the 3-degree cap is thinner than 0.05).
+  const double cap = sizeof(Scalar) == 4 ? 30.0 : 3.0;
+  const auto truth = sim::random_soft_iron_truth<3>(100.0 * field, 0.1, 0.8, 1.2, rng);
+  const auto hd = sim::readings<double, 3>(truth, field, 0.0, sim::cap_directions(2000, cap, rng), rng);
+  const Eigen::Matrix<Scalar, 3, Eigen::Dynamic> h = hd.template cast<Scalar>();
+  TwoStepOptions<Scalar> o;
+  o.field_strength = Scalar(field);
+  o.min_coverage = Scalar(0);
+  auto fit = [&](TwoStepSolver how) {
+    o.solver = how;
+    return two_step_fit<Scalar, 3, model::Full>(h, o);
+  };
+  const auto qr = fit(TwoStepSolver::QR), automatic = fit(TwoStepSolver::Auto), normal = fit(TwoStepSolver::Normal);
+  INFO("QR " << qr.reason() << "; auto " << automatic.reason() << "; normal " << normal.reason());
+  REQUIRE(qr.ok());
+  REQUIRE(automatic.ok());
+  // Auto is the QR, to the bit; the normal equations alone are another answer.
+  CHECK(calibration_difference(automatic, qr, field) == 0.0);
+  CHECK(automatic.residual_rms == qr.residual_rms);
+  CHECK(!(normal.ok() && calibration_difference(normal, qr, field) == 0.0));
+
+  // A 10-degree cap, 100 times the field off, with noise: in double on the normal equations
+  // (Auto equals Normal), within 1e-9 of the field of the QR.
+  if constexpr (sizeof(Scalar) == 8) {
+    for (const double noise : {0.0, 0.001}) {
+      const auto t2 = sim::random_axis_truth<3>(100.0 * field, 0.8, 1.2, rng);
+      const auto h2 = sim::readings<double, 3>(t2, field, noise * field, sim::cap_directions(2000, 10.0, rng), rng);
+      TwoStepOptions<double> o2;
+      o2.field_strength = field;
+      o2.min_coverage = 0.0;
+      o2.solver = TwoStepSolver::QR;
+      const auto q2 = two_step_fit<double, 3>(h2, o2);
+      o2.solver = TwoStepSolver::Auto;
+      const auto a2 = two_step_fit<double, 3>(h2, o2);
+      o2.solver = TwoStepSolver::Normal;
+      const auto n2 = two_step_fit<double, 3>(h2, o2);
+      INFO("10-degree cap, noise " << noise << ": QR " << q2.reason() << "; auto " << a2.reason());
+      REQUIRE(q2.ok());
+      REQUIRE(a2.ok());
+      CHECK(calibration_difference(a2, n2, field) == 0.0);
+      CHECK(calibration_difference(a2, q2, field) <= 1e-9);
+    }
+  }
+}
+
+TEMPLATE_TEST_CASE("bad input: every solver refuses as the QR does", "[two_step][solver]",
+                   magcal::test::F2, magcal::test::D2, magcal::test::F3, magcal::test::D3) {
+  using Scalar = typename TestType::Scalar;
+  constexpr int Dim = TestType::Dim;
+  using M = Eigen::Matrix<Scalar, Dim, Eigen::Dynamic>;
+  auto rng = magcal::test::seeded(5400 + Dim, "bad input, every solver");
+  const auto truth = sim::random_axis_truth<Dim>(0.5, 0.8, 1.2, rng);
+  M good = sim::readings<Scalar, Dim>(truth, 1.0, 0.01, span_directions<Dim>(1000, 180.0, rng), rng);
+  std::vector<std::pair<const char*, M>> cases;
+  M nan = good;
+  nan(Dim - 1, 617) = std::numeric_limits<Scalar>::quiet_NaN();
+  cases.emplace_back("a NaN", nan);
+  M inf = good;
+  inf(0, 3) = std::numeric_limits<Scalar>::infinity();
+  cases.emplace_back("an infinity", inf);
+  cases.emplace_back("one sample", good.leftCols(1));
+  cases.emplace_back("too few samples", good.leftCols(3));
+  cases.emplace_back("no samples", good.leftCols(0));
+  cases.emplace_back("duplicates", good.col(5).replicate(1, 400));
+  M flat = good;
+  flat.row(Dim - 1).setConstant(Scalar(0.3));  // planar (3-D), colinear (2-D)
+  cases.emplace_back("planar", flat);
+  M huge = good * Scalar(sizeof(Scalar) == 4 ? 1e37 : 1e306);
+  cases.emplace_back("readings that overflow", huge);
+  for (const auto& [what, h] : cases) {
+    for (const bool known : {true, false}) {
+      TwoStepOptions<Scalar> o;
+      if (known) o.field_strength = Scalar(1);
+      o.solver = TwoStepSolver::QR;
+      const auto qr = two_step_fit<Scalar, Dim>(h, o);
+      for (const TwoStepSolver how : {TwoStepSolver::Auto, TwoStepSolver::Normal}) {
+        o.solver = how;
+        const auto r = two_step_fit<Scalar, Dim>(h, o);
+        INFO(what << ", solver " << to_string(how) << ": " << r.reason() << " (QR: " << qr.reason() << ")");
+        CHECK_FALSE(qr.ok());
+        CHECK(r.status == qr.status);
+        CHECK(r.why().code == qr.why().code);
+        CHECK(r.calibration.hard_iron().allFinite());
+        if (how == TwoStepSolver::Auto) CHECK(std::string(r.reason()) == qr.reason());
+      }
+    }
+  }
+  // An invalid solver is refused by name.
+  TwoStepOptions<Scalar> o;
+  o.solver = static_cast<TwoStepSolver>(7);
+  const auto r = two_step_fit<Scalar, Dim>(good, o);
+  INFO(r.reason());
+  CHECK(r.status == Status::InvalidOption);
+  CHECK(r.why().code == ReasonCode::TwoStepInvalidOption);
+  CHECK(std::string(r.reason()).find("solver") != std::string::npos);
 }

@@ -59,6 +59,7 @@ enum class ReasonCode : std::uint8_t {
   RefineNoResiduals,       ///< count = samples with a defined residual, total = parameters
   AutoInvalidOption,       ///< option = its name, count = its row in the table, value[0] = its value
   NoiseCloud,              ///< count = samples, value = {residual / fitted radius, coverage}
+  TwoStepInvalidOption,    ///< option = its name, count = its row in the table, value[0] = its value
 };
 
 /// Short machine-readable name of a code ("too_few_samples", "planar_axis", ...).
@@ -103,6 +104,7 @@ constexpr const char* to_string(ReasonCode c) noexcept {
     case ReasonCode::RefineNoResiduals: return "refine_no_residuals";
     case ReasonCode::AutoInvalidOption: return "auto_invalid_option";
     case ReasonCode::NoiseCloud: return "noise_cloud";
+    case ReasonCode::TwoStepInvalidOption: return "two_step_invalid_option";
   }
   return "unknown";
 }
@@ -339,6 +341,10 @@ void render_reason(const Reason<Scalar>& reason, int dim, Model model, char* out
       return;
     case ReasonCode::RefineInvalidOption:
       print_to(out, size, "refinement option %s out of range (got %.3g)",
+               reason.option ? reason.option : "an option", double(v[0]));
+      return;
+    case ReasonCode::TwoStepInvalidOption:
+      print_to(out, size, "two-step option %s out of range (got %.3g)",
                reason.option ? reason.option : "an option", double(v[0]));
       return;
     case ReasonCode::RefineNotConverged:

@@ -212,18 +212,16 @@ bool check_coverage(const Eigen::Matrix<Scalar, Dim, Dim>& covariance, Scalar ma
   return false;
 }
 
-/// The step-one normal matrix `ne`, equilibrated to unit diagonal and factored (`llt`), must be
-/// well conditioned: its reciprocal condition number in the 1-norm, 1 / (|ne|_1 |ne^-1|_1),
-/// above 100 P eps. In double that refuses a condition number past ~1e12 (the regression's own
-/// past ~1e6); in float past ~1e2-1e3, where normal equations in float keep no correct digit.
-/// |ne^-1|_1 is computed from the factor exactly (P <= 9, so the P solves cost nothing), which
-/// Eigen's LLT::rcond() only estimates (and whose estimator GCC 12 warns about at P = 9). The
-/// inverse is formed one column at a time with the same vector solve step one uses: a solve
-/// with the identity as a matrix right-hand side links Eigen's blocked triangular-matrix solver
-/// and its heap-capable blocking (about 3 kB of a Cortex-M image; scripts/baremetal.sh).
-template <int P, typename Scalar, typename Llt, typename Result>
-bool check_conditioning(const Eigen::Matrix<Scalar, P, P>& ne, const Llt& llt, Result& r) {
-  const Scalar tol = Scalar(100 * P) * std::numeric_limits<Scalar>::epsilon();
+/// The reciprocal condition number in the 1-norm, 1 / (|ne|_1 |ne^-1|_1), of the step-one
+/// normal matrix `ne`, equilibrated to unit diagonal and factored (`llt`); 0 when the factor
+/// failed. |ne^-1|_1 is computed from the factor exactly (P <= 9, so the P solves cost
+/// nothing), which Eigen's LLT::rcond() only estimates (and whose estimator GCC 12 warns about
+/// at P = 9). The inverse is formed one column at a time with the same vector solve step one
+/// uses: a solve with the identity as a matrix right-hand side links Eigen's blocked
+/// triangular-matrix solver and its heap-capable blocking (about 3 kB of a Cortex-M image;
+/// scripts/baremetal.sh).
+template <int P, typename Scalar, typename Llt>
+Scalar inverse_condition(const Eigen::Matrix<Scalar, P, P>& ne, const Llt& llt) {
   Scalar rc = Scalar(0);
   if (llt.info() == Eigen::Success) {
     const Scalar norm = ne.cwiseAbs().colwise().sum().maxCoeff();
@@ -237,6 +235,16 @@ bool check_conditioning(const Eigen::Matrix<Scalar, P, P>& ne, const Llt& llt, R
     rc = norm > Scalar(0) && inv_norm > Scalar(0) ? Scalar(1) / (norm * inv_norm) : Scalar(0);
     if (!std::isfinite(rc)) rc = Scalar(0);
   }
+  return rc;
+}
+
+/// The normal matrix must be well conditioned: its reciprocal condition number `rc`
+/// (inverse_condition()) above 100 P eps. In double that refuses a condition number past
+/// ~1e12 (the regression's own past ~1e6); in float past ~1e4, where normal equations in float
+/// keep no correct digit. Sets `r` (Degenerate, IllConditioned) and returns false otherwise.
+template <int P, typename Scalar, typename Result>
+bool check_inverse_condition(Scalar rc, Result& r) {
+  const Scalar tol = Scalar(100 * P) * std::numeric_limits<Scalar>::epsilon();
   if (!(rc > tol)) {
     r.set(Status::Degenerate,
           Reason<Scalar>::make(ReasonCode::IllConditioned)
@@ -244,6 +252,12 @@ bool check_conditioning(const Eigen::Matrix<Scalar, P, P>& ne, const Llt& llt, R
     return false;
   }
   return true;
+}
+
+/// inverse_condition() and check_inverse_condition() in one.
+template <int P, typename Scalar, typename Llt, typename Result>
+bool check_conditioning(const Eigen::Matrix<Scalar, P, P>& ne, const Llt& llt, Result& r) {
+  return check_inverse_condition<P>(inverse_condition<P, Scalar>(ne, llt), r);
 }
 
 /// Step two and the result's calibration, field and first-step states, shared by the batch and

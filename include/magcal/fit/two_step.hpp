@@ -3,9 +3,17 @@
 // model::Full).
 //
 // Step one (the paper's eq. 14 for the axis model; each model's linear first step in
-// models/*.hpp) is linear least squares in the first-step states; magcal solves it with
-// Householder QR on Eigen matrices, which works on the regression matrix itself, so the
-// condition number is not squared as it is with the normal equations. The rows are reduced a
+// models/*.hpp) is linear least squares in the first-step states, solved as
+// TwoStepOptions::solver says. By default (Auto) from its normal equations: the model's
+// distinct moments summed by the accumulator's block kernel (detail/moments.hpp) about the mean
+// of a few samples spread through the data, scaled by the RMS spread, equilibrated and factored,
+// then, where their condition number calls for it, one step of iterative refinement against the
+// residual of the samples themselves; and by the QR below where that condition number says the
+// normal equations would lose more digits than the step restores (past 1 / sqrt(eps)), or where
+// they refuse the data (docs/theory/numerics.md has the thresholds and what they were measured
+// against). The QR (solver QR) is Householder QR on Eigen matrices, which works on the
+// regression matrix itself, so the condition number is not squared as it is with the normal
+// equations. The rows are reduced a
 // block at a time into the triangular factor (the R of [Phi | y] is updated with each block, a
 // reflector per column applied only to the rows it changes), so memory stays O(1) and the fit
 // never allocates; a conditioning check of the final R reports a rank deficiency instead of
@@ -22,6 +30,7 @@
 
 #include "magcal/core/options.hpp"
 #include "magcal/detail/linear_model.hpp"
+#include "magcal/detail/moments.hpp"
 #include "magcal/fit/fit_result.hpp"
 #include "magcal/models/axis.hpp"
 #include "magcal/models/full.hpp"
@@ -64,10 +73,27 @@ class TwoStep {
   Result fit(const Eigen::Ref<const Samples>& samples, const Options& options = Options());
 
  private:
+  using Theta = typename Algebra::Theta;
+  using Sums = detail::MomentSums<Algebra>;
   static constexpr int C = Algebra::C;   // columns of the augmented regression [Phi | y]
   static constexpr int kBlock = 128;     // rows reduced per QR step
   static constexpr int L = Eigen::internal::packet_traits<Scalar>::size;  // SIMD lanes
   static_assert(kBlock % L == 0, "magcal: the QR block must be whole SIMD packets");
+  /// The checks of the samples themselves before a fit (non-finite, overflow, coverage), with
+  /// their mean and covariance; false with `r` set when one refuses.
+  static bool check_samples(const Eigen::Ref<const Samples>& samples, const Options& options, Result& r,
+                            Vector& mean, Eigen::Matrix<Scalar, Dim, Dim>& cov);
+  /// The QR solve (solver QR, and Auto's fallback).
+  Result fit_qr(const Eigen::Ref<const Samples>& samples, const Options& options, Result r);
+  /// The normal-equations solve (solver Normal and Auto). True when `r` holds the answer; false
+  /// (Auto only) when the QR is to be taken instead: the normal equations refused or would
+  /// lose digits, or the samples need the QR path's checks to say what is wrong with them.
+  static bool fit_normal(const Eigen::Ref<const Samples>& samples, const Options& options, Result& r);
+  /// One pass over the samples: sum over k of phi_k (y_k - phi_k' theta), phi_k and y_k the
+  /// first step's regressors and target of x_k = (h_k - origin) * inv_scale.
+  static Theta residual_gradient(const Eigen::Ref<const Samples>& samples, const Vector& origin,
+                                 Scalar inv_scale, const Theta& theta) noexcept;
+
   Eigen::Matrix<Scalar, C, C> r_;        // upper triangular factor of [Phi | y] so far
   Eigen::Matrix<Scalar, kBlock, C> block_;  // the next rows, column-major
 
@@ -158,29 +184,51 @@ auto TwoStep<Scalar_, Dim_, Model_>::fit(const Eigen::Ref<const Samples>& sample
   const Eigen::Index n = samples.cols();
   r.samples = n;
   if (!detail::check_options(options, r)) return r;
+  if (const InvalidOption<Scalar> bad = invalid_option(options)) {
+    r.set(Status::InvalidOption, R::make(ReasonCode::TwoStepInvalidOption).invalid(bad));
+    return r;
+  }
   if (n == 0) {
     r.set(Status::TooFewSamples, R::make(ReasonCode::NoSamples));
     return r;
   }
+  if (options.solver != TwoStepSolver::QR && n >= P && fit_normal(samples, options, r)) return r;
+  return fit_qr(samples, options, r);
+}
+
+template <typename Scalar_, int Dim_, typename Model_>
+bool TwoStep<Scalar_, Dim_, Model_>::check_samples(const Eigen::Ref<const Samples>& samples,
+                                                   const Options& options, Result& r, Vector& mean,
+                                                   Eigen::Matrix<Scalar, Dim, Dim>& cov) {
+  using R = Reason<Scalar>;
+  const Eigen::Index n = samples.cols();
   const auto m = detail::sample_mean<Scalar, Dim>(samples);
   if (m.first_bad >= 0) {
     r.set(Status::NonFiniteInput, R::make(ReasonCode::NonFiniteSample).counts(m.first_bad, n));
-    return r;
+    return false;
   }
   if (n < P) {
     r.set(Status::TooFewSamples, R::make(ReasonCode::TooFewSamples).counts(n, P));
-    return r;
+    return false;
   }
-  const Vector mean = m.mean;
-  const Eigen::Matrix<Scalar, Dim, Dim> cov = detail::sample_covariance<Scalar, Dim>(samples, m);
+  mean = m.mean;
+  cov = detail::sample_covariance<Scalar, Dim>(samples, m);
   if (!cov.allFinite() || !mean.allFinite()) {
     r.set(Status::NumericalFailure,
           R::make(ReasonCode::ReadingsOverflow).values(samples.cwiseAbs().maxCoeff()));
-    return r;
+    return false;
   }
-  if (!detail::check_coverage<Scalar, Dim>(cov, mean.norm() + std::sqrt(cov.trace()),
-                                           options.min_coverage, r))
-    return r;
+  return detail::check_coverage<Scalar, Dim>(cov, mean.norm() + std::sqrt(cov.trace()),
+                                             options.min_coverage, r);
+}
+
+template <typename Scalar_, int Dim_, typename Model_>
+auto TwoStep<Scalar_, Dim_, Model_>::fit_qr(const Eigen::Ref<const Samples>& samples,
+                                            const Options& options, Result r) -> Result {
+  const Eigen::Index n = samples.cols();
+  Vector mean;
+  Eigen::Matrix<Scalar, Dim, Dim> cov;
+  if (!check_samples(samples, options, r, mean, cov)) return r;
 
   // Centre and scale, then form the model's regression (the target as the last column) and
   // reduce it by Householder QR, a block of rows at a time: r_ holds the triangular factor R of
@@ -208,7 +256,7 @@ auto TwoStep<Scalar_, Dim_, Model_>::fit(const Eigen::Ref<const Samples>& sample
     const Eigen::LLT<Eigen::Matrix<Scalar, P, P>> llt(rtr);
     if (!detail::check_conditioning<P, Scalar>(rtr, llt, r)) return r;
   }
-  typename Algebra::Theta theta = r_.template block<P, 1>(0, P);
+  Theta theta = r_.template block<P, 1>(0, P);
   rp.template triangularView<Eigen::Upper>().solveInPlace(theta);
 
   typename Algebra::Solution sol;
@@ -222,6 +270,195 @@ auto TwoStep<Scalar_, Dim_, Model_>::fit(const Eigen::Ref<const Samples>& sample
   r.residual_max_known = true;
   detail::accept_if_finite(r);
   return r;
+}
+
+template <typename Scalar_, int Dim_, typename Model_>
+bool TwoStep<Scalar_, Dim_, Model_>::fit_normal(const Eigen::Ref<const Samples>& samples,
+                                                const Options& options, Result& out) {
+  using R = Reason<Scalar>;
+  const bool forced = options.solver == TwoStepSolver::Normal;
+  const Eigen::Index n = samples.cols();
+  Result r = out;
+  // Auto hands every refusal to the QR path, which words it from the samples themselves; Normal
+  // keeps its own, but for bad samples, which the QR path's checks name.
+  auto refuse_samples = [&]() {
+    if (!forced) return false;
+    Vector mean;
+    Eigen::Matrix<Scalar, Dim, Dim> cov;
+    if (check_samples(samples, options, r, mean, cov))
+      r.set(Status::NumericalFailure, R::make(ReasonCode::SumsOverflow));
+    out = r;
+    return true;
+  };
+
+  // The reference the moments are summed about: the mean of about kProbe samples spread
+  // evenly through the data. Close to the mean of all (a few % of their spread), so the columns
+  // x and x^2 of the basis are nearly orthogonal, whatever the order of the samples.
+  constexpr Eigen::Index kProbe = 64;
+  const Eigen::Index stride = std::max<Eigen::Index>(1, n / kProbe);
+  Vector origin = Vector::Zero();
+  Eigen::Index probed = 0;
+  for (Eigen::Index k = 0; k < n; k += stride) {
+    if (!samples.col(k).allFinite()) continue;
+    origin += samples.col(k);
+    ++probed;
+  }
+  if (probed == 0) return refuse_samples();
+  origin /= Scalar(probed);
+  if (!origin.allFinite()) return refuse_samples();
+
+  // The moments of x = h - origin, by the accumulator's block kernel (the same sums, in the
+  // same blocks, as TwoStepAccumulator::add() of the whole matrix).
+  Sums sums;
+  constexpr int Chunk = Sums::Chunk;
+  static_assert(L == Sums::L, "magcal: the block kernel's lanes are the SIMD width");
+  Eigen::Index k = 0;
+  while (n - k >= L) {
+    const int c = int(std::min<Eigen::Index>(Chunk, (n - k) / L * L));
+    sums.add_sums(Sums::chunk_sums(samples, k, c, origin, nullptr), c, c);
+    k += c;
+  }
+  for (; k < n; ++k) {
+    std::array<Scalar, Dim> x;
+    if (!Sums::centred(samples.col(k), origin, x)) return refuse_samples();
+    sums.add(x, Scalar(1));
+  }
+  Eigen::Matrix<Scalar, Algebra::K, Algebra::K> g = sums.gram();
+  if (!g.allFinite()) return refuse_samples();  // a reading not finite, or the sums overflow
+
+  // Mean and covariance from the moments; the checks of the motion.
+  const auto m = detail::moments_from_gram<Algebra>(g);
+  if (!detail::check_coverage<Scalar, Dim>(
+          m.covariance, (origin + m.mean).norm() + std::sqrt(std::max(m.covariance.trace(), Scalar(0))),
+          options.min_coverage, r)) {
+    if (!forced) return false;
+    out = r;
+    return true;
+  }
+
+  // Scaled by the RMS spread s, as the QR path scales (x / s): the entry of basis terms a and b
+  // by s^-(deg a + deg b). Exact but for the rounding of each product.
+  const Scalar s = std::sqrt(m.covariance.trace() / Scalar(Dim));
+  const Scalar inv_s = Scalar(1) / s;
+  {
+    std::array<Scalar, Algebra::K> f;
+    for (int a = 0; a < Algebra::K; ++a) {
+      const detail::Monomial mono = Algebra::basis_terms[std::size_t(a)].m[0];
+      f[std::size_t(a)] = mono.i < 0 ? Scalar(1) : (mono.j < 0 ? inv_s : inv_s * inv_s);
+    }
+    for (int a = 0; a < Algebra::K; ++a)
+      for (int b = 0; b < Algebra::K; ++b) g(a, b) *= f[std::size_t(a)] * f[std::size_t(b)];
+  }
+
+  // The normal equations of step one, equilibrated to unit diagonal (as the accumulator's).
+  const Eigen::Matrix<Scalar, C, Algebra::K> t = detail::dense_map<Algebra>();
+  const Eigen::Matrix<Scalar, C, Algebra::K> tg = t.lazyProduct(g);
+  const Eigen::Matrix<Scalar, C, C> gv = tg.lazyProduct(t.transpose());
+  Eigen::Matrix<Scalar, P, 1> d;
+  for (int j = 0; j < P; ++j) {
+    if (!(gv(j, j) > Scalar(0))) {
+      if (!forced) return false;
+      r.set(Status::Degenerate, R::make(ReasonCode::ZeroRegressor));
+      out = r;
+      return true;
+    }
+    d(j) = Scalar(1) / std::sqrt(gv(j, j));
+  }
+  const Eigen::Matrix<Scalar, P, P> ne = d.asDiagonal() * gv.template topLeftCorner<P, P>() * d.asDiagonal();
+  const Eigen::LLT<Eigen::Matrix<Scalar, P, P>> llt(ne);
+  const Scalar rc = detail::inverse_condition<P, Scalar>(ne, llt);
+  // Auto's limit: a condition number past 1 / sqrt(eps) (6.7e7 in double, 2.9e3 in float),
+  // where the normal equations keep under half the digits; one step of refinement then no
+  // longer brings the solution to the QR's (its error after the step is about (kappa eps)^2
+  // of the solution's size, eps at the limit).
+  if (!forced && !(rc * std::sqrt(Scalar(1) / std::numeric_limits<Scalar>::epsilon()) > Scalar(1)))
+    return false;
+  if (!detail::check_inverse_condition<P>(rc, r)) {
+    out = r;
+    return true;
+  }
+  const Eigen::Matrix<Scalar, P, 1> rhs = gv.template topRightCorner<P, 1>();
+  Theta theta = d.asDiagonal() * llt.solve(d.asDiagonal() * rhs);
+
+  // One step of iterative refinement: the residual of the samples themselves (not of the
+  // moments) against theta, and the correction the same factor gives for it. In float always;
+  // in double past a condition number of 1e-14 / eps (45), below which the normal equations'
+  // own error is already that of the QR.
+  if (sizeof(Scalar) < 8 || !(rc * Scalar(1e-14) > std::numeric_limits<Scalar>::epsilon())) {
+    const Theta grad = residual_gradient(samples, origin, inv_s, theta);
+    theta += d.asDiagonal() * llt.solve(d.asDiagonal() * grad);
+  }
+
+  typename Algebra::Solution sol;
+  if (!detail::finish_step_two<Algebra>(theta, options, origin, s, r, sol)) {
+    if (!forced) return false;
+    out = r;
+    return true;
+  }
+  const auto res = detail::magnitude_residuals<Scalar, Dim>(
+      samples, r.field_strength, Algebra::corrected_norm2(r.calibration), false);
+  r.residual_rms = res.rms;
+  r.residual_max = res.max;
+  r.residual_max_known = true;
+  detail::accept_if_finite(r);
+  if (!forced && !r.ok()) return false;
+  out = r;
+  return true;
+}
+
+template <typename Scalar_, int Dim_, typename Model_>
+auto TwoStep<Scalar_, Dim_, Model_>::residual_gradient(const Eigen::Ref<const Samples>& samples,
+                                                       const Vector& origin, Scalar inv_scale,
+                                                       const Theta& theta) noexcept -> Theta {
+  constexpr int Chunk = Sums::Chunk, K = Algebra::K;
+  using Lane = Eigen::Array<Scalar, L, 1>;
+  const Eigen::Index n = samples.cols();
+  Theta total = Theta::Zero();
+  Eigen::Array<Scalar, Chunk, Dim> xt;
+  Eigen::Index k = 0;
+  // A chunk at a time (centred, scaled and transposed: a row per axis), the lanes summed into
+  // the total after each, so that no lane sums more than Chunk / L samples.
+  while (n - k >= L) {
+    const int c = int(std::min<Eigen::Index>(Chunk, (n - k) / L * L));
+    for (int j = 0; j < c; ++j)
+      for (int a = 0; a < Dim; ++a) xt(j, a) = (samples(a, k + j) - origin(a)) * inv_scale;
+    std::array<Lane, P> acc;
+    for (auto& v : acc) v.setZero();
+    for (int q = 0; q < c; q += L) {
+      std::array<Lane, Dim> x;
+      for (int a = 0; a < Dim; ++a) x[std::size_t(a)] = xt.col(a).template segment<L>(q);
+      std::array<Lane, K> z;
+      for (int a = 0; a < K; ++a) {
+        const detail::BasisTerm& bt = Algebra::basis_terms[std::size_t(a)];
+        Lane v = Lane::Zero();
+        for (int u = 0; u < bt.count; ++u) {
+          const detail::Monomial mono = bt.m[std::size_t(u)];
+          if (mono.i < 0) v += Scalar(1);
+          else if (mono.j < 0) v += x[std::size_t(mono.i)];
+          else v += x[std::size_t(mono.i)] * x[std::size_t(mono.j)];
+        }
+        z[std::size_t(a)] = v;
+      }
+      std::array<Lane, C> row;
+      for (const detail::Term& e : Algebra::terms) {
+        if (e.assign) row[std::size_t(e.row)] = Scalar(e.coef) * z[std::size_t(e.col)];
+        else row[std::size_t(e.row)] += Scalar(e.coef) * z[std::size_t(e.col)];
+      }
+      Lane e = row[std::size_t(P)];
+      for (int p = 0; p < P; ++p) e -= theta(p) * row[std::size_t(p)];
+      for (int p = 0; p < P; ++p) acc[std::size_t(p)] += row[std::size_t(p)] * e;
+    }
+    for (int p = 0; p < P; ++p) total(p) += acc[std::size_t(p)].sum();
+    k += c;
+  }
+  for (; k < n; ++k) {
+    const Vector x = (samples.col(k) - origin) * inv_scale;
+    Eigen::Matrix<Scalar, C, 1> row;
+    detail::regression_row<Algebra>(Algebra::basis(x), row);
+    const Scalar e = row(P) - row.template head<P>().dot(theta);
+    total += e * row.template head<P>();
+  }
+  return total;
 }
 
 using TwoStep2f = TwoStep<float, 2>;
