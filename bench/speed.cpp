@@ -7,8 +7,9 @@
 // without add()'s finiteness checks, forgetting-factor test, sample count, block folding or
 // weight: the practical floor of one-at-a-time accumulation. The EKF update() (the axis model's
 // filter), and for context the textbook Joseph-form EKF step.
-// Per fit: the batch two-step (QR) on 10^3, 10^5, 10^6 samples (axis) and 10^5 (full), and the
-// accumulator's solve().
+// Per fit: the batch two-step (its default solver) on 10^3, 10^5, 10^6 samples (axis) and 10^5
+// (full), the QR at 10^6 (axis) and 10^5 (full), the memory-streaming floor of 10^6 samples (a
+// pass that only sums their coordinates), and the accumulator's solve().
 // Each figure is the smallest over repetitions of Google Benchmark's per-iteration CPU time (see
 // Collector), the repetitions of all benchmarks run in random interleaved order.
 #include "bench.hpp"
@@ -227,11 +228,13 @@ void bm_ekf_textbook(benchmark::State& state, std::shared_ptr<Eigen::Matrix<Scal
 }
 
 template <typename Scalar, int Dim, typename Model = model::Axis>
-void bm_batch(benchmark::State& state, std::shared_ptr<Eigen::Matrix<Scalar, Dim, Eigen::Dynamic>> h) {
+void bm_batch(benchmark::State& state, std::shared_ptr<Eigen::Matrix<Scalar, Dim, Eigen::Dynamic>> h,
+              TwoStepSolver how) {
   // The solver holds its fixed-size workspace (fit() allocates nothing); kept off this frame.
   auto solver = std::make_unique<TwoStep<Scalar, Dim, Model>>();
   TwoStepOptions<Scalar> opt;
   opt.field_strength = Scalar(kField);
+  opt.solver = how;
   double failures = 0;
   for (auto _ : state) {
     const auto r = solver->fit(*h, opt);
@@ -258,6 +261,29 @@ void bm_solve(benchmark::State& state, std::shared_ptr<Eigen::Matrix<Scalar, Dim
   }
   state.SetItemsProcessed(state.iterations());
   state.counters["failures"] = failures;
+}
+
+/// The memory-streaming floor of a batch fit: one pass that only sums the samples' coordinates
+/// (per axis), over the same array. Packets of two doubles, three of them per two 3-D samples,
+/// each its own sum: the loop waits on memory, not on its additions.
+void bm_stream(benchmark::State& state, std::shared_ptr<Eigen::Matrix<double, 3, Eigen::Dynamic>> h) {
+  using Packet = Eigen::Array<double, 2, 1>;
+  const Eigen::Index n = h->cols();
+  for (auto _ : state) {
+    const double* p = h->data();
+    Packet a = Packet::Zero(), b = Packet::Zero(), c = Packet::Zero();
+    Eigen::Index k = 0;
+    for (; k + 2 <= n; k += 2, p += 6) {
+      a += Eigen::Map<const Packet>(p);      // x0 y0
+      b += Eigen::Map<const Packet>(p + 2);  // z0 x1
+      c += Eigen::Map<const Packet>(p + 4);  // y1 z1
+    }
+    Eigen::Vector3d sum(a(0) + b(1), a(1) + c(0), b(0) + c(1));
+    for (; k < n; ++k) sum += h->col(k);
+    benchmark::DoNotOptimize(sum.data());
+    benchmark::ClobberMemory();
+  }
+  state.SetItemsProcessed(state.iterations() * n);
 }
 
 /// Collects the smallest CPU time per iteration over the repetitions, in ns. CPU time, not real
@@ -347,24 +373,31 @@ nlohmann::json run_speed(const Settings& s, bool& ok) {
   register_per_sample<double, 2>(reg);
   register_per_sample<float, 3>(reg);
   register_per_sample<double, 3>(reg);
+  // The batch fit with the default solver (Auto) and with the QR; at 10^6 samples the
+  // memory-streaming floor over the same array.
+  const long big = s.mode == Mode::Smoke ? 100000 : 1000000;
   std::vector<long> sizes{1000, 100000};
-  if (s.mode != Mode::Smoke) sizes.push_back(1000000);
+  if (big > 100000) sizes.push_back(big);
+  constexpr TwoStepSolver kAuto = TwoStepSolver::Auto, kQr = TwoStepSolver::QR;
+  auto batch = [&](const std::string& name, auto fn, auto data, TwoStepSolver how, double n) {
+    benchmark::RegisterBenchmark(name.c_str(), fn, data, how)->Unit(benchmark::kMillisecond);
+    reg.push_back({name, n});
+  };
   for (long n : sizes) {
-    const std::string name = "batch/double/3D/" + std::to_string(n);
-    benchmark::RegisterBenchmark(name.c_str(), bm_batch<double, 3>, make_data<double, 3>(n, 99))
-        ->Unit(benchmark::kMillisecond);
-    reg.push_back({name, double(n)});
+    auto data = make_data<double, 3>(n, 99);
+    batch("batch/double/3D/" + std::to_string(n), bm_batch<double, 3>, data, kAuto, double(n));
+    if (n == big) {
+      batch("batch/qr/double/3D/" + std::to_string(n), bm_batch<double, 3>, data, kQr, double(n));
+      const std::string floor = "stream/double/3D/" + std::to_string(n);
+      benchmark::RegisterBenchmark(floor.c_str(), bm_stream, data)->Unit(benchmark::kMillisecond);
+      reg.push_back({floor, double(n)});
+    }
   }
-  benchmark::RegisterBenchmark("batch/float/3D/100000", bm_batch<float, 3>, make_data<float, 3>(100000, 99))
-      ->Unit(benchmark::kMillisecond);
-  reg.push_back({"batch/float/3D/100000", 1e5});
-  benchmark::RegisterBenchmark("batch/double/2D/100000", bm_batch<double, 2>, make_data<double, 2>(100000, 98))
-      ->Unit(benchmark::kMillisecond);
-  reg.push_back({"batch/double/2D/100000", 1e5});
-  benchmark::RegisterBenchmark("batch/full/double/3D/100000", bm_batch<double, 3, model::Full>,
-                               make_data<double, 3>(100000, 99))
-      ->Unit(benchmark::kMillisecond);
-  reg.push_back({"batch/full/double/3D/100000", 1e5});
+  batch("batch/float/3D/100000", bm_batch<float, 3>, make_data<float, 3>(100000, 99), kAuto, 1e5);
+  batch("batch/double/2D/100000", bm_batch<double, 2>, make_data<double, 2>(100000, 98), kAuto, 1e5);
+  auto full = make_data<double, 3>(100000, 99);
+  batch("batch/full/double/3D/100000", bm_batch<double, 3, model::Full>, full, kAuto, 1e5);
+  batch("batch/qr/full/double/3D/100000", bm_batch<double, 3, model::Full>, full, kQr, 1e5);
 
   const int reps = s.mode == Mode::Smoke ? 1 : (s.mode == Mode::Full ? 7 : 5);
   const char* min_time = s.mode == Mode::Smoke ? "0.002" : (s.mode == Mode::Full ? "0.5" : "0.08");
@@ -424,11 +457,13 @@ nlohmann::json run_speed(const Settings& s, bool& ok) {
   row("ratio EKF / add (axis)", [&](const std::string& t) { return ns("ekf/" + t) / ns("add/axis/" + t); });
   row("accumulator solve() [us per call]", [&](const std::string& t) { return ns("solve/" + t) / 1e3; });
 
-  std::printf("\n%-34s %12s %12s\n", "batch two-step (QR), R known", "ms per fit", "ns/sample");
+  std::printf("\n%-34s %12s %12s\n", "batch two-step, R known", "ms per fit", "ns/sample");
   for (const auto& r : reg) {
-    if (r.name.rfind("batch/", 0) != 0) continue;
+    if (r.name.rfind("batch/", 0) != 0 && r.name.rfind("stream/", 0) != 0) continue;
     std::printf("%-34s %12.3f %12.2f\n", r.name.c_str(), per_item[r.name] * r.items / 1e6, per_item[r.name]);
   }
+  std::printf("(batch/: the default solver, Auto; batch/qr/: the QR; stream/: the memory-streaming "
+              "floor, a pass summing the same samples' coordinates)\n");
 
   nlohmann::json targets = nlohmann::json::array();
   std::printf("\n== Speed targets ==\n");
@@ -456,6 +491,10 @@ nlohmann::json run_speed(const Settings& s, bool& ok) {
          2.0, true);
   target("batch two-step, full model, 10^5, double 3-D [ms]",
          per_item["batch/full/double/3D/100000"] * 1e5 / 1e6, 4.0, true);
+  const std::string nb = std::to_string(big);
+  target("batch two-step, " + std::string(big == 1000000 ? "10^6" : "10^5") +
+             ", double 3-D / streaming floor",
+         per_item["batch/double/3D/" + nb] / per_item["stream/double/3D/" + nb], 2.0, true);
 
   std::ofstream csv(out_path(s, "speed.csv"));
   csv << "benchmark,items_per_iteration,ns_per_item\n";
