@@ -508,6 +508,106 @@ TEST_CASE("the second start: a poorly determined fit is refined again from the s
   }
 }
 
+TEST_CASE("the prior: nothing on a full sphere, a physical estimate on a 45-degree cap",
+          "[refine][prior]") {
+  const double field = 50000.0;
+  RefineOptions<double> ml, map;
+  map.prior = RefinePrior<double>::physical();
+  // Full sphere, 0.5 % noise, N = 600: the samples' information on every parameter is some 10^5
+  // times the prior's, so MAP and ML agree to 2 % of a sigma (the shift is the prior's share,
+  // ~4e-5, times the distance from the prior's centre in the data's sigmas).
+  auto rng = test::seeded(780, "refine prior, full sphere");
+  for (int t = 0; t < 4; ++t) {
+    const auto truth = sim::random_soft_iron_truth<3>(field, 0.1, 0.8, 1.2, rng);
+    const Eigen::Matrix3Xd h =
+        sim::readings<double, 3>(truth, field, 0.005 * field, sim::cap_directions(600, 180.0, rng), rng);
+    const auto start = fit_of<double, 3, model::Full>(h, field);
+    REQUIRE(start.ok());
+    const auto a = refine<model::Full>(h, start, ml);
+    const auto b = refine<model::Full>(h, start, map);
+    REQUIRE(a.ok());
+    REQUIRE(b.ok());
+    CHECK_FALSE(a.refinement.prior);
+    CHECK(b.refinement.prior);
+    CHECK(a.data_covariance == a.covariance);
+    REQUIRE(b.data_covariance_known);
+    const Eigen::Matrix<double, 9, 1> sd = a.covariance.diagonal().cwiseSqrt();
+    Eigen::Matrix<double, 9, 1> ta, tb;
+    ta << a.calibration.hard_iron(), detail::Parameters<model::Full, double, 3>::distortion_parameters(
+                                         a.calibration.correction().inverse());
+    tb << b.calibration.hard_iron(), detail::Parameters<model::Full, double, 3>::distortion_parameters(
+                                         b.calibration.correction().inverse());
+    const double shift = ((tb - ta).cwiseQuotient(sd)).cwiseAbs().maxCoeff();
+    const double sigma_change = (b.covariance.diagonal().cwiseSqrt().cwiseQuotient(sd) -
+                                 Eigen::Matrix<double, 9, 1>::Ones()).cwiseAbs().maxCoeff();
+    const double data_change = (b.data_covariance.diagonal().cwiseSqrt().cwiseQuotient(sd) -
+                                Eigen::Matrix<double, 9, 1>::Ones()).cwiseAbs().maxCoeff();
+    std::printf("  full sphere: MAP - ML %.2e sigma, posterior sigma %.2e, data-only sigma %.2e "
+                "relative off ML's; prior share %.2e\n", shift, sigma_change, data_change,
+                b.refinement.prior_share);
+    CHECK(shift < 0.02);
+    CHECK(sigma_change < 0.01);
+    CHECK(data_change < 0.01);
+    CHECK(b.refinement.prior_share < 1e-3);
+    CHECK_FALSE(b.refinement.prior_determined());
+    CHECK((b.calibration.hard_iron() - truth.hard_iron()).norm() < 0.01 * field);
+    // The posterior information is the samples' plus the prior's diagonal.
+    const Eigen::Matrix<double, 9, 9> info_post = b.covariance.inverse();
+    const Eigen::Matrix<double, 9, 9> info_data = b.data_covariance.inverse();
+    Eigen::Matrix<double, 9, 1> prior_info;
+    prior_info << Eigen::Vector3d::Constant(1.0 / std::pow(2.0 * field, 2)),
+        Eigen::Vector3d::Constant(100.0), Eigen::Vector3d::Constant(100.0);
+    const Eigen::Matrix<double, 9, 9> d = info_post - info_data;
+    for (int p = 0; p < 9; ++p) CHECK(std::abs(d(p, p) - prior_info(p)) < 1e-6 * info_data(p, p));
+  }
+  // 45-degree caps about random poles, 2 % noise, N = 1000, axis truths with scale factors
+  // 0.92-1.08: the full model's likelihood is nearly flat along ever larger ellipsoids. ML runs
+  // off along it (hard-iron errors of many field strengths); with the prior every estimate stays
+  // within 10 % of the field, and the prior says it determined a direction.
+  auto rng2 = test::seeded(781, "refine prior, 45-degree cap");
+  int far_ml = 0, far_map = 0, determined = 0, trials = 0;
+  double worst_ml = 0, worst_map = 0;
+  for (int t = 0; t < 20; ++t) {
+    const auto truth = sim::random_axis_truth<3>(field, 0.92, 1.08, rng2);
+    const Eigen::Matrix3Xd h = sim::readings<double, 3>(
+        truth, field, 0.02 * field, sim::cap_directions(1000, 45.0, rng2, sim::random_unit_vector(rng2)), rng2);
+    const auto start = fit_of<double, 3, model::Full>(h, field);
+    if (!start.ok()) continue;
+    ++trials;
+    const auto a = refine<model::Full>(h, start, ml);
+    const auto b = refine<model::Full>(h, start, map);
+    const double ea = (a.calibration.hard_iron() - truth.hard_iron()).norm();
+    const double eb = (b.calibration.hard_iron() - truth.hard_iron()).norm();
+    worst_ml = std::max(worst_ml, ea / field);
+    worst_map = std::max(worst_map, eb / field);
+    far_ml += ea > 0.1 * field;
+    far_map += eb > 0.1 * field;
+    determined += b.refinement.prior_determined();
+    CHECK(b.ok());
+    // The scale factors stay physical (ArduPilot's 0.2-5 is far outside what the prior allows).
+    const Eigen::Vector3d ev = Eigen::SelfAdjointEigenSolver<Eigen::Matrix3d>(b.calibration.correction()).eigenvalues();
+    CHECK(ev.minCoeff() > 0.6);
+    CHECK(ev.maxCoeff() < 1.6);
+  }
+  std::printf("  45-degree caps, full model: %d trials; |b error| > 10 %% F: ML %d (worst %.2f F), MAP %d "
+              "(worst %.3f F); prior determined a direction in %d\n",
+              trials, far_ml, worst_ml, far_map, worst_map, determined);
+  CHECK(trials == 20);
+  CHECK(far_ml >= 3);
+  CHECK(far_map == 0);
+  CHECK(determined >= trials / 2);
+  // A prior option out of range is refused by name (only when the prior is on).
+  const Eigen::Matrix3Xd hs = sim::readings<double, 3>(Calibration3d(), field, 0.005 * field,
+                                                      sim::cap_directions(300, 180.0, rng), rng);
+  RefineOptions<double> bad = map;
+  bad.prior.cross = 0.0;
+  const auto r = refine<model::Full>(hs, fit_of<double, 3, model::Full>(hs, field), bad);
+  CHECK(r.status == Status::InvalidOption);
+  CHECK(std::string(r.reason()).find("prior.cross") != std::string::npos);
+  bad.prior.enabled = false;
+  CHECK(refine<model::Full>(hs, fit_of<double, 3, model::Full>(hs, field), bad).ok());
+}
+
 TEST_CASE("the histogram median is the median", "[refine]") {
   auto rng = test::seeded(780, "median");
   std::lognormal_distribution<double> d(0.0, 2.0);

@@ -44,6 +44,21 @@ struct RefineSummary : LmSummary<Scalar> {
   /// Samples whose residual exceeds 3 robust scales at the solution (their weight is below 0.45 under
   /// Huber, 0.39 under Cauchy). Zero without a loss.
   std::int64_t outliers = 0;
+  /// The Gaussian prior of RefineOptions::prior took part (refine.hpp, "Prior"): the estimate
+  /// is then the posterior's mode and `covariance` the posterior's; FitResult::data_covariance
+  /// is the samples' part alone.
+  bool prior = false;
+  /// The noise variance the prior's terms were scaled by (data's unit squared; 0 without one).
+  Scalar prior_variance = Scalar(0);
+  /// The prior's term of final_cost (data's unit squared): prior_variance times its chi-square.
+  Scalar prior_cost = Scalar(0);
+  /// The largest share of the posterior information that the prior gives along any direction of
+  /// the parameters, in [0, 1]: 0 without a prior, above 0.5 when along some direction the
+  /// posterior variance is below half the data-only one (the prior, not the samples,
+  /// determined it).
+  Scalar prior_share = Scalar(0);
+  /// prior_share > 0.5.
+  bool prior_determined() const noexcept { return prior_share > Scalar(0.5); }
 };
 
 }  // namespace magcal

@@ -57,6 +57,12 @@ struct FitResult {
   /// strength estimated, the covariance is of the parameters normalised to det(A) = 1.
   Covariance covariance = Covariance::Zero();
   bool covariance_known = false;
+  /// The samples' part of `covariance` alone (the inverse of their information, scaled as
+  /// `covariance` is: the Cramer-Rao part), when the refinement has a prior
+  /// (refinement.prior) and that information is resolvable (`data_covariance_known`); equal
+  /// to `covariance` without a prior.
+  Covariance data_covariance = Covariance::Zero();
+  bool data_covariance_known = false;
   /// What the maximum-likelihood refinement did (refinement.refined is false for a plain fit).
   RefineSummary<Scalar> refinement;
 

@@ -89,6 +89,30 @@
 
 namespace magcal {
 
+/// A Gaussian prior on the calibration (header comment, "Prior"): independent terms on each
+/// hard-iron component about 0, each diagonal entry of A about 1 (the sphere model's common
+/// scale s too) and each off-diagonal entry of A about 0 (full model). Off unless `enabled`;
+/// physical() gives the defaults of docs/theory/refinement.md switched on.
+template <typename Scalar>
+struct RefinePrior {
+  bool enabled = false;
+  /// Standard deviation of each b_i, in field strengths R (> 0).
+  Scalar hard_iron = Scalar(2);
+  /// Standard deviation of each diagonal entry of A about 1 (> 0).
+  Scalar scale = Scalar(0.1);
+  /// Standard deviation of each off-diagonal entry of A about 0 (> 0).
+  Scalar cross = Scalar(0.1);
+  /// The noise variance per axis that scales the prior's terms against the samples' squared
+  /// residuals (data's unit squared, >= 0); 0 estimates it from the residuals (header comment).
+  Scalar noise_variance = Scalar(0);
+
+  static RefinePrior physical() noexcept {
+    RefinePrior p;
+    p.enabled = true;
+    return p;
+  }
+};
+
 /// Options of refine(), in the manner of a small nonlinear least-squares solver.
 template <typename Scalar>
 struct RefineOptions {
@@ -117,7 +141,20 @@ struct RefineOptions {
   /// if its hard-iron sigma is no larger (header comment). >= 0; infinity never restarts, 0 always does (unless the sphere model
   /// cannot be fitted, or a robust first run has no scale to compare the costs at).
   Scalar restart_sigma = Scalar(0.1);
+  /// The prior of the maximum a posteriori refinement; off (maximum likelihood) by default.
+  RefinePrior<Scalar> prior;
+
+  /// The defaults with the physical prior on (auto_fit()'s and the CLI's).
+  static RefineOptions maximum_a_posteriori() noexcept {
+    RefineOptions o;
+    o.prior = RefinePrior<Scalar>::physical();
+    return o;
+  }
 };
+
+/// The prior chi-square above which refine() tries its second start (header comment).
+template <typename Scalar>
+inline constexpr Scalar kPriorRestartChi2 = Scalar(25);
 
 /// The first RefineOptions out of range (index -1: none), from the table of their checks.
 template <typename Scalar>
@@ -145,6 +182,22 @@ InvalidOption<Scalar> invalid_option(const RefineOptions<Scalar>& options) noexc
       // NaN fails, infinity does not (it turns the second start off).
       {"restart_sigma",
        [](const O& o, Scalar& v) noexcept { return (v = o.restart_sigma) >= Scalar(0); }},
+      {"prior.hard_iron",
+       [](const O& o, Scalar& v) noexcept {
+         return detail::finite_above(v = o.prior.hard_iron, Scalar(0)) || !o.prior.enabled;
+       }},
+      {"prior.scale",
+       [](const O& o, Scalar& v) noexcept {
+         return detail::finite_above(v = o.prior.scale, Scalar(0)) || !o.prior.enabled;
+       }},
+      {"prior.cross",
+       [](const O& o, Scalar& v) noexcept {
+         return detail::finite_above(v = o.prior.cross, Scalar(0)) || !o.prior.enabled;
+       }},
+      {"prior.noise_variance",
+       [](const O& o, Scalar& v) noexcept {
+         return detail::finite_at_least(v = o.prior.noise_variance, Scalar(0)) || !o.prior.enabled;
+       }},
   };
   return first_invalid_option(table, options);
 }
@@ -253,6 +306,7 @@ struct Refinement {
     Theta g = Theta::Zero();       // sum w r j
     PMatrix h0 = PMatrix::Zero();  // sum j j' (covariance)
     Scalar psi2 = Scalar(0), dpsi = Scalar(0);
+    Scalar prior_cost = Scalar(0);  // the prior's part of cost (RefineProblem)
     std::int64_t used = 0, outliers = 0;
   };
 
@@ -432,9 +486,21 @@ struct RefineProblem {
   Scalar field;  // R, data's unit
   Loss loss;
   Scalar cs;     // the loss's threshold c s (0: plain least squares)
+  // The prior's terms: lambda / sd_p^2 per parameter (zero: none) about x0 (header comment).
+  State precision = State::Zero();
+  State x0 = State::Zero();
 
+  /// The samples' cost and normal equations, plus the prior's: sum_p precision_p (theta_p -
+  /// x0_p)^2 in the cost, precision on the diagonal of h, precision (theta - x0) in g. h0 stays
+  /// the samples' own.
   Eval evaluate(const State& theta) const noexcept {
-    return R::evaluate(samples, theta, field, loss, cs, true);
+    Eval ev = R::evaluate(samples, theta, field, loss, cs, true);
+    const State d = theta - x0;
+    ev.prior_cost = precision.dot(d.cwiseProduct(d));
+    ev.cost += ev.prior_cost;
+    ev.h.diagonal() += precision;
+    ev.g += precision.cwiseProduct(d);
+    return ev;
   }
   static State plus(const State& theta, const State& step) noexcept { return theta + step; }
   /// The same samples took part (a changed set changes the cost's meaning).
@@ -468,30 +534,95 @@ Scalar refine_loss_scale(const typename SamplesView<Scalar, Dim>::type& samples,
 template <typename Scalar, int P>
 struct RefineCovariance {
   Eigen::Matrix<Scalar, P, P> cov = Eigen::Matrix<Scalar, P, P>::Zero();  ///< zero when singular
+  /// The samples' part alone (equal to cov without a prior; zero when data_singular).
+  Eigen::Matrix<Scalar, P, P> data_cov = Eigen::Matrix<Scalar, P, P>::Zero();
   Scalar variance = Scalar(0);     ///< the noise variance it is scaled by (data's unit squared)
   Scalar pivot_ratio = Scalar(0);  ///< of the equilibrated information's LDLT
   bool singular = true;
+  bool data_singular = true;
+  Scalar prior_share = Scalar(0);  ///< RefineSummary::prior_share
 };
 
 /// sigma^2 (J'J)^-1 (plain loss) or its M-estimator equivalent (robust loss; header comment) at
-/// the evaluation `ev`; singular when the equilibrated J'J's pivots are not resolvable.
+/// the evaluation `ev`; singular when the equilibrated J'J's pivots are not resolvable. With a
+/// prior (`prior_information`: 1 / sd_p^2 per parameter, zero where none), the posterior's
+/// (J'J / sigma^2 + diag(prior_information))^-1, and the samples' part beside it.
 template <typename Scalar, int P, typename Eval>
-RefineCovariance<Scalar, P> refine_covariance(const Eval& ev, Scalar dof, Loss loss,
-                                              Scalar cs) noexcept {
+RefineCovariance<Scalar, P> refine_covariance(
+    const Eval& ev, Scalar dof, Loss loss, Scalar cs,
+    const Eigen::Matrix<Scalar, P, 1>& prior_information = Eigen::Matrix<Scalar, P, 1>::Zero()) noexcept {
+  using PMatrix = Eigen::Matrix<Scalar, P, P>;
   constexpr Scalar eps = std::numeric_limits<Scalar>::epsilon();
   RefineCovariance<Scalar, P> out;
-  out.variance = ev.cost / dof;
+  out.variance = (ev.cost - ev.prior_cost) / dof;
   if (loss != Loss::None && cs > Scalar(0)) {
     const Scalar mean_dpsi = ev.dpsi / Scalar(ev.used);
     out.variance = mean_dpsi > Scalar(0) ? (ev.psi2 / dof) / (mean_dpsi * mean_dpsi)
                                          : std::numeric_limits<Scalar>::infinity();
   }
-  const auto inv = equilibrated_inverse(ev.h0);
-  out.pivot_ratio = inv.pivot_ratio;
   const Scalar resolvable = Scalar(P) * eps * std::sqrt(Scalar(ev.used));
-  out.singular = !inv.factored || !(out.pivot_ratio > resolvable);
-  if (!out.singular) out.cov = out.variance * inv.inverse;
+  const auto inv = equilibrated_inverse(ev.h0);
+  out.data_singular = !inv.factored || !(inv.pivot_ratio > resolvable);
+  if (!out.data_singular) out.data_cov = out.variance * inv.inverse;
+  const bool prior = prior_information.maxCoeff() > Scalar(0);
+  if (!prior) {
+    out.pivot_ratio = inv.pivot_ratio;
+    out.singular = out.data_singular;
+    out.cov = out.data_cov;
+    return out;
+  }
+  if (!(out.variance > Scalar(0)) || !std::isfinite(out.variance)) return out;
+  PMatrix post = ev.h0;
+  post.diagonal() += out.variance * prior_information;
+  const auto pinv = equilibrated_inverse(post);
+  out.pivot_ratio = pinv.pivot_ratio;
+  out.singular = !pinv.factored || !(out.pivot_ratio > resolvable);
+  if (out.singular) return out;
+  out.cov = out.variance * pinv.inverse;
+  // The prior's share of the information along the worst direction: the largest eigenvalue of
+  // D^1/2 C D^1/2 (D = diag(prior_information), C the posterior covariance), in [0, 1].
+  const Eigen::Matrix<Scalar, P, 1> sd = prior_information.cwiseSqrt();
+  const PMatrix m = sd.asDiagonal() * out.cov * sd.asDiagonal();
+  const SmallSymmetricEigen<Scalar> es(PMatrix(Scalar(0.5) * (m + m.transpose())), false);
+  if (es.info() == Eigen::Success)
+    out.prior_share =
+        std::min(Scalar(1), std::max(Scalar(0), es.template eigenvalues<P>().maxCoeff()));
   return out;
+}
+
+/// The prior's terms of refine_once() for a start of field strength `field`: 1 / sd_p^2 per
+/// parameter (zero when options.prior is off, or the start's mean scale factor lies outside
+/// [0.2, 5], where a field given in another unit than the data's would make the prior wrong)
+/// and the centre x0 (b = 0, A = I).
+template <typename Model, typename Scalar, int Dim>
+struct RefinePriorTerms {
+  using Theta = typename Refinement<Model, Scalar, Dim>::Theta;
+  Theta information = Theta::Zero();
+  Theta x0 = Theta::Zero();
+  bool on() const noexcept { return information.maxCoeff() > Scalar(0); }
+};
+
+template <typename Model, typename Scalar, int Dim>
+RefinePriorTerms<Model, Scalar, Dim> refine_prior_terms(
+    const RefinePrior<Scalar>& prior, const typename Refinement<Model, Scalar, Dim>::Theta& start,
+    Scalar field) noexcept {
+  using R = Refinement<Model, Scalar, Dim>;
+  using Par = typename R::Par;
+  RefinePriorTerms<Model, Scalar, Dim> t;
+  t.x0.template tail<R::Q>() = Par::distortion_parameters(R::Matrix::Identity());
+  if (!prior.enabled || !(field > Scalar(0))) return t;
+  const Scalar mean_scale = Par::distortion(start).diagonal().mean();
+  if (!(mean_scale >= Scalar(0.2) && mean_scale <= Scalar(5))) return t;
+  const Scalar sb = prior.hard_iron * field;
+  t.information.template head<Dim>().setConstant(Scalar(1) / (sb * sb));
+  if constexpr (std::is_same_v<Model, model::Sphere>) {
+    t.information(Dim) = Scalar(1) / (prior.scale * prior.scale);
+  } else {
+    t.information.template segment<Dim>(Dim).setConstant(Scalar(1) / (prior.scale * prior.scale));
+    if constexpr (std::is_same_v<Model, model::Full>)
+      t.information.template tail<R::Q - Dim>().setConstant(Scalar(1) / (prior.cross * prior.cross));
+  }
+  return t;
 }
 
 /// For a start that estimated R: renormalises theta to det(A) = 1 (A R u unchanged), `field`
@@ -500,6 +631,7 @@ RefineCovariance<Scalar, P> refine_covariance(const Eval& ev, Scalar dof, Loss l
 template <typename Model, typename Scalar, int Dim>
 void refine_renormalise(typename Refinement<Model, Scalar, Dim>::Theta& theta,
                         typename Refinement<Model, Scalar, Dim>::PMatrix& cov,
+                        typename Refinement<Model, Scalar, Dim>::PMatrix& data_cov,
                         Scalar& field) noexcept {
   using R = Refinement<Model, Scalar, Dim>;
   using Par = typename R::Par;
@@ -520,6 +652,7 @@ void refine_renormalise(typename Refinement<Model, Scalar, Dim>::Theta& theta,
   theta.template tail<R::Q>() = Par::distortion_parameters(a / c);
   field = field * c;
   cov = (t * cov * t.transpose()).eval();
+  data_cov = (t * data_cov * t.transpose()).eval();
 }
 
 /// One Levenberg-Marquardt run of refine() from `start` (options already checked): the robust
@@ -550,7 +683,8 @@ FitResult<Scalar, Dim, Model> refine_once(const typename SamplesView<Scalar, Dim
     cs = detail::loss_constant<Scalar>(options.loss) * out.refinement.scale;
   }
 
-  const RefineProblem<Model, Scalar, Dim> problem{samples, field, options.loss, cs};
+  RefineProblem<Model, Scalar, Dim> problem{samples, field, options.loss, cs};
+  const auto prior = refine_prior_terms<Model, Scalar, Dim>(options.prior, theta, field);
   auto ev = problem.evaluate(theta);
   if (!ev.valid || ev.used <= P) {
     out.set(Status::NumericalFailure,
@@ -559,6 +693,18 @@ FitResult<Scalar, Dim, Model> refine_once(const typename SamplesView<Scalar, Dim
   }
   out.refinement.refined = true;
   const Scalar dof = Scalar(ev.used - P);
+  // The prior's scale lambda (header comment, "Prior"): the one given, the robust scale squared,
+  // or the residual variance at the start, re-estimated at the solution.
+  Scalar lambda = Scalar(0);
+  if (prior.on()) {
+    out.refinement.prior = true;
+    lambda = options.prior.noise_variance > Scalar(0) ? options.prior.noise_variance
+             : cs > Scalar(0)                        ? out.refinement.scale * out.refinement.scale
+                                                     : ev.cost / dof;
+    problem.precision = lambda * prior.information;
+    problem.x0 = prior.x0;
+    ev = problem.evaluate(theta);
+  }
   LmOptions<Scalar> lm;
   lm.max_iterations = options.max_iterations;
   lm.gradient_tolerance = options.gradient_tolerance;
@@ -568,14 +714,33 @@ FitResult<Scalar, Dim, Model> refine_once(const typename SamplesView<Scalar, Dim
   lm.damping = Damping::Nielsen;
   lm.step_test = StepTest::Proposed;
   static_cast<LmSummary<Scalar>&>(out.refinement) = lm_minimise<P>(problem, theta, ev, lm, dof);
+  const bool reestimate = prior.on() && !(options.prior.noise_variance > Scalar(0)) && !(cs > Scalar(0));
+  for (int round = 0; reestimate && round < 2; ++round) {
+    // A start far from the solution overstates the noise: weigh the prior again by the
+    // residual variance at the solution when it differs by more than 20 %.
+    const Scalar v = (ev.cost - ev.prior_cost) / dof;
+    if (!(v > Scalar(0)) || std::abs(v / lambda - Scalar(1)) <= Scalar(0.2)) break;
+    lambda = v;
+    problem.precision = lambda * prior.information;
+    ev = problem.evaluate(theta);
+    const LmSummary<Scalar> again = lm_minimise<P>(problem, theta, ev, lm, dof);
+    out.refinement.iterations += again.iterations;
+    out.refinement.termination = again.termination;
+    out.refinement.final_cost = again.final_cost;
+  }
   out.refinement.outliers = ev.outliers;
+  out.refinement.prior_variance = lambda;
+  out.refinement.prior_cost = ev.prior_cost;
 
-  auto cv = refine_covariance<Scalar, P>(ev, dof, options.loss, cs);
+  auto cv = refine_covariance<Scalar, P>(ev, dof, options.loss, cs, prior.information);
+  out.refinement.prior_share = cv.prior_share;
   out.refinement.noise_sigma = std::sqrt(cv.variance);
   if (options.loss == Loss::None) out.refinement.scale = out.refinement.noise_sigma;
   Scalar field_out = field;
-  if (start.field_estimated) refine_renormalise<Model, Scalar, Dim>(theta, cv.cov, field_out);
+  if (start.field_estimated)
+    refine_renormalise<Model, Scalar, Dim>(theta, cv.cov, cv.data_cov, field_out);
   cv.cov = (Scalar(0.5) * (cv.cov + cv.cov.transpose())).eval();
+  cv.data_cov = (Scalar(0.5) * (cv.data_cov + cv.data_cov.transpose())).eval();
 
   Matrix w;
   if (!R::correction(theta, w) || !theta.allFinite()) {
@@ -592,6 +757,8 @@ FitResult<Scalar, Dim, Model> refine_once(const typename SamplesView<Scalar, Dim
   out.field_strength = field_out;
   out.covariance = cv.cov;
   out.covariance_known = !cv.singular && cv.cov.allFinite();
+  out.data_covariance = cv.data_cov;
+  out.data_covariance_known = !cv.data_singular && cv.data_cov.allFinite();
   const auto stats = detail::magnitude_residuals<Scalar, Dim>(
       samples, field_out, [&](const auto& h) { return (w * (h - b)).squaredNorm(); }, true);
   out.residual_rms = stats.rms;
@@ -646,8 +813,13 @@ FitResult<Scalar, Dim, Model> refine(
   } else {
     const Scalar field = start.field_strength;
     const Scalar rs = options.restart_sigma;
-    const bool well_determined = first.ok() && first.refinement.refined && first.covariance_known &&
-                                 rs > Scalar(0) &&
+    // With a prior, a first result the prior finds implausible (its chi-square above
+    // kPriorRestartChi2) is tried again as well.
+    const auto& fs = first.refinement;
+    const bool plausible = !fs.prior || !(fs.prior_variance > Scalar(0)) ||
+                           fs.prior_cost <= kPriorRestartChi2<Scalar> * fs.prior_variance;
+    const bool well_determined = first.ok() && fs.refined && first.covariance_known &&
+                                 rs > Scalar(0) && plausible &&
                                  first.hard_iron_sigma().norm() <= rs * field;
     if (!(field > Scalar(0)) || std::isinf(rs) || well_determined) return first;
     // With a robust loss the two runs' costs compare only at one scale: the first run's.
@@ -668,6 +840,8 @@ FitResult<Scalar, Dim, Model> refine(
         (field / sphere.field_strength) * sphere.calibration.correction(), Model::kind);
     RefineOptions<Scalar> o2 = options;
     if (robust) o2.loss_scale = first.refinement.scale;
+    // The prior weighed as in the first run, so that the costs compare.
+    if (first.refinement.prior) o2.prior.noise_variance = first.refinement.prior_variance;
     auto second = detail::refine_once<Model>(samples, second_start, o2);
     auto usable = [](const FitResult<Scalar, Dim, Model>& r) {
       return r.refinement.refined && (r.ok() || r.status == Status::NotConverged);
@@ -677,11 +851,13 @@ FitResult<Scalar, Dim, Model> refine(
     // likelihood can keep falling along ever larger ellipsoids, its sigma growing with them).
     // After a first run that failed (singular, or no estimate) only an Ok second is taken, and
     // never at a cost above the given start's (the first run's initial cost).
+    // With a prior the costs are the posterior's, which does not fall along larger ellipsoids:
+    // the lower cost is kept.
     bool take = false;
     if (usable(second) && second.covariance_known) {
       if (usable(first))
         take = second.refinement.final_cost < first.refinement.final_cost &&
-               (!first.covariance_known ||
+               (!first.covariance_known || first.refinement.prior ||
                 second.hard_iron_sigma().norm() <= first.hard_iron_sigma().norm());
       else
         take = second.ok() && (!first.refinement.refined ||
