@@ -49,6 +49,23 @@ def assert_same_json(a, b, path="$"):
         assert a == b, f"{path}: {a!r} != {b!r}"
 
 
+def cli_args(args):
+    """The C++ CLI's arguments for a comparison with pymagcal: `--accept warn`, since pymagcal
+    has no acceptance gates yet (a failed hard gate makes `magcal fit` exit 3 by default)."""
+    assert args[0] == "fit"
+    return ["fit", "--accept", "warn", *args[1:]]
+
+
+def cli_only_removed(j):
+    """The C++ CLI's JSON without what pymagcal does not write yet: the acceptance gates
+    (`quality`, issue 32 part 4: include/magcal/fit/quality.hpp is not bound). The gates are
+    still checked for form here; their values by tests/test_auto.cpp and tests/test_cli.cpp."""
+    if "quality" in j:
+        q = j.pop("quality")
+        assert q["verdict"] in ("accept", "warn", "reject") and q["gates"], q
+    return j
+
+
 @pytest.mark.parametrize("model", ["auto", "axis", "full", "sphere"])
 def test_fit_csv_prints_the_cli_json(rng, tmp_path, model):
     a, b = TRUTHS["axis"]
@@ -66,9 +83,9 @@ def test_fit_csv_prints_the_cli_json(rng, tmp_path, model):
     assert "diagnostics" in j and j["diagnostics"]["cells_total"] == 72
     cli = os.environ.get("MAGCAL_CLI")
     if cli:
-        p = subprocess.run([cli, *args], capture_output=True, text=True)
+        p = subprocess.run([cli, *cli_args(args)], capture_output=True, text=True)
         assert p.returncode == code
-        assert_same_json(json.loads(p.stdout), j)
+        assert_same_json(cli_only_removed(json.loads(p.stdout)), j)
 
 
 def test_fit_refusal_and_usage_exit_codes(rng, tmp_path):
@@ -82,9 +99,9 @@ def test_fit_refusal_and_usage_exit_codes(rng, tmp_path):
     assert j["status"] == "degenerate" and j["hard_iron"] is None
     cli = os.environ.get("MAGCAL_CLI")
     if cli:
-        p = subprocess.run([cli, "fit", "--model", "axis", str(csv)], capture_output=True, text=True)
+        p = subprocess.run([cli, *cli_args(["fit", "--model", "axis", str(csv)])], capture_output=True, text=True)
         assert p.returncode == 3
-        assert_same_json(json.loads(p.stdout), j)
+        assert_same_json(cli_only_removed(json.loads(p.stdout)), j)
     code, _, err = run("fit", "--field", "-1", str(csv))
     assert code == 2 and "--field must be a positive" in err
     code, _, err = run("fit", str(tmp_path / "missing.csv"))
@@ -177,9 +194,9 @@ def test_fit_window_matches_the_cli(tmp_path, window):
         np.testing.assert_allclose(j["hard_iron"], [18.0, -9.0, 12.0], atol=0.2)
     cli = os.environ.get("MAGCAL_CLI")
     if cli:
-        p = subprocess.run([cli, *args], capture_output=True, text=True)
+        p = subprocess.run([cli, *cli_args(args)], capture_output=True, text=True)
         assert p.returncode == code
-        assert_same_json(json.loads(p.stdout), j)
+        assert_same_json(cli_only_removed(json.loads(p.stdout)), j)
 
 
 def test_fit_window_auto_needs_time(tmp_path):
