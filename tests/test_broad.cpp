@@ -163,7 +163,17 @@ TEST_CASE("BROAD magnet trials: calibration removes the magnet's hard iron", "[r
                 name, axis_ml_heading, axis_ml.refinement.iterations, full_ml_heading,
                 full_ml.refinement.iterations, full_ml.hard_iron_sigma()(0), full_ml.hard_iron_sigma()(1),
                 full_ml.hard_iron_sigma()(2), full_ml.refinement.noise_sigma);
-    CHECK(auto_heading == full_ml_heading);
+    // auto's candidates are maximum a posteriori fits (the physical prior): its choice is the
+    // MAP full model, which on this well-determined window is the ML one to a few 1e-3 deg.
+    const auto full_map = refined_fit<model::Full>(h, TwoStepOptions<double>{},
+                                                   RefineOptions<double>::maximum_a_posteriori());
+    REQUIRE(full_map.ok());
+    const double full_map_heading =
+        heading_scatter(t, [&](const Eigen::Vector3d& m) { return full_map.calibration.apply(m); });
+    std::printf("BROAD %s: MAP full heading error %.4f deg against ML %.4f (prior share %.2g)\n", name,
+                full_map_heading, full_ml_heading, double(full_map.refinement.prior_share));
+    CHECK(auto_heading == full_map_heading);
+    CHECK(std::abs(full_map_heading - full_ml_heading) < 0.01);
     // Refined full against the issue's target (trial 32 <= 4.6, trial 33 <= 3.4 deg): asserted
     // only as "no worse than the two-step full model" plus a margin; the measured values are in
     // the output above and in the README.

@@ -1,5 +1,17 @@
 // magcal: automatic choice of the calibration model (sphere, axis or full) for the motion seen.
 //
+// Default criterion (ModelCriterion::Evidence, with the refinement's prior on): the candidates
+// are maximum a posteriori fits, compared by their Laplace-approximated evidence
+//     log E = -C_data / (2 sigma^2) - chi2_prior / 2 + (log det C_post - log det C_prior) / 2
+// (MacKay 1992, eq. 2.12; sigma^2 the richest Ok candidate's noise variance, common to all; the
+// last term the Occam factor of the parameters the samples determine). The simplest Ok model is
+// kept unless a richer one's log E exceeds it by evidence_margin. The weights w_m = E_m / sum E
+// widen the chosen hard iron's covariance by the positive part of sum_m w_m (C_b,m + d_m d_m' -
+// C_b) over the other candidates (d_m = b_m - b): the expected squared error of the chosen b
+// under the weighted models, so a close choice reports what it left out
+// (docs/theory/model-choice.md). Without a prior, or with ModelCriterion::FTest, the F tests
+// below decide.
+//
 // Every candidate is fitted by the two-step and, by default, refined by maximum likelihood
 // (refine.hpp). Criterion: an F test of each richer model's fit against the simpler one's. The
 // three models are nested (sphere: A = s I; axis: A diagonal; full: A symmetric); with C the
@@ -56,10 +68,25 @@
 #include <Eigen/Core>
 
 #include <algorithm>
+#include <array>
 #include <cmath>
+#include <cstdint>
 #include <limits>
 
 namespace magcal {
+
+/// How auto_fit() compares the candidates (header comment).
+enum class ModelCriterion : std::uint8_t {
+  /// The Laplace-approximated evidence of each model with the refinement's prior, when every
+  /// compared fit is refined with a prior and a covariance; otherwise the F tests.
+  Evidence,
+  /// The F tests of the likelihoods (inflation-weighted levels and the shift test).
+  FTest,
+};
+
+constexpr const char* to_string(ModelCriterion c) noexcept {
+  return c == ModelCriterion::Evidence ? "evidence" : "f_test";
+}
 
 template <typename Scalar>
 struct AutoOptions {
@@ -77,7 +104,16 @@ struct AutoOptions {
   /// Refine every candidate by maximum likelihood (refine.hpp) before the tests. A candidate
   /// whose refinement is not Ok keeps its two-step fit (its `refinement` says what happened).
   bool refine = true;
-  RefineOptions<Scalar> refinement;  ///< the refinement's options (loss, tolerances)
+  /// The refinement's options (loss, tolerances); its prior on (the physical defaults), so the
+  /// candidates are maximum a posteriori fits and the evidence can compare them.
+  RefineOptions<Scalar> refinement = RefineOptions<Scalar>::maximum_a_posteriori();
+  ModelCriterion criterion = ModelCriterion::Evidence;
+  /// The log Bayes factor a richer model needs over the chosen simpler one (> 0 favours the
+  /// simpler model; >= 0).
+  Scalar evidence_margin = Scalar(1);
+  /// Carry the model choice's uncertainty into the chosen fit's hard-iron covariance (the
+  /// candidates' evidence weights; header comment).
+  bool model_uncertainty = true;
   QualityOptions<Scalar> quality;    ///< the limits of the chosen model's gates (quality.hpp)
 };
 
@@ -94,6 +130,15 @@ InvalidOption<Scalar> invalid_option(const AutoOptions<Scalar>& options) noexcep
       {"alpha_scales",
        [](const O& o, Scalar& v) noexcept {
          return (v = o.alpha_scales) > Scalar(0) && v <= Scalar(0.5);
+       }},
+      {"evidence_margin",
+       [](const O& o, Scalar& v) noexcept {
+         return detail::finite_at_least(v = o.evidence_margin, Scalar(0));
+       }},
+      {"criterion",
+       [](const O& o, Scalar& v) noexcept {
+         v = Scalar(static_cast<int>(o.criterion));
+         return o.criterion == ModelCriterion::Evidence || o.criterion == ModelCriterion::FTest;
        }},
   };
   return first_invalid_option(table, options);
@@ -116,8 +161,19 @@ struct ModelTest {
   Scalar shift = Scalar(0);          ///< (b_simple - b_rich)' C_b(rich)^-1 (b_simple - b_rich)
   Scalar shift_critical = Scalar(0); ///< chi2_Dim(1 - alpha)
   bool shift_significant() const noexcept { return shift_computed && shift > shift_critical; }
-  bool significant() const noexcept {
+  /// The F test's verdict (whatever the criterion).
+  bool f_significant() const noexcept {
     return computed && (statistic > critical || (statistic > base_critical && shift_significant()));
+  }
+  /// log E_rich - log E_simple, the Laplace-approximated evidences (header comment), when both
+  /// fits have one (`evidence_computed`).
+  bool evidence_computed = false;
+  Scalar log_bayes_factor = Scalar(0);
+  Scalar evidence_margin = Scalar(0);  ///< the margin it was compared with
+  /// The verdict of the criterion used: the Bayes factor beyond the margin when it was
+  /// computed, else the F test.
+  bool significant() const noexcept {
+    return evidence_computed ? log_bayes_factor > evidence_margin : f_significant();
   }
 };
 
@@ -133,6 +189,15 @@ struct AutoFitResult {
   ModelTest<Scalar> full_vs_sphere;
   Diagnostics<Scalar, Dim> diagnostics;  ///< of the chosen model
   Quality<Scalar> quality;               ///< the chosen model's gates and verdict (quality.hpp)
+  /// The criterion that made the choice (Evidence only when every Ok candidate had one).
+  ModelCriterion criterion = ModelCriterion::FTest;
+  /// Laplace-approximated log evidence of sphere, axis, full (criterion Evidence; a candidate
+  /// not Ok has -infinity), and their normalised weights exp(log E) / sum.
+  std::array<Scalar, 3> log_evidence{{Scalar(0), Scalar(0), Scalar(0)}};
+  std::array<Scalar, 3> model_weight{{Scalar(0), Scalar(0), Scalar(0)}};
+  /// The chosen fit's hard-iron covariance was widened by what the choice left out (header
+  /// comment): the other candidates' weights times their covariance and offset from it.
+  bool hard_iron_widened = false;
 
   Status status() const noexcept { return visit([](const auto& r) { return r.status; }); }
   bool ok() const noexcept { return status() == Status::Ok; }
@@ -236,6 +301,59 @@ ModelTest<Scalar> f_test(const FitResult<Scalar, Dim, Rich>& rich,
   return t;
 }
 
+/// The Laplace-approximated log evidence of a refined MAP fit `r` (header comment) at the noise
+/// variance `variance` common to the compared models, with the prior `prior` it was refined
+/// under; false when `r` is not Ok, or has no prior or no covariance.
+template <typename Scalar, int Dim, typename Model>
+bool log_evidence(const FitResult<Scalar, Dim, Model>& r, Scalar variance,
+                  const RefinePrior<Scalar>& prior, Scalar& out) {
+  constexpr int P = Model::template parameters<Dim>;
+  constexpr int Q = P - Dim;
+  const auto& s = r.refinement;
+  if (!r.ok() || !s.refined || !s.prior || !r.covariance_known || !(s.prior_variance > Scalar(0)) ||
+      !(variance > Scalar(0)))
+    return false;
+  // log det of the posterior covariance, equilibrated (its entries span many decades).
+  const Eigen::Matrix<Scalar, P, 1> d = r.covariance.diagonal();
+  if (!(d.minCoeff() > Scalar(0))) return false;
+  const Eigen::Matrix<Scalar, P, 1> dinv = d.cwiseSqrt().cwiseInverse();
+  const Eigen::Matrix<Scalar, P, P> c = dinv.asDiagonal() * r.covariance * dinv.asDiagonal();
+  const SmallLdlt<Scalar> ldlt(c);
+  const Eigen::Matrix<Scalar, P, 1> piv = ldlt.template vectorD<P>();
+  if (ldlt.info() != Eigen::Success || !(piv.minCoeff() > Scalar(0))) return false;
+  const Scalar log_det_post = d.array().log().sum() + piv.array().log().sum();
+  const Scalar sb = prior.hard_iron * r.field_strength;
+  Scalar log_det_prior = Scalar(Dim) * std::log(sb * sb);
+  if constexpr (std::is_same_v<Model, model::Full>)
+    log_det_prior += Scalar(Dim) * std::log(prior.scale * prior.scale) +
+                     Scalar(Q - Dim) * std::log(prior.cross * prior.cross);
+  else
+    log_det_prior += Scalar(Q) * std::log(prior.scale * prior.scale);
+  const Scalar data_cost = s.final_cost - s.prior_cost;
+  const Scalar chi2_prior = s.prior_cost / s.prior_variance;
+  out = -data_cost / (Scalar(2) * variance) - Scalar(0.5) * chi2_prior +
+        Scalar(0.5) * (log_det_post - log_det_prior);
+  return std::isfinite(out);
+}
+
+/// Widens the hard-iron block of `chosen`'s covariance by the positive part of `delta` (the
+/// symmetric Dim x Dim matrix of auto_fit(): what the model choice left out). Returns whether
+/// it changed.
+template <typename Scalar, int Dim, typename Model>
+bool widen_hard_iron(FitResult<Scalar, Dim, Model>& chosen,
+                     const Eigen::Matrix<Scalar, Dim, Dim>& delta) {
+  using M = Eigen::Matrix<Scalar, Dim, Dim>;
+  const M sym = Scalar(0.5) * (delta + delta.transpose());
+  if (!sym.allFinite()) return false;
+  const SmallSymmetricEigen<Scalar> es(sym, true);
+  if (es.info() != Eigen::Success) return false;
+  const Eigen::Matrix<Scalar, Dim, 1> ev = es.template eigenvalues<Dim>().cwiseMax(Scalar(0));
+  if (!(ev.maxCoeff() > Scalar(0))) return false;
+  const M v = es.template eigenvectors<Dim>();
+  chosen.covariance.template topLeftCorner<Dim, Dim>() += v * ev.asDiagonal() * v.transpose();
+  return true;
+}
+
 }  // namespace detail
 
 /// One model's fit as auto_fit() makes it: the two-step fit of `Model`, refined when
@@ -248,6 +366,36 @@ FitResult<Scalar, Dim, Model> model_fit(
     const Eigen::Ref<const Eigen::Matrix<Scalar, Dim, Eigen::Dynamic>>& samples,
     const AutoOptions<Scalar>& options) {
   auto start = TwoStep<Scalar, Dim, Model>().fit(samples, options.fit);
+  if constexpr (!std::is_same_v<Model, model::Sphere>) {
+    // On a narrow cap the linear step of the axis and full models can fit a quadric that is
+    // not an ellipsoid where the sphere model's is one; with a prior the refinement can start
+    // from the sphere's offset and common scale instead (as refine()'s second start does).
+    if (!start.ok() && start.status == Status::NotAnEllipsoid && options.refine &&
+        options.refinement.prior.enabled) {
+      const auto sphere = TwoStep<Scalar, Dim, model::Sphere>().fit(samples, options.fit);
+      if (sphere.ok() && sphere.field_strength > Scalar(0)) {
+        FitResult<Scalar, Dim, Model> s;
+        s.status = Status::Ok;
+        s.samples = sphere.samples;
+        s.rejected = sphere.rejected;
+        s.coverage = sphere.coverage;
+        s.field_strength = sphere.field_strength;
+        s.field_estimated = sphere.field_estimated;
+        s.residual_rms = sphere.residual_rms;
+        s.calibration = Calibration<Scalar, Dim>(sphere.calibration.hard_iron(),
+                                                 sphere.calibration.correction(), Model::kind);
+        const auto summary = start.refinement;
+        auto refined = refine<Model>(samples, s, options.refinement);
+        if (refined.ok() || refined.status == Status::NotConverged) {
+          refined.set(Status::Ok, Reason<Scalar>::make(ReasonCode::OkRefined)
+                                      .counts(refined.refinement.iterations,
+                                              refined.refinement.outliers));
+          return refined;
+        }
+        start.refinement = summary;
+      }
+    }
+  }
   if (!options.refine || !start.ok()) return start;
   const auto& ro = options.refinement;
   if (ro.loss != Loss::None && ro.robust_start_iterations > 0)
@@ -306,17 +454,85 @@ AutoFitResult<Scalar, Dim> auto_fit(
     out.full_vs_sphere =
         detail::f_test(out.full, out.sphere, p_full - p_sphere, p_full, options.alpha, weigh);
 
-  // The richest model that fits significantly better than the simpler ones that fit; a model is
-  // also taken when every simpler one failed. When nothing fits, the axis model's refusal is the
-  // one reported.
-  const bool full_better = out.axis.ok() ? out.full_vs_axis.significant()
-                                         : (!out.sphere.ok() || out.full_vs_sphere.significant());
-  if (out.full.ok() && full_better)
-    out.chosen = Model::Full;
-  else if (out.axis.ok() && (out.axis_vs_sphere.significant() || !out.sphere.ok()))
-    out.chosen = Model::AxisAligned;
-  else if (out.sphere.ok()) out.chosen = Model::Sphere;
-  else out.chosen = Model::AxisAligned;
+  // The evidence of each Ok candidate, at the noise variance of the richest Ok one.
+  bool evidence = options.criterion == ModelCriterion::Evidence && options.refine &&
+                  options.refinement.prior.enabled;
+  if (evidence) {
+    auto noise_of = [](const auto& r) {
+      constexpr int p = std::decay_t<decltype(r)>::Parameters;
+      const auto& s = r.refinement;
+      return r.samples > p ? (s.final_cost - s.prior_cost) / Scalar(r.samples - p) : Scalar(0);
+    };
+    Scalar variance = Scalar(0);
+    if (out.full.ok()) variance = noise_of(out.full);
+    else if (out.axis.ok()) variance = noise_of(out.axis);
+    else if (out.sphere.ok()) variance = noise_of(out.sphere);
+    const auto& pr = options.refinement.prior;
+    constexpr Scalar none = -std::numeric_limits<Scalar>::infinity();
+    out.log_evidence = {{none, none, none}};
+    const int ok = int(out.sphere.ok()) + int(out.axis.ok()) + int(out.full.ok());
+    int have = 0;
+    have += out.sphere.ok() && detail::log_evidence(out.sphere, variance, pr, out.log_evidence[0]);
+    have += out.axis.ok() && detail::log_evidence(out.axis, variance, pr, out.log_evidence[1]);
+    have += out.full.ok() && detail::log_evidence(out.full, variance, pr, out.log_evidence[2]);
+    evidence = ok > 0 && have == ok;
+  }
+  if (evidence) {
+    out.criterion = ModelCriterion::Evidence;
+    const Scalar top = *std::max_element(out.log_evidence.begin(), out.log_evidence.end());
+    Scalar total = Scalar(0);
+    for (int m = 0; m < 3; ++m) total += (out.model_weight[m] = std::exp(out.log_evidence[m] - top));
+    for (auto& w : out.model_weight) w /= total;
+    auto bayes = [&](ModelTest<Scalar>& t, int rich, int simple) {
+      if (!std::isfinite(out.log_evidence[rich]) || !std::isfinite(out.log_evidence[simple])) return;
+      t.evidence_computed = true;
+      t.log_bayes_factor = out.log_evidence[rich] - out.log_evidence[simple];
+      t.evidence_margin = options.evidence_margin;
+    };
+    bayes(out.full_vs_axis, 2, 1);
+    bayes(out.axis_vs_sphere, 1, 0);
+    if (!out.axis.ok()) bayes(out.full_vs_sphere, 2, 0);
+    // The simplest Ok model, replaced by each richer one whose evidence exceeds the kept one's
+    // by the margin.
+    int best = out.sphere.ok() ? 0 : (out.axis.ok() ? 1 : 2);
+    for (int m = best + 1; m < 3; ++m)
+      if (out.log_evidence[m] > out.log_evidence[best] + options.evidence_margin) best = m;
+    out.chosen = best == 0 ? Model::Sphere : (best == 1 ? Model::AxisAligned : Model::Full);
+    if (options.model_uncertainty) {
+      // What the choice left out: sum over the other candidates m of w_m (C_b,m + d_m d_m' -
+      // C_b), d_m = b_m - b (header comment).
+      using M = Eigen::Matrix<Scalar, Dim, Dim>;
+      const Eigen::Matrix<Scalar, Dim, 1> b = out.calibration().hard_iron();
+      const M cb = out.visit(
+          [](const auto& r) -> M { return r.covariance.template topLeftCorner<Dim, Dim>(); });
+      M delta = M::Zero();
+      auto add = [&](const auto& r, int m) {
+        if (m == best || !r.ok() || !(out.model_weight[m] > Scalar(0))) return;
+        const Eigen::Matrix<Scalar, Dim, 1> d = r.calibration.hard_iron() - b;
+        delta += out.model_weight[m] *
+                 (M(r.covariance.template topLeftCorner<Dim, Dim>()) + d * d.transpose() - cb);
+      };
+      add(out.sphere, 0);
+      add(out.axis, 1);
+      add(out.full, 2);
+      if (best == 0) out.hard_iron_widened = detail::widen_hard_iron(out.sphere, delta);
+      else if (best == 1) out.hard_iron_widened = detail::widen_hard_iron(out.axis, delta);
+      else out.hard_iron_widened = detail::widen_hard_iron(out.full, delta);
+    }
+  } else {
+    // The richest model that fits significantly better than the simpler ones that fit; a model
+    // is also taken when every simpler one failed. When nothing fits, the axis model's refusal
+    // is the one reported.
+    out.criterion = ModelCriterion::FTest;
+    const bool full_better = out.axis.ok() ? out.full_vs_axis.significant()
+                                           : (!out.sphere.ok() || out.full_vs_sphere.significant());
+    if (out.full.ok() && full_better)
+      out.chosen = Model::Full;
+    else if (out.axis.ok() && (out.axis_vs_sphere.significant() || !out.sphere.ok()))
+      out.chosen = Model::AxisAligned;
+    else if (out.sphere.ok()) out.chosen = Model::Sphere;
+    else out.chosen = Model::AxisAligned;
+  }
 
   if (out.chosen == Model::Full)
     out.diagnostics = diagnose<model::Full>(out.full, samples, options.diagnostics);
