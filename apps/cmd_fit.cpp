@@ -1,7 +1,8 @@
 // magcal fit [--dim 2|3] [--field R | --location LAT,LON,ALT_M --date YYYY-MM-DD
 //            [--field-model igrf14|wmm2025] [--unit uT|nT|G|mG|T]] [--columns mx,my,mz]
 //            [--window T0,T1|auto|all] [--model sphere|axis|full|auto] [--no-refine]
-//            [--robust none|huber|cauchy] [--accept strict|warn] [--strict] [--output F] [--plot F.svg]
+//            [--robust none|huber|cauchy] [--prior physical|none] [--accept strict|warn]
+//            [--strict] [--output F] [--plot F.svg]
 //            [--accel AX,AY,AZ|auto [--gyro GX,GY,GZ|auto [--no-joint]] [--time T]]
 //            [--instance N] FILE.csv|FILE.ulg|FILE.bin|FILE.log|-
 // A PX4 ULog or ArduPilot DataFlash log is recognised by its first bytes (log_input.hpp) and its
@@ -61,6 +62,7 @@ struct FitArgs {
   bool strict = false;
   bool no_refine = false;
   std::string robust = "none";
+  std::string prior = "physical";
   double min_coverage = 0.05;
   std::string accel;  // AX,AY,AZ: align the magnetometer to the accelerometer (alignment.hpp)
   std::string gyro;   // GX,GY,GZ (rad/s): carry gravity through the motion, estimate the delay
@@ -342,6 +344,7 @@ nlohmann::json fit_rows(const FitArgs& a, const FitInput& in, const ReferenceFie
   context.options.field_strength = f.strength;
   context.options.min_coverage = a.min_coverage;
   context.refine = !a.no_refine;
+  if (a.prior == "physical") context.refinement.prior = magcal::RefinePrior<double>::physical();
   context.refinement.loss = a.robust == "huber"    ? magcal::Loss::Huber
                             : a.robust == "cauchy" ? magcal::Loss::Cauchy
                                                    : magcal::Loss::None;
@@ -489,6 +492,11 @@ CLI::App* add_fit_command(CLI::App& app, int* exit_code) {
                   "strict (the default): exit 3 when a hard acceptance gate fails (docs/guide/"
                   "quality.md); warn: print the failed gates on stderr and exit 0")
       ->check(CLI::IsMember({"strict", "warn"}));
+  cmd->add_option("--prior", args->prior,
+                  "prior of the refinement: physical (the default: scale factors about 1 with "
+                  "sigma 0.1, off-diagonals sigma 0.1, hard iron sigma 2 field strengths; "
+                  "docs/theory/refinement.md) or none (maximum likelihood)")
+      ->check(CLI::IsMember({"physical", "none"}));
   cmd->add_flag("--strict", args->strict, "refuse rows with NaN or Inf instead of skipping them");
   cmd->add_option("--accel", args->accel,
                   "AX,AY,AZ: accelerometer columns (or auto: found by their common names, ax, "

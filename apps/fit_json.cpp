@@ -32,6 +32,18 @@ void refinement_json(const magcal::FitResult<double, Dim, Model>& r, nlohmann::j
   j["start_reweightings"] = s.start_reweightings;
   j["starts"] = s.starts;
   j["second_start_kept"] = s.second_start_kept;
+  j["prior"] = s.prior;
+  if (s.prior && s.refined && r.ok()) {
+    j["prior_share"] = s.prior_share;
+    j["prior_determined"] = s.prior_determined();
+    if (r.data_covariance_known) {
+      const Eigen::Matrix<double, Dim, 1> ds =
+          r.data_covariance.diagonal().template head<Dim>().cwiseMax(0.0).cwiseSqrt();
+      j["data_hard_iron_sigma"] = std::vector<double>(ds.data(), ds.data() + Dim);
+    } else {
+      j["data_hard_iron_sigma"] = nullptr;
+    }
+  }
   const bool known = r.ok() && r.covariance_known && r.covariance.allFinite();
   if (s.refined && r.ok()) {
     j["cost_initial"] = s.initial_cost;
@@ -88,6 +100,7 @@ nlohmann::json test_json(const magcal::ModelTest<double>& t) {
   j["variance_ratio"] = t.inflation;
   j["shift"] = t.shift_computed ? nlohmann::json(t.shift) : nlohmann::json(nullptr);
   j["shift_critical"] = t.shift_computed ? nlohmann::json(t.shift_critical) : nlohmann::json(nullptr);
+  j["log_bayes_factor"] = t.evidence_computed ? nlohmann::json(t.log_bayes_factor) : nlohmann::json(nullptr);
   j["significant"] = t.significant();
   return j;
 }
@@ -293,6 +306,21 @@ std::vector<std::string> quality_messages(const nlohmann::json& quality) {
 template <int Dim>
 nlohmann::json model_choice_json(const magcal::AutoFitResult<double, Dim>& r) {
   const bool refined = r.axis.refinement.refined && r.full.refinement.refined;
+  auto finite_or_null = [](double v) { return std::isfinite(v) ? nlohmann::json(v) : nlohmann::json(nullptr); };
+  if (r.criterion == magcal::ModelCriterion::Evidence)
+    return {
+        {"criterion", "Laplace-approximated evidence of the MAP fits (physical prior); a richer model needs a log Bayes factor above the margin"},
+        {"log_evidence", {{"sphere", finite_or_null(r.log_evidence[0])}, {"axis", finite_or_null(r.log_evidence[1])},
+                          {"full", finite_or_null(r.log_evidence[2])}}},
+        {"model_weight", {{"sphere", r.model_weight[0]}, {"axis", r.model_weight[1]}, {"full", r.model_weight[2]}}},
+        {"hard_iron_widened", r.hard_iron_widened},
+        {"candidates",
+         {{"sphere", candidate_json<Dim>(r.sphere)},
+          {"axis", candidate_json<Dim>(r.axis)},
+          {"full", candidate_json<Dim>(r.full)}}},
+        {"axis_vs_sphere", test_json(r.axis_vs_sphere)},
+        {"full_vs_axis", test_json(r.full_vs_axis)},
+        {"full_vs_sphere", test_json(r.full_vs_sphere)}};
   return {
       {"criterion", refined ? "F tests on the refined (maximum-likelihood) costs: soft iron at 1% / sqrt(hard-iron variance ratio) with the shift test, scale factors at 5%"
                             : "F tests on the geometric residuals: soft iron at 1%, scale factors at 5%"},

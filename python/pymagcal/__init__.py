@@ -274,7 +274,7 @@ def fit(samples: Any, field: Optional[float] = None, location: Optional[Sequence
         date: Any = None, model: str = "auto", *, field_model: str = "igrf14", unit: str = "nT",
         min_coverage: float = 0.05, alpha: float = 0.01, diagnostics: bool = True,
         refine: bool = True, robust: Optional[str] = None, robust_scale: float = 0.0,
-        max_iterations: int = 200) -> Calibration:
+        max_iterations: int = 200, prior: Optional[str] = "physical") -> Calibration:
     """Fits a calibration to ``samples`` by the two-step estimator (batch Householder QR).
 
     ``samples``: (N, 3) or (N, 2) array, one reading per row (sensor frame, any unit).
@@ -282,10 +282,13 @@ def fit(samples: Any, field: Optional[float] = None, location: Optional[Sequence
     horizontal intensity); or ``location`` (lat_deg, lon_deg, height_m) with ``date`` to take it
     from ``field_model`` ("igrf14" or "wmm2025"), the data being in ``unit`` (nT, uT, mG, G, T);
     or neither, and the field is estimated with det(W) = 1.
-    ``model``: "sphere", "axis", "full" or "auto" (the default: the richest model whose fit is
-    significantly better by an F test: the soft-iron test at level ``alpha``, in (0, 0.5],
-    divided by the square root of the hard-iron variance inflation; the scale-factor test at
-    5 %; see auto_fit.hpp).
+    ``model``: "sphere", "axis", "full" or "auto" (the default: with the prior and the
+    refinement, the simplest model unless a richer one's Laplace-approximated evidence exceeds
+    it by a log Bayes factor of 1, the chosen hard iron's sigma widened by what the choice left
+    out; with ``prior=None`` or ``refine=False``, the richest model whose fit is significantly
+    better by an F test: the soft-iron test at level ``alpha``, in (0, 0.5], divided by the
+    square root of the hard-iron variance inflation; the scale-factor test at 5 %; see
+    auto_fit.hpp and docs/theory/model-choice.md).
     ``min_coverage``: smallest accepted spread ratio of the samples, in [0, 1).
     ``diagnostics``: also diagnose the fit (coverage cells, Cramer-Rao bound, acceptance
     checks: a second pass over the samples); False leaves ``Calibration.diagnostics`` None.
@@ -299,6 +302,10 @@ def fit(samples: Any, field: Optional[float] = None, location: Optional[Sequence
     ``magcal fit``). The refinement runs in float64:
     float32 samples are converted for it (a copy) and the result is given back in float32.
     ``refine=False`` is the plain two-step fit (``magcal fit --no-refine``).
+    ``prior``: "physical" (the default, as ``magcal fit --prior physical``: the refinement is a
+    maximum a posteriori fit with scale factors about 1 (sigma 0.1), off-diagonals about 0
+    (sigma 0.1) and the hard iron about 0 (sigma 2 field strengths); ``refinement["prior_share"]``
+    says how much of the answer the prior gave) or None (maximum likelihood).
 
     Returns a Calibration whose ``status`` says whether it is usable (data problems are values,
     not exceptions); raises ValueError for arguments that make no fit possible.
@@ -308,6 +315,8 @@ def fit(samples: Any, field: Optional[float] = None, location: Optional[Sequence
         raise ValueError("robust= needs refine=True")
     if robust not in (None, "huber", "cauchy"):
         raise ValueError(f"robust must be None, 'huber' or 'cauchy', got {robust!r}")
+    if prior not in (None, "physical"):
+        raise ValueError(f"prior must be None or 'physical', got {prior!r}")
     if int(max_iterations) < 1:
         raise ValueError(f"max_iterations must be at least 1, got {max_iterations}")
     if model not in MODELS:
@@ -320,7 +329,8 @@ def fit(samples: Any, field: Optional[float] = None, location: Optional[Sequence
         raise ValueError(f"alpha must lie in (0, 0.5], got {alpha}")
     work = a.astype(np.float64) if (refine and a.dtype != np.float64) else a
     r = _core.fit(work, model, strength, float(min_coverage), float(alpha), bool(diagnostics),
-                  bool(refine), robust or "none", float(robust_scale), int(max_iterations))
+                  bool(refine), robust or "none", float(robust_scale), int(max_iterations),
+                  prior or "none")
     r["field_source"] = source
     if ref is not None:
         r["reference_field"] = ref

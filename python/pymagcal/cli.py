@@ -53,7 +53,13 @@ def _refinement_json(r: Dict[str, Any], j: Dict[str, Any]) -> None:
     j["start_reweightings"] = int(s.get("start_reweightings", 0))
     j["starts"] = int(s.get("starts", 0))
     j["second_start_kept"] = bool(s.get("second_start_kept", False))
+    j["prior"] = bool(s.get("prior", False))
     ok = r["status"] == "ok"
+    if j["prior"] and refined and ok:
+        j["prior_share"] = s["prior_share"]
+        j["prior_determined"] = bool(s["prior_determined"])
+        ds = s.get("data_hard_iron_sigma")
+        j["data_hard_iron_sigma"] = list(ds) if ds is not None else None
     if refined and ok:
         j["cost_initial"] = s["initial_cost"]
         j["cost_final"] = s["final_cost"]
@@ -154,15 +160,28 @@ def result_to_cli_json(cal: Calibration, unit: str) -> Dict[str, Any]:
     j = _result_json(r)
     if r.get("model_choice") is not None:
         mc = r["model_choice"]
-        j["model_choice"] = {
-            "criterion": ("F tests on the refined (maximum-likelihood) costs: soft iron at 1% / sqrt(hard-iron variance ratio) with the shift test, scale factors at 5%"
-                          if mc.get("refined") else
-                          "F tests on the geometric residuals: soft iron at 1%, scale factors at 5%"),
-            "candidates": mc["candidates"],
-            "axis_vs_sphere": mc["axis_vs_sphere"],
-            "full_vs_axis": mc["full_vs_axis"],
-            "full_vs_sphere": mc["full_vs_sphere"],
-        }
+        if mc.get("criterion") == "evidence":
+            j["model_choice"] = {
+                "criterion": ("Laplace-approximated evidence of the MAP fits (physical prior); "
+                              "a richer model needs a log Bayes factor above the margin"),
+                "log_evidence": mc["log_evidence"],
+                "model_weight": mc["model_weight"],
+                "hard_iron_widened": bool(mc["hard_iron_widened"]),
+                "candidates": mc["candidates"],
+                "axis_vs_sphere": mc["axis_vs_sphere"],
+                "full_vs_axis": mc["full_vs_axis"],
+                "full_vs_sphere": mc["full_vs_sphere"],
+            }
+        else:
+            j["model_choice"] = {
+                "criterion": ("F tests on the refined (maximum-likelihood) costs: soft iron at 1% / sqrt(hard-iron variance ratio) with the shift test, scale factors at 5%"
+                              if mc.get("refined") else
+                              "F tests on the geometric residuals: soft iron at 1%, scale factors at 5%"),
+                "candidates": mc["candidates"],
+                "axis_vs_sphere": mc["axis_vs_sphere"],
+                "full_vs_axis": mc["full_vs_axis"],
+                "full_vs_sphere": mc["full_vs_sphere"],
+            }
     if cal.ok and cal.diagnostics is not None:
         j["diagnostics"] = _diagnostics_json(cal.diagnostics, cal.dim, cal.field_strength,
                                              cal.field_source, unit)
@@ -313,6 +332,7 @@ def run_fit(args: argparse.Namespace) -> int:
                           unit=unit if unit in _NT_PER_UNIT else "nT", min_coverage=args.min_coverage,
                           refine=not args.no_refine,
                           robust=None if args.robust == "none" else args.robust,
+                          prior=None if args.prior == "none" else args.prior,
                           max_iterations=200)  # as magcal fit (refine.hpp's default)
     except GeomagError as e:
         raise UsageError(str(e)) from e
@@ -371,6 +391,9 @@ def main(argv: Optional[Sequence[str]] = None) -> int:
                    help="the plain two-step fit, without the maximum-likelihood refinement (no sigmas)")
     f.add_argument("--robust", choices=("none", "huber", "cauchy"), default="none",
                    help="loss of the refinement (logs with spikes: huber or cauchy)")
+    f.add_argument("--prior", choices=("physical", "none"), default="physical",
+                   help="prior of the refinement: physical (the default; scale factors about 1, "
+                        "sigma 0.1; hard iron sigma 2 field strengths) or none (maximum likelihood)")
     f.add_argument("--min-coverage", type=float, default=0.05)
     f.add_argument("--plot", help="draw the locus before and after and the visited cells to this PNG")
     args = p.parse_args(argv)

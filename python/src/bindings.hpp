@@ -130,6 +130,7 @@ inline nb::dict test_dict(const magcal::ModelTest<double>& t) {
   d["variance_ratio"] = t.inflation;
   d["shift"] = t.shift_computed ? nb::object(nb::float_(t.shift)) : nb::none();
   d["shift_critical"] = t.shift_computed ? nb::object(nb::float_(t.shift_critical)) : nb::none();
+  d["log_bayes_factor"] = t.evidence_computed ? nb::object(nb::float_(t.log_bayes_factor)) : nb::none();
   d["significant"] = t.significant();
   return d;
 }
@@ -147,6 +148,9 @@ magcal::ModelTest<double> to_double(const magcal::ModelTest<S>& t) {
   o.shift_computed = t.shift_computed;
   o.shift = double(t.shift);
   o.shift_critical = double(t.shift_critical);
+  o.evidence_computed = t.evidence_computed;
+  o.log_bayes_factor = double(t.log_bayes_factor);
+  o.evidence_margin = double(t.evidence_margin);
   return o;
 }
 

@@ -36,10 +36,15 @@ struct RefineArgs {
   std::string loss = "none";
   double loss_scale = 0;
   int max_iterations = 200;
+  std::string prior = "physical";  ///< "physical" (RefinePrior::physical(), maximum a posteriori) or "none"
 };
 
 inline magcal::RefineOptions<double> refine_options(const RefineArgs& a) {
   magcal::RefineOptions<double> o;
+  // As magcal fit --prior (apps/cmd_fit.cpp): the physical prior, or maximum likelihood.
+  if (a.prior == "physical") o.prior = magcal::RefinePrior<double>::physical();
+  else if (a.prior != "none")
+    throw nb::value_error(("prior must be 'physical' or None, got '" + a.prior + "'").c_str());
   if (a.loss == "none") o.loss = magcal::Loss::None;
   else if (a.loss == "huber") o.loss = magcal::Loss::Huber;
   else if (a.loss == "cauchy") o.loss = magcal::Loss::Cauchy;
@@ -74,6 +79,16 @@ void add_refinement(nb::dict& d, const magcal::FitResult<S, D, Model>& r) {
   j["start_reweightings"] = x.start_reweightings;
   j["starts"] = x.starts;
   j["second_start_kept"] = x.second_start_kept;
+  j["prior"] = x.prior;
+  j["prior_share"] = double(x.prior_share);
+  j["prior_determined"] = x.prior_determined();
+  if (r.data_covariance_known) {
+    const Eigen::Matrix<double, D, 1> ds =
+        r.data_covariance.diagonal().template head<D>().template cast<double>().cwiseMax(0.0).cwiseSqrt();
+    j["data_hard_iron_sigma"] = to_list(ds);
+  } else {
+    j["data_hard_iron_sigma"] = nb::none();
+  }
   j["initial_cost"] = double(x.initial_cost);
   j["final_cost"] = double(x.final_cost);
   j["scale"] = double(x.scale);
@@ -139,6 +154,17 @@ nb::dict fit_auto(const SamplesIn<S, D>& a, const magcal::TwoStepOptions<S>& opt
   choice["full_vs_axis"] = test_dict(to_double(r.full_vs_axis));
   choice["full_vs_sphere"] = test_dict(to_double(r.full_vs_sphere));
   choice["refined"] = r.axis.refinement.refined && r.full.refinement.refined;
+  choice["criterion"] = magcal::to_string(r.criterion);
+  nb::dict evidence, weight;
+  const char* names[3] = {"sphere", "axis", "full"};
+  for (int m = 0; m < 3; ++m) {
+    const double e = double(r.log_evidence[std::size_t(m)]);
+    evidence[names[m]] = std::isfinite(e) ? nb::object(nb::float_(e)) : nb::none();
+    weight[names[m]] = double(r.model_weight[std::size_t(m)]);
+  }
+  choice["log_evidence"] = evidence;
+  choice["model_weight"] = weight;
+  choice["hard_iron_widened"] = r.hard_iron_widened;
   d["model_choice"] = choice;
   return d;
 }
@@ -154,9 +180,10 @@ magcal::TwoStepOptions<S> make_options(std::optional<double> field, double min_c
 template <typename S, int D>
 nb::dict fit(const SamplesIn<S, D>& a, const std::string& model, std::optional<double> field,
              double min_coverage, double alpha, bool diagnostics, bool refine,
-             const std::string& loss, double loss_scale, int max_iterations) {
+             const std::string& loss, double loss_scale, int max_iterations,
+             const std::string& prior) {
   const auto o = make_options<S>(field, min_coverage);
-  RefineArgs ra{refine, loss, loss_scale, max_iterations};
+  RefineArgs ra{refine, loss, loss_scale, max_iterations, prior};
   if (refine && !std::is_same_v<S, double>)
     throw nb::value_error("the refinement is bound in float64 only: pass float64 samples");
   if (refine) (void)refine_options(ra);  // an unknown loss is an error before any work
@@ -253,9 +280,9 @@ template <typename S, int D>
 void register_fit(nb::module_& m) {
   m.def("fit", &fit<S, D>, nb::arg("samples"), nb::arg("model"), nb::arg("field").none(),
         nb::arg("min_coverage"), nb::arg("alpha"), nb::arg("diagnostics"), nb::arg("refine"),
-        nb::arg("loss"), nb::arg("loss_scale"), nb::arg("max_iterations"),
+        nb::arg("loss"), nb::arg("loss_scale"), nb::arg("max_iterations"), nb::arg("prior"),
         "fit(samples (N, D) C-contiguous, model, field, min_coverage, alpha, diagnostics, "
-        "refine, loss, loss_scale, max_iterations) -> dict");
+        "refine, loss, loss_scale, max_iterations, prior) -> dict");
   if constexpr (std::is_same_v<S, double>) {
     // segments.hpp's calibration window (double only: pymagcal converts float32 for it).
     m.def("calibration_window", [](const SamplesIn<S, D>& a, const WeightsIn<S>& t, double min_coverage) {

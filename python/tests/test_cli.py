@@ -127,7 +127,13 @@ def test_python_api_matches_cli_json_builder(rng):
     cal = pymagcal.fit(simulate(rng, 800, a, b, FIELD, 0.05), field=FIELD)
     j = result_to_cli_json(cal, "nT")
     assert j["model"] == cal.model and j["hard_iron"] == list(map(float, cal.hard_iron))
-    assert j["model_choice"]["criterion"].startswith("F test")
+    # The default: MAP candidates chosen by their evidence (auto_fit.hpp), as magcal fit.
+    assert j["model_choice"]["criterion"].startswith("Laplace-approximated evidence")
+    assert abs(sum(j["model_choice"]["model_weight"].values()) - 1.0) < 1e-12
+    assert j["prior"] is True and 0.0 <= j["prior_share"] < 0.5
+    ml = result_to_cli_json(pymagcal.fit(simulate(rng, 800, a, b, FIELD, 0.05), field=FIELD,
+                                         prior=None), "nT")
+    assert ml["model_choice"]["criterion"].startswith("F test") and ml["prior"] is False
 
 
 def test_fit_reads_standard_input(rng, tmp_path):
