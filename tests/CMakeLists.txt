@@ -135,8 +135,13 @@ magcal_add_test(test_segments SOURCES test_segments.cpp)
 # The autopilots' standard rotations against their published test values.
 magcal_add_test(test_rotations SOURCES test_rotations.cpp OWN_INSTANCES)
 # The vector fit, the mounting rotation and the interference report on simulated flights (at -O0
-# its sanitized run took 73 s: SANITIZE_OPTIMISED keeps -O1).
-magcal_add_test(test_vector SOURCES test_vector.cpp OWN_INSTANCES SANITIZE_OPTIMISED)
+# its sanitized run took 73 s: SANITIZE_OPTIMISED keeps -O1). The cross presets leave it to
+# x86-64 (MAGCAL_TEST_VECTOR=OFF: double least squares on the numerics the core tests check on
+# the targets; CI's time, docs/reliability.md).
+option(MAGCAL_TEST_VECTOR "Build tests/test_vector.cpp" ON)
+if(MAGCAL_TEST_VECTOR)
+  magcal_add_test(test_vector SOURCES test_vector.cpp OWN_INSTANCES SANITIZE_OPTIMISED)
+endif()
 if(MAGCAL_TEST_CHOICE_ALIGNMENT)
   magcal_add_test(test_alignment SOURCES test_alignment.cpp SANITIZE_OPTIMISED)
   magcal_add_test(test_tilt SOURCES test_tilt.cpp SANITIZE_OPTIMISED)
@@ -158,12 +163,18 @@ if(MAGCAL_BUILD_COMPILE_CHECKS)
     target_compile_options(magcal_noexcept_check PRIVATE -fno-exceptions -fno-rtti -O0)
   endif()
   # Each header alone, twice (it includes what it uses, and its guard holds), in a translation
-  # unit of its own; compile-only, unoptimised, like the check above.
+  # unit of its own; compile-only, unoptimised, like the check above. The forwarding headers of
+  # the old flat paths are left to test_headers_moved (each includes one checked header).
+  # Neither check is run, so neither is instrumented in a sanitized build (CI's time).
   file(GLOB_RECURSE _magcal_headers RELATIVE "${PROJECT_SOURCE_DIR}/include" CONFIGURE_DEPENDS
        "${PROJECT_SOURCE_DIR}/include/magcal/*.hpp")
   set(_magcal_alone_sources "")
   foreach(_h IN LISTS _magcal_headers)
     if(_h MATCHES "^magcal/geomag" AND NOT TARGET magcal::geomag)
+      continue()
+    endif()
+    file(STRINGS "${PROJECT_SOURCE_DIR}/include/${_h}" _first LIMIT_COUNT 1)
+    if(_first MATCHES "^// Forwarding header")
       continue()
     endif()
     string(MAKE_C_IDENTIFIER "${_h}" _id)
@@ -186,6 +197,10 @@ if(MAGCAL_BUILD_COMPILE_CHECKS)
   endif()
   if(CMAKE_CXX_COMPILER_ID MATCHES "GNU|Clang")
     target_compile_options(magcal_header_alone_check PRIVATE -O0)
+  endif()
+  if(MAGCAL_SANITIZED_BUILD)
+    target_compile_options(magcal_header_alone_check PRIVATE -fno-sanitize=all)
+    target_compile_options(magcal_noexcept_check PRIVATE -fno-sanitize=all)
   endif()
   unset(_magcal_headers)
   unset(_magcal_alone_sources)
