@@ -85,6 +85,13 @@ struct Layout {
   double time_scale = 1e-6;  ///< TimeUS; TimeMS 1e-3
   int inst = -1, v[3] = {-1, -1, -1}, ofs[3] = {-1, -1, -1}, mot[3] = {-1, -1, -1};
   int status = -1, week = -1, tow = -1, name = -1, value = -1;
+  /// Watched fields (--when) in this message: column, index into the watch list, the instance
+  /// wanted (-1 any), and the message's instance column (-1 none).
+  struct Watched {
+    int column, watch, instance;
+  };
+  std::vector<Watched> watched;
+  int watch_inst = -1;
 };
 
 int find_column(const std::vector<std::string>& labels, std::initializer_list<const char*> names) {
@@ -94,9 +101,24 @@ int find_column(const std::vector<std::string>& labels, std::initializer_list<co
   return -1;
 }
 
-/// The layout of message `name` with columns `labels`.
-Layout layout_of(const std::string& name, const std::vector<std::string>& labels) {
+/// The layout of message `name` with columns `labels`; the watched fields found are noted in
+/// `found` (one per `watch`).
+Layout layout_of(const std::string& name, const std::vector<std::string>& labels,
+                 const std::vector<FieldRef>& watch, std::vector<FieldFound>& found) {
   Layout l;
+  for (std::size_t w = 0; w < watch.size(); ++w) {
+    if (watch[w].message != name) continue;
+    FieldFound& f = found[w];
+    f.message = true;
+    f.fields = labels;
+    const int column = find_column(labels, {watch[w].field.c_str()});
+    const int inst = find_column(labels, {"I", "Instance"});
+    // A field of an instance needs the message's instance column.
+    if (column < 0 || (watch[w].instance >= 0 && inst < 0)) continue;
+    f.field = true;
+    l.watch_inst = inst;
+    l.watched.push_back({column, static_cast<int>(w), watch[w].instance});
+  }
   l.time = find_column(labels, {"TimeUS"});
   if (l.time < 0) {
     l.time = find_column(labels, {"TimeMS"});
@@ -150,7 +172,7 @@ Layout layout_of(const std::string& name, const std::vector<std::string>& labels
 /// Receives the decoded messages of either reader and fills LogData, undoing the calibration.
 class Sink {
  public:
-  explicit Sink(LogData& out) : out_(out) {}
+  Sink(LogData& out, std::size_t watched) : out_(out), current_(watched, kNaN) {}
 
   void parm(const std::string& name, double value) {
     out_.params[name] = value;
@@ -175,6 +197,7 @@ class Sink {
     }
     s.t.push_back(t);
     s.xyz.insert(s.xyz.end(), {r.x(), r.y(), r.z()});
+    s.watched.insert(s.watched.end(), current_.begin(), current_.end());
   }
 
   void gps(double t, int status, double lat, double lon, double alt, double week, double tow_ms) {
@@ -195,6 +218,8 @@ class Sink {
   template <typename Col, typename Str>
   void message(const std::string& name, const Layout& l, const Col& col, const Str& str) {
     const double time = l.time >= 0 ? col(l.time) * l.time_scale : kNaN;
+    for (const auto& w : l.watched)
+      if (w.instance < 0 || col(l.watch_inst) == w.instance) current_[static_cast<std::size_t>(w.watch)] = col(w.column);
     switch (l.role) {
       case Role::Parm: parm(str(l.name), col(l.value)); break;
       case Role::Mag: {
@@ -279,6 +304,7 @@ class Sink {
 
   LogData& out_;
   std::vector<Calib> cal_;
+  std::vector<double> current_;  ///< the watched fields' last values
 };
 
 // ---- binary -------------------------------------------------------------------------------------
@@ -293,7 +319,8 @@ struct BinType {
 
 class BinReader {
  public:
-  BinReader(const char* data, std::size_t size, LogData& out) : d_(data), n_(size), out_(out), sink_(out) {
+  BinReader(const char* data, std::size_t size, LogData& out, const std::vector<FieldRef>& watch)
+      : d_(data), n_(size), out_(out), sink_(out, watch.size()), watch_(watch) {
     types_[kFmtType].defined = true;
     types_[kFmtType].length = kFmtLength;
   }
@@ -322,7 +349,7 @@ class BinReader {
       }
       const char* p = d_ + pos + 3;
       if (static_cast<unsigned char>(d_[pos + 2]) == kFmtType) fmt(p);
-      else if (t.layout.role != Role::Other && t.decodable) message(t, p);
+      else if ((t.layout.role != Role::Other || !t.layout.watched.empty()) && t.decodable) message(t, p);
       ++out_.messages;
       pos += static_cast<std::size_t>(t.length);
     }
@@ -380,7 +407,7 @@ class BinReader {
     t.decodable = t.decodable && offset + 3 == length;
     t.defined = length >= 3;
     t.length = length;
-    t.layout = layout_of(t.name, labels);
+    t.layout = layout_of(t.name, labels, watch_, out_.found);
     if (!t.defined) {
       out_.warnings.push_back("FMT of type " + std::to_string(type) + " (" + t.name + ") has length " +
                               std::to_string(length) + "; its messages are treated as damage");
@@ -406,6 +433,7 @@ class BinReader {
   std::size_t n_;
   LogData& out_;
   Sink sink_;
+  const std::vector<FieldRef>& watch_;
   std::array<BinType, 256> types_;
 };
 
@@ -426,18 +454,22 @@ double number(std::string_view s) {
 
 }  // namespace
 
-bool read_dataflash(const char* data, std::size_t size, LogData& out, std::string& error) {
+bool read_dataflash(const char* data, std::size_t size, LogData& out, std::string& error,
+                    const std::vector<FieldRef>& watch) {
   out = LogData{};
   out.format = LogFormat::DataFlash;
+  out.found.resize(watch.size());
   error.clear();
-  return BinReader(data, size, out).run(error);
+  return BinReader(data, size, out, watch).run(error);
 }
 
-bool read_dataflash_text(const char* data, std::size_t size, LogData& out, std::string& error) {
+bool read_dataflash_text(const char* data, std::size_t size, LogData& out, std::string& error,
+                         const std::vector<FieldRef>& watch) {
   out = LogData{};
   out.format = LogFormat::DataFlashText;
+  out.found.resize(watch.size());
   error.clear();
-  Sink sink(out);
+  Sink sink(out, watch.size());
   struct TextType {
     Layout layout;
     std::size_t columns = 0;
@@ -468,7 +500,7 @@ bool read_dataflash_text(const char* data, std::size_t size, LogData& out, std::
       TextType t;
       std::vector<std::string> labels;
       for (std::size_t i = 5; i < cells.size(); ++i) labels.emplace_back(cells[i]);
-      t.layout = layout_of(std::string(cells[3]), labels);
+      t.layout = layout_of(std::string(cells[3]), labels, watch, out.found);
       t.columns = labels.size();
       types[std::string(cells[3])] = std::move(t);
       ++fmts;

@@ -44,6 +44,23 @@ LogFormat detect_log_format(std::string_view head, std::string_view path);
 /// "ULog", "DataFlash", ...: the format's name in messages.
 const char* to_string(LogFormat f);
 
+/// A field of a log's messages that a row condition (--when) reads: `message.field` (ULog:
+/// topic and flattened field, "vehicle_gps_position.vel_m_s"; DataFlash: "GPS.Spd"), of one
+/// instance (ULog multi_id; DataFlash the message's I or Instance field) or of any (-1).
+struct FieldRef {
+  std::string message;
+  int instance = -1;
+  std::string field;
+};
+
+/// Whether a log holds a watched field: its message (a ULog topic subscribed, a DataFlash
+/// FMT), the field in it, and the message's fields (for the message that says it is missing).
+struct FieldFound {
+  bool message = false;
+  bool field = false;
+  std::vector<std::string> fields;
+};
+
 /// One magnetometer's readings as the log holds them.
 struct MagSeries {
   std::string source;            ///< "sensor_mag[1]", "MAG[0]", "MAG2", "sensor_combined.magnetometer_ga"
@@ -54,6 +71,9 @@ struct MagSeries {
   std::vector<double> xyz;       ///< 3 per reading, in `unit`, sensor (ULog) or body (DataFlash) frame
   std::int64_t undone = 0;       ///< DataFlash: readings whose logged calibration was undone
   std::int64_t not_undone = 0;   ///< DataFlash: readings left as logged (a singular matrix)
+  /// Per reading, the value of each watched field (FieldRef) in the last message of its type
+  /// before the reading in the file (NaN before the first): watch.size() per reading.
+  std::vector<double> watched;
 };
 
 /// A GPS position report.
@@ -80,17 +100,22 @@ struct LogData {
   std::int64_t damaged_bytes = 0;
   bool truncated = false;       ///< the file ends inside a message
   std::vector<std::string> warnings;
+  std::vector<FieldFound> found;  ///< per watched field
 };
 
 /// Reads a ULog held in `data` (`size` bytes). False, with `error`, when it is not a ULog or
-/// holds no message at all; damage and truncation are reported in `out` instead.
-bool read_ulog(const char* data, std::size_t size, LogData& out, std::string& error);
+/// holds no message at all; damage and truncation are reported in `out` instead. `watch`: the
+/// fields whose values are kept beside each reading (MagSeries::watched, LogData::found).
+bool read_ulog(const char* data, std::size_t size, LogData& out, std::string& error,
+               const std::vector<FieldRef>& watch = {});
 
 /// Reads a binary DataFlash log. As read_ulog().
-bool read_dataflash(const char* data, std::size_t size, LogData& out, std::string& error);
+bool read_dataflash(const char* data, std::size_t size, LogData& out, std::string& error,
+                    const std::vector<FieldRef>& watch = {});
 
 /// Reads a text DataFlash log (lines "NAME, v1, v2, ..." described by "FMT, ..." lines).
-bool read_dataflash_text(const char* data, std::size_t size, LogData& out, std::string& error);
+bool read_dataflash_text(const char* data, std::size_t size, LogData& out, std::string& error,
+                         const std::vector<FieldRef>& watch = {});
 
 /// The magnetometer of `log` with index `instance`, or nullptr.
 const MagSeries* find_instance(const LogData& log, int instance);

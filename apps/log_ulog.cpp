@@ -184,6 +184,7 @@ struct Sub {
   Field ts, f[4], dev, rel, fix, utc;
   bool gps_double = false;
   int series = -1;  ///< index into the reader's magnetometer series
+  std::vector<std::pair<Field, std::size_t>> watched;  ///< fields for --when, index into the watch list
 };
 
 Field field(const Format& f, const std::string& name) {
@@ -193,7 +194,8 @@ Field field(const Format& f, const std::string& name) {
 
 class UlogReader {
  public:
-  UlogReader(const char* data, std::size_t size, LogData& out) : d_(data), n_(size), out_(out) {}
+  UlogReader(const char* data, std::size_t size, LogData& out, const std::vector<FieldRef>& watch)
+      : d_(data), n_(size), out_(out), watch_(watch), current_(watch.size(), std::numeric_limits<double>::quiet_NaN()) {}
 
   bool run(std::string& error) {
     if (n_ < 16 || std::memcmp(d_, kMagic, sizeof kMagic) != 0) {
@@ -389,8 +391,29 @@ class UlogReader {
         s.topic = Topic::Other;
       }
     }
+    watch(name, s);
     subs_at(id) = s;
     return true;
+  }
+
+  /// The watched fields (--when) of topic `name` in subscription `s`.
+  void watch(const std::string& name, Sub& s) {
+    for (std::size_t w = 0; w < watch_.size(); ++w) {
+      if (watch_[w].message != name || !formats_.resolve(name)) continue;
+      const Format* f = &formats_.map[name];
+      FieldFound& found = out_.found[w];
+      if (!found.message) {
+        for (const auto& kv : f->flat) found.fields.push_back(kv.first);
+        std::sort(found.fields.begin(), found.fields.end());
+      }
+      found.message = true;
+      const Field x = field(*f, watch_[w].field);
+      if (!x.ok()) continue;
+      found.field = true;
+      if (watch_[w].instance >= 0 && watch_[w].instance != s.multi_id) continue;
+      s.watched.emplace_back(x, w);
+      s.need = std::max(s.need, x.end());
+    }
   }
 
   bool data(const char* p, std::size_t size) {
@@ -401,12 +424,14 @@ class UlogReader {
       return true;
     }
     const Sub& s = subs_[id];
-    if (s.topic == Topic::Other) return true;
+    if (s.topic == Topic::Other && s.watched.empty()) return true;
     const char* q = p + 2;
     if (size - 2 < static_cast<std::size_t>(s.need)) {
       ++short_;
       return true;
     }
+    for (const auto& [f, w] : s.watched) current_[w] = value_at(q + f.offset, f.type);
+    if (s.topic == Topic::Other) return true;
     const double t_us = value_at(q + s.ts.offset, s.ts.type);
     const auto v = [&](int i) { return value_at(q + s.f[i].offset, s.f[i].type); };
     switch (s.topic) {
@@ -429,6 +454,7 @@ class UlogReader {
         m.xyz.push_back(v(0));
         m.xyz.push_back(v(1));
         m.xyz.push_back(v(2));
+        m.watched.insert(m.watched.end(), current_.begin(), current_.end());
         if (s.dev.ok() && m.device_id == 0)
           m.device_id = small_int<std::uint32_t>(value_at(q + s.dev.offset, s.dev.type));
         break;
@@ -486,6 +512,8 @@ class UlogReader {
   const char* d_;
   std::size_t n_;
   LogData& out_;
+  const std::vector<FieldRef>& watch_;
+  std::vector<double> current_;  ///< the watched fields' last values
   Formats formats_;
   std::vector<Sub> subs_;
   std::vector<bool> combined_;
@@ -496,11 +524,13 @@ class UlogReader {
 
 }  // namespace
 
-bool read_ulog(const char* data, std::size_t size, LogData& out, std::string& error) {
+bool read_ulog(const char* data, std::size_t size, LogData& out, std::string& error,
+               const std::vector<FieldRef>& watch) {
   out = LogData{};
   out.format = LogFormat::ULog;
+  out.found.resize(watch.size());
   error.clear();
-  return UlogReader(data, size, out).run(error);
+  return UlogReader(data, size, out, watch).run(error);
 }
 
 }  // namespace magcal_cli

@@ -307,7 +307,7 @@ nlohmann::json run_log_speed(const Settings& s, bool& ok) {
       const double t0 = cpu_seconds();
       magcal_cli::LogData log;
       std::string error;
-      const bool read = reader(bytes.data(), bytes.size(), log, error);
+      const bool read = reader(bytes.data(), bytes.size(), log, error, {});  // no --when fields
       got = read && !log.mags.empty() ? log.mags[0].t.size() : 0;
       return cpu_seconds() - t0;
     });

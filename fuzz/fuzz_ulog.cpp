@@ -10,7 +10,11 @@ extern "C" int LLVMFuzzerTestOneInput(const std::uint8_t* data, std::size_t size
   const std::vector<char> bytes(data, data + size);
   magcal_cli::LogData log;
   std::string error;
-  const bool ok = magcal_cli::read_ulog(bytes.data(), bytes.size(), log, error);
-  magcal_fuzz::check(ok, log, error, size);
+  // The fields a --when condition reads: one of every topic in the seeds, an instance, a nested one.
+  static const std::vector<magcal_cli::FieldRef> watch = {
+      {"sensor_gps", -1, "lat"}, {"vehicle_attitude", -1, "q[0]"}, {"sensor_mag", 1, "x"},
+      {"sensor_gps", -1, "extra[1].a"}};
+  const bool ok = magcal_cli::read_ulog(bytes.data(), bytes.size(), log, error, watch);
+  magcal_fuzz::check(ok, log, error, size, watch.size());
   return 0;
 }
