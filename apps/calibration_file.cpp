@@ -195,13 +195,15 @@ bool parse_calibration(std::string_view text, const std::string& name, Calibrati
     if (!out.columns.empty() && static_cast<Eigen::Index>(out.columns.size()) != dim)
       return fail("'columns' names " + std::to_string(out.columns.size()) + " columns but " + sized_by);
   }
+  const auto unit = j.find("unit");
+  if (unit != j.end() && unit->is_string()) out.unit = unit->get<std::string>();
   out.hard_iron = b;
   out.correction = w;
   return true;
 }
 
 bool load_calibration(const std::string& path, Eigen::VectorXd& b, Eigen::MatrixXd& w,
-                      std::vector<std::string>& columns, std::string& error) {
+                      std::vector<std::string>& columns, std::string& error, std::string* unit) {
   std::ifstream in(path, std::ios::binary);
   if (!in) {
     error = "cannot open calibration '" + path + "'";
@@ -213,6 +215,7 @@ bool load_calibration(const std::string& path, Eigen::VectorXd& b, Eigen::Matrix
   b = std::move(cal.hard_iron);
   w = std::move(cal.correction);
   columns = std::move(cal.columns);
+  if (unit) *unit = std::move(cal.unit);
   return true;
 }
 
@@ -281,8 +284,9 @@ std::size_t read_times(const CsvTable& table, std::size_t tcol, const std::vecto
 }
 
 bool load_calibration_and_columns(const std::string& path, const std::string& columns, Eigen::VectorXd& b,
-                                  Eigen::MatrixXd& w, std::vector<std::string>& names, std::string& error) {
-  if (!load_calibration(path, b, w, names, error)) return false;
+                                  Eigen::MatrixXd& w, std::vector<std::string>& names, std::string& error,
+                                  std::string* unit) {
+  if (!load_calibration(path, b, w, names, error, unit)) return false;
   if (!columns.empty()) names = split_list(columns);
   if (!names.empty() && static_cast<Eigen::Index>(names.size()) != b.size()) {
     error = "--columns must name " + std::to_string(b.size()) + " columns";
@@ -292,12 +296,19 @@ bool load_calibration_and_columns(const std::string& path, const std::string& co
 }
 
 bool load_field_log(const std::string& file, const std::vector<std::string>& names, Eigen::Index dim,
-                    bool strict, LoadedSamples& loaded, std::string& error) {
+                    bool strict, LoadedSamples& loaded, std::string& error, const FieldLogOptions& log,
+                    InputDescription& description) {
   SampleSelection selection;
   selection.columns = names;
   selection.find_dim = static_cast<int>(dim);
   selection.strict = strict;
-  return load_samples(file, selection, loaded, error);
+  LogOptions options;
+  options.instance = log.instance;
+  options.unit = log.unit;
+  options.command = log.command;
+  options.calibration_columns = !log.columns_given;
+  options.when = log.when;
+  return load_input(file, selection, options, loaded, description, error);
 }
 
 std::string join_cells(const std::vector<std::string>& cells) {

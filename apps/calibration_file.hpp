@@ -3,6 +3,7 @@
 #pragma once
 
 #include "csv.hpp"
+#include "log_input.hpp"
 
 #include <Eigen/Core>
 
@@ -19,6 +20,7 @@ struct CalibrationFile {
   Eigen::MatrixXd correction;
   std::vector<std::string> columns;
   std::string model;
+  std::string unit;  ///< the data's unit as the fit wrote it ("" when absent)
 };
 
 /// Reads a calibration from the JSON `text` of a fit. Refuses, with a one-line message in
@@ -35,20 +37,34 @@ bool parse_calibration(std::string_view text, const std::string& name, Calibrati
                        std::string& error);
 
 /// parse_calibration() of the file at `path` (messages begin with the path): its hard iron in
-/// `b`, its correction in `w` and its field columns, when it names them, in `columns`.
+/// `b`, its correction in `w` and its field columns, when it names them, in `columns` (and its
+/// unit in `*unit`, when asked).
 bool load_calibration(const std::string& path, Eigen::VectorXd& b, Eigen::MatrixXd& w,
-                      std::vector<std::string>& columns, std::string& error);
+                      std::vector<std::string>& columns, std::string& error, std::string* unit = nullptr);
 
 /// What apply and heading share before their own checks: the calibration at `path`
 /// (load_calibration) and the field columns to read, `columns` (comma-separated) when given, else
 /// the calibration's (empty: found by their common names), checked against its dimension.
 bool load_calibration_and_columns(const std::string& path, const std::string& columns, Eigen::VectorXd& b,
-                                  Eigen::MatrixXd& w, std::vector<std::string>& names, std::string& error);
+                                  Eigen::MatrixXd& w, std::vector<std::string>& names, std::string& error,
+                                  std::string* unit = nullptr);
+
+/// How apply and heading read a log beside its field columns: a flight log's magnetometer
+/// (log_input.hpp), converted to the calibration's unit, and the rows a condition keeps.
+struct FieldLogOptions {
+  std::string command;            ///< "apply", "heading": names the command in messages
+  bool columns_given = false;     ///< --columns on the command line (a flight log refuses it)
+  int instance = 0;               ///< --instance
+  std::string unit;               ///< the calibration's unit ("": the log's own)
+  const RowCondition* when = nullptr;
+};
 
 /// Reads the log `file` with the field columns `names` (empty: found by their common names, as
-/// magcal fit does) of a `dim`-axis calibration (load_samples).
+/// magcal fit does) of a `dim`-axis calibration: a CSV table (load_samples), or a ULog or
+/// DataFlash log's magnetometer as magcal fit reads it (load_input; `description` says which).
 bool load_field_log(const std::string& file, const std::vector<std::string>& names, Eigen::Index dim,
-                    bool strict, LoadedSamples& loaded, std::string& error);
+                    bool strict, LoadedSamples& loaded, std::string& error, const FieldLogOptions& log,
+                    InputDescription& description);
 
 /// `cells` joined by commas (a CSV row as read, without quoting), no line end.
 std::string join_cells(const std::vector<std::string>& cells);

@@ -1,6 +1,10 @@
-// magcal apply --calibration cal.json [--columns mx,my,mz] [--strict] FILE.csv|-
+// magcal apply --calibration cal.json [--columns mx,my,mz] [--strict] [--instance N]
+//              [--when CONDITION] FILE.csv|FILE.ulg|FILE.bin|FILE.log|-
 // Writes FILE.csv to stdout with the field columns replaced by W (h - b). Rows whose field
-// values are NaN or Inf are dropped (counted on stderr); --strict refuses them.
+// values are NaN or Inf are dropped (counted on stderr); --strict refuses them. A ULog or
+// DataFlash log is read as magcal fit reads it (log_input.hpp): its magnetometer --instance N as
+// the table t, mx_U, my_U, mz_U in the calibration's unit U. --when keeps the rows where a
+// condition holds (log_input.hpp's RowCondition).
 #include "commands.hpp"
 #include "calibration_file.hpp"
 #include "csv.hpp"
@@ -27,6 +31,8 @@ struct ApplyArgs {
   std::string calibration;
   std::string columns;
   bool strict = false;
+  int instance = 0;
+  std::string when;
 };
 
 int apply_error(const std::string& message) {
@@ -45,9 +51,14 @@ int run_apply(const ApplyArgs& a) {
   Eigen::MatrixXd w;
   std::vector<std::string> names;
   std::string error;
-  if (!load_calibration_and_columns(a.calibration, a.columns, b, w, names, error)) return apply_error(error);
+  FieldLogOptions log{"apply", !a.columns.empty(), a.instance, {}, nullptr};
+  if (!load_calibration_and_columns(a.calibration, a.columns, b, w, names, error, &log.unit)) return apply_error(error);
+  RowCondition when;
+  if (!a.when.empty() && !when.parse(a.when, error)) return apply_error(error);
+  if (!a.when.empty()) log.when = &when;
   LoadedSamples loaded;
-  if (!load_field_log(a.file, names, b.size(), a.strict, loaded, error)) return apply_error(error);
+  InputDescription input;
+  if (!load_field_log(a.file, names, b.size(), a.strict, loaded, error, log, input)) return apply_error(error);
   const CsvTable& table = loaded.table;
   std::string out = join_cells(table.header) + '\n';
   const std::int64_t skipped = loaded.skipped;
@@ -83,8 +94,14 @@ int run_apply(const ApplyArgs& a) {
 
 CLI::App* add_apply_command(CLI::App& app, int* exit_code) {
   auto args = std::make_shared<ApplyArgs>();
-  CLI::App* cmd = app.add_subcommand("apply", "Apply a calibration (JSON from `magcal fit`) to a CSV log");
-  cmd->add_option("FILE", args->file, "CSV file with a header line")->required();
+  CLI::App* cmd = app.add_subcommand("apply", "Apply a calibration (JSON from `magcal fit`) to a CSV or flight log");
+  cmd->add_option("FILE", args->file,
+                  "CSV file with a header line, PX4 ULog or ArduPilot DataFlash log (as in fit), or - for "
+                  "standard input")->required();
+  cmd->add_option("--instance", args->instance, "the magnetometer of a ULog or DataFlash log (as in fit)")
+      ->check(CLI::Range(0, 255));
+  cmd->add_option("--when", args->when,
+                  "CONDITION: only the rows where it holds, e.g. 'GPS.Spd > 3 and ATT.Roll < 30' (as in fit)");
   cmd->add_option("--calibration", args->calibration, "JSON written by `magcal fit`")->required();
   cmd->add_option("--columns", args->columns, "field columns (default: the calibration's, or found by their common names as in fit)");
   cmd->add_flag("--strict", args->strict, "refuse rows with NaN or Inf instead of dropping them");

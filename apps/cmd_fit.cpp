@@ -4,7 +4,7 @@
 //            [--robust none|huber|cauchy] [--prior physical|none] [--accept strict|warn]
 //            [--strict] [--output F] [--plot F.svg]
 //            [--accel AX,AY,AZ|auto [--gyro GX,GY,GZ|auto [--no-joint]] [--time T]]
-//            [--instance N] FILE.csv|FILE.ulg|FILE.bin|FILE.log|-
+//            [--instance N] [--when CONDITION] FILE.csv|FILE.ulg|FILE.bin|FILE.log|-
 // A PX4 ULog or ArduPilot DataFlash log is recognised by its first bytes (log_input.hpp) and its
 // magnetometer --instance N fitted; its GPS gives the reference field's place and date.
 // Without --columns the field columns are found by their common names (csv.hpp), and a unit
@@ -69,6 +69,7 @@ struct FitArgs {
   std::string time;   // the time column (s) for --gyro; default t or t_s
   bool no_joint = false;  // --no-joint: the sequential alignment only (joint.hpp not run)
   int instance = 0;       // --instance: the magnetometer of a log
+  std::string when;       // --when: the rows where a condition holds (log_input.hpp)
 #ifdef MAGCAL_HAVE_GEOMAG
   FieldOptions where;
 #endif
@@ -261,6 +262,9 @@ std::string read_input(const FitArgs& a, FitInput& in) {
   LogOptions log_options;
   log_options.instance = a.instance;
   if (a.unit_given) log_options.unit = a.unit;
+  RowCondition when;
+  if (!a.when.empty() && !when.parse(a.when, error)) return error;
+  if (!a.when.empty()) log_options.when = &when;
   if (!load_input(a.file, selection, log_options, loaded, in.description, error)) return error;
   if (in.t0) {
     in.window = {{"source", "given"}, {"t0", *in.t0}, {"t1", *in.t1}, {"samples", loaded.rows.size()}};
@@ -459,6 +463,10 @@ CLI::App* add_fit_command(CLI::App& app, int* exit_code) {
                   "the magnetometer of a ULog or DataFlash log (0, 1, ...; default 0): PX4 "
                   "sensor_mag's instance, ArduPilot MAG's I (or MAG2, MAG3)")
       ->check(CLI::Range(0, 255));
+  cmd->add_option("--when", args->when,
+                  "CONDITION: fit only the rows where it holds, MSG.Field OP NUMBER joined by and / "
+                  "or, e.g. 'GPS.Spd > 3 and ATT.Roll < 30' (DataFlash), 'vehicle_gps_position.vel_m_s "
+                  "> 3' (ULog) or a CSV column's name; before the window");
   cmd->add_option("--dim", args->dim, "2 (level two-axis pair) or 3 (triad); default 3")
       ->check(CLI::IsMember({2, 3}));
   cmd->add_option("--model", args->model,

@@ -1,5 +1,6 @@
 // magcal heading --calibration cal.json [--columns mx,my,mz] (--accel AX,AY,AZ|auto | --level)
-//                [--location LAT,LON,ALT_M --date YYYY-MM-DD] [--strict] FILE.csv|-
+//                [--location LAT,LON,ALT_M --date YYYY-MM-DD] [--strict] [--instance N]
+//                [--when CONDITION] FILE.csv|FILE.ulg|FILE.bin|FILE.log|-
 // Writes FILE.csv to stdout with `heading_deg` appended: the magnetic heading of each row's
 // calibrated field W (h - b), degrees east of magnetic north in [0, 360) (heading.hpp: NED,
 // body x forward, y right, z down). A 2-axis calibration gives the level heading of eq. 1 of
@@ -9,7 +10,9 @@
 // field model's declination there. Rows with NaN or Inf in the field columns are dropped, as
 // apply drops them (--strict refuses them), and a calibrated value that overflows is an error,
 // as in apply; a row whose heading is undefined (a zero or non-finite accelerometer reading, no
-// horizontal field) keeps empty heading cells, counted on stderr.
+// horizontal field) keeps empty heading cells, counted on stderr. A ULog or DataFlash log is read
+// as apply reads it (its magnetometer alone: --level, as its accelerometer is not read); its GPS
+// stands in for --location and --date, as in fit.
 #include "calibration_file.hpp"
 #include "commands.hpp"
 #include "csv.hpp"
@@ -39,6 +42,8 @@ struct HeadingArgs {
   std::string accel;
   bool level = false;
   bool strict = false;
+  int instance = 0;
+  std::string when;
 #ifdef MAGCAL_HAVE_GEOMAG
   FieldOptions where;
 #endif
@@ -60,7 +65,12 @@ int run_heading(const HeadingArgs& a) {
   Eigen::MatrixXd w;
   std::vector<std::string> names;
   std::string error;
-  if (!load_calibration_and_columns(a.calibration, a.columns, b, w, names, error)) return heading_error(error);
+  FieldLogOptions log{"heading", !a.columns.empty(), a.instance, {}, nullptr};
+  if (!load_calibration_and_columns(a.calibration, a.columns, b, w, names, error, &log.unit))
+    return heading_error(error);
+  RowCondition when;
+  if (!a.when.empty() && !when.parse(a.when, error)) return heading_error(error);
+  if (!a.when.empty()) log.when = &when;
   const Eigen::Index dim = b.size();
   if (dim == 2 && (!a.accel.empty() || a.level))
     return heading_error("a 2-axis calibration gives the level heading: --accel and --level need a 3-axis one");
@@ -81,7 +91,25 @@ int run_heading(const HeadingArgs& a) {
 #endif
 
   LoadedSamples loaded;
-  if (!load_field_log(a.file, names, dim, a.strict, loaded, error)) return heading_error(error);
+  InputDescription input;
+  if (!load_field_log(a.file, names, dim, a.strict, loaded, error, log, input)) return heading_error(error);
+  if (input.format != LogFormat::Csv && !a.accel.empty())
+    return heading_error(a.file + ": --accel reads CSV columns; a " + std::string(to_string(input.format)) +
+                         " log gives its magnetometer alone (t, " + loaded.names[0] + ", ...): use --level, or "
+                         "write the log's field and accelerometer to a CSV");
+#ifdef MAGCAL_HAVE_GEOMAG
+  // The log's GPS stands in for --location and --date (as in fit); its failure is a warning.
+  if (!declination && input.location && input.date) {
+    FieldOptions where = a.where;
+    where.location = *input.location;
+    where.date = *input.date;
+    const auto field = resolve_field(where);
+    if (field) declination = field->field.declination;
+    else
+      std::cerr << "magcal heading: warning: the declination at the log's GPS position (" << where.location
+                << ", " << where.date << "): " << field.message() << "; no true heading\n";
+  }
+#endif
   Eigen::Matrix3Xd acc;
   if (!a.accel.empty()) {
     if (!inertial_matrix(loaded, a.accel, false, acc, error)) return heading_error(error);
@@ -138,7 +166,13 @@ CLI::App* add_heading_command(CLI::App& app, int* exit_code) {
   auto args = std::make_shared<HeadingArgs>();
   CLI::App* cmd = app.add_subcommand(
       "heading", "Magnetic (and true) heading of each row of a CSV log, with a calibration from `magcal fit`");
-  cmd->add_option("FILE", args->file, "CSV file with a header line, or - for standard input")->required();
+  cmd->add_option("FILE", args->file,
+                  "CSV file with a header line, PX4 ULog or ArduPilot DataFlash log (as in fit), or - for "
+                  "standard input")->required();
+  cmd->add_option("--instance", args->instance, "the magnetometer of a ULog or DataFlash log (as in fit)")
+      ->check(CLI::Range(0, 255));
+  cmd->add_option("--when", args->when,
+                  "CONDITION: only the rows where it holds, e.g. 'GPS.Spd > 3' (as in fit)");
   cmd->add_option("--calibration", args->calibration, "JSON written by `magcal fit`")->required();
   cmd->add_option("--columns", args->columns,
                   "field columns (default: the calibration's, or found by their common names as in fit)");

@@ -904,3 +904,210 @@ TEST_CASE("magcal fit: flight logs that are cut, damaged, hold NaN or a singular
   CHECK(has(magcal::test::slurp(err), "400 reading(s) left as logged: the COMPASS_DIA/ODI matrix is singular"));
   CHECK_FALSE(has(r.out, "nan"));
 }
+
+namespace {
+/// The rows of `magcal apply` / `heading` output: the header's names and each row's numbers
+/// (an empty cell as NaN).
+struct CsvOut {
+  std::vector<std::string> header;
+  std::vector<std::vector<double>> rows;
+};
+CsvOut parse_csv_out(const std::string& text) {
+  CsvOut out;
+  std::size_t b = 0;
+  bool first = true;
+  while (b < text.size()) {
+    std::size_t e = text.find('\n', b);
+    if (e == std::string::npos) e = text.size();
+    const std::string line = text.substr(b, e - b);
+    b = e + 1;
+    std::vector<std::string> cells;
+    for (std::size_t c = 0; c <= line.size();) {
+      const std::size_t d = std::min(line.find(',', c), line.size());
+      cells.push_back(line.substr(c, d - c));
+      c = d + 1;
+    }
+    if (first) {
+      out.header = cells;
+      first = false;
+      continue;
+    }
+    std::vector<double> v;
+    for (const auto& s : cells) v.push_back(s.empty() ? std::nan("") : std::stod(s));
+    out.rows.push_back(v);
+  }
+  return out;
+}
+}  // namespace
+
+TEST_CASE("magcal apply, heading and fit --when on flight logs, against the truth", "[cli][logs]") {
+  magcal::test::TempDir dir;
+  const std::string err = dir.file("err.txt");
+  const auto has = [](const std::string& text, const std::string& part) { return text.find(part) != std::string::npos; };
+  auto rng = magcal::test::seeded(3402, "CLI logs apply");
+  const double field = 500.0;  // mG
+  const Calibration3d truth = sim::random_axis_truth<3>(300.0, 0.9, 1.1, rng);
+  const Eigen::Index n = 600;
+  const auto h = sim::readings<double, 3>(truth, field, 0.001 * field, sim::cap_directions(n, 180, rng), rng);
+  const std::vector<double> raw(h.data(), h.data() + h.size());
+  magcal::test::VehicleCalibration cal;
+  cal.ofs[0] = 60, cal.ofs[1] = -45, cal.ofs[2] = 110;
+  cal.dia[0] = 1.03, cal.dia[1] = 0.98, cal.dia[2] = 1.01;
+  cal.odi[0] = 0.01;
+  const std::string bin = dir.file("flight.bin"), ulg = dir.file("flight.ulg"), fit = dir.file("fit.json");
+  std::ofstream(bin, std::ios::binary) << magcal::test::synthetic_dataflash(raw, 50.0, cal);
+  std::vector<float> gauss(raw.size());
+  for (std::size_t i = 0; i < raw.size(); ++i) gauss[i] = static_cast<float>(raw[i] * 1e-3);
+  std::ofstream(ulg, std::ios::binary) << magcal::test::synthetic_ulog(gauss, 50.0);
+
+  // fit then apply on the same DataFlash log: the truth's calibrated field within the log's
+  // int16 rounding (0.5 mG) and the fit's error.
+  auto r = magcal::test::run(kCli + " fit --model axis --no-refine --field 500 --window all --output " + quote(fit) + " " +
+                             quote(bin));
+  REQUIRE(r.exit_code == 0);
+  const auto worst_against_truth = [&](const CsvOut& out, std::size_t first_row, double per_mg) {
+    double worst = 0;
+    for (std::size_t k = 0; k < out.rows.size(); ++k) {
+      const Eigen::Vector3d want = truth.apply(h.col(static_cast<Eigen::Index>(first_row + k)));
+      for (int a = 0; a < 3; ++a) worst = std::max(worst, std::abs(out.rows[k][std::size_t(a) + 1] / per_mg - want(a)));
+    }
+    return worst;
+  };
+  r = magcal::test::run(kCli + " apply --calibration " + quote(fit) + " " + quote(bin), err);
+  REQUIRE(r.exit_code == 0);
+  CsvOut out = parse_csv_out(r.out);
+  CHECK(out.header == std::vector<std::string>{"t", "mx_mG", "my_mG", "mz_mG"});
+  REQUIRE(out.rows.size() == std::size_t(n));
+  CHECK(std::abs(out.rows[1][0] - 1.02) < 1e-12);
+  double worst = worst_against_truth(out, 0, 1.0);
+  std::printf("magcal apply flight.bin: worst error %.3f mG against the truth\n", worst);
+  CHECK(worst < 1.5);
+  // The ULog (gauss) with the calibration in mG: converted to the calibration's unit.
+  r = magcal::test::run(kCli + " apply --calibration " + quote(fit) + " - < " + quote(ulg), err);
+  REQUIRE(r.exit_code == 0);
+  out = parse_csv_out(r.out);
+  CHECK(out.header == std::vector<std::string>{"t", "mx_mG", "my_mG", "mz_mG"});
+  REQUIRE(out.rows.size() == std::size_t(n));
+  worst = worst_against_truth(out, 0, 1.0);
+  std::printf("magcal apply flight.ulg: worst error %.3f mG against the truth\n", worst);
+  CHECK(worst < 1.5);
+
+  // heading --level: the truth's level heading where the horizontal field is strong; with the
+  // field model, the true heading is the model's declination at the log's GPS position away.
+  r = magcal::test::run(kCli + " heading --calibration " + quote(fit) + " --level " + quote(bin), err);
+  REQUIRE(r.exit_code == 0);
+  out = parse_csv_out(r.out);
+  REQUIRE(out.rows.size() == std::size_t(n));
+  REQUIRE(out.header.size() >= 5);
+  CHECK(out.header[4] == "heading_deg");
+  double worst_deg = 0, declination = std::nan("");
+  std::size_t compared = 0;
+  for (std::size_t k = 0; k < out.rows.size(); ++k) {
+    const Eigen::Vector3d v = truth.apply(h.col(static_cast<Eigen::Index>(k)));
+    if (std::hypot(v(0), v(1)) < 0.5 * field) continue;
+    const auto want = magcal::tilt_compensated_heading_deg(v, magcal::RollPitch<double>{});
+    REQUIRE(want.ok());
+    worst_deg = std::max(worst_deg, std::abs(std::remainder(out.rows[k][4] - want.heading_deg, 360.0)));
+    ++compared;
+    if (out.header.size() == 6) declination = std::remainder(out.rows[k][5] - out.rows[k][4], 360.0);
+  }
+  std::printf("magcal heading --level flight.bin: worst %.3f deg over %zu rows\n", worst_deg, compared);
+  CHECK(compared > 200);
+  CHECK(worst_deg < 0.5);
+#ifdef MAGCAL_CLI_HAS_GEOMAG
+  REQUIRE(out.header.size() == 6);
+  CHECK(out.header[5] == "true_heading_deg");
+  r = magcal::test::run(kCli + " field --location -35.3632621,149.1652374,584.5 --date 2025-06-11");
+  REQUIRE(r.exit_code == 0);
+  CHECK(std::abs(declination - nlohmann::json::parse(r.out)["declination"].get<double>()) < 2e-4);
+#else
+  CHECK(std::isnan(declination));  // no true heading without the field model
+#endif
+
+  // fit --when: the last GPS before each MAG in the file (GPS follows every 10th MAG), the
+  // MAG's own time; the rows kept counted in the JSON's log object, the fit within the truth.
+  r = magcal::test::run(kCli + " fit --model axis --no-refine --field 500 --window all --when "
+                               "'GPS.TimeUS >= 3000000 and MAG.TimeUS < 10e6' " + quote(bin), err);
+  REQUIRE(r.exit_code == 0);
+  auto j = nlohmann::json::parse(r.out);
+  std::int64_t expected = 0;
+  for (Eigen::Index i = 1; i < n; ++i) {
+    const double t_gps = 1e6 + 2e4 * double(10 * ((i - 1) / 10)), t_mag = 1e6 + 2e4 * double(i);
+    expected += t_gps >= 3e6 && t_mag < 10e6 ? 1 : 0;
+  }
+  CHECK(expected == 349);
+  CHECK(j["log"]["when"]["kept"] == expected);
+  CHECK(j["log"]["when"]["of"] == n);
+  CHECK(j["samples"] == expected);
+  double worst_b = 0;
+  for (int i = 0; i < 3; ++i) worst_b = std::max(worst_b, std::abs(j["hard_iron"][i].get<double>() - truth.hard_iron()(i)));
+  std::printf("magcal fit --when flight.bin: %d rows kept, hard iron error %.3f mG\n", int(expected), worst_b);
+  CHECK(worst_b < 0.5);
+  CHECK(has(magcal::test::slurp(err), "keeps 349 of 600 rows"));
+  // ULog topic fields (an array element), any instance; apply and heading take --when too.
+  r = magcal::test::run(kCli + " fit --model sphere --no-refine --field 0.5 --window all --when "
+                               "'vehicle_attitude.q[0] == 1 and (battery_status.current_a > 7 or sensor_gps.lat > 0)' " +
+                               quote(ulg), err);
+  REQUIRE(r.exit_code == 0);
+  CHECK(nlohmann::json::parse(r.out)["log"]["when"]["kept"] == n - 1);  // none before the first attitude
+  r = magcal::test::run(kCli + " apply --calibration " + quote(fit) + " --when 'GPS[0].Spd > 3 and MAG.TimeUS < 3e6' " + quote(bin), err);
+  REQUIRE(r.exit_code == 0);
+  out = parse_csv_out(r.out);
+  REQUIRE(out.rows.size() == 99);  // readings 1 to 99: t < 3 s, after the first GPS
+  CHECK(std::abs(out.rows[0][0] - 1.02) < 1e-12);
+  CHECK(worst_against_truth(out, 1, 1.0) < 1.5);
+  r = magcal::test::run(kCli + " heading --level --calibration " + quote(fit) + " --when 'MAG.TimeUS < 2e6' " + quote(bin), err);
+  REQUIRE(r.exit_code == 0);
+  CHECK(parse_csv_out(r.out).rows.size() == 50);
+  // A CSV's columns by name (the raw readings, t_s = 0.02 i); the JSON's log object says CSV.
+  const std::string csv = dir.file("log.csv");
+  {
+    std::ofstream c(csv);
+    c << "t_s,mx,my,mz,temperature\n";
+    for (Eigen::Index i = 0; i < n; ++i)
+      c << 0.02 * double(i) << ',' << h(0, i) << ',' << h(1, i) << ',' << h(2, i) << ",21.5\n";
+  }
+  r = magcal::test::run(kCli + " fit --model axis --no-refine --field 500 --window all --when "
+                               "'t_s >= 2 and t_s < 8 or temperature > 30' " + quote(csv), err);
+  REQUIRE(r.exit_code == 0);
+  j = nlohmann::json::parse(r.out);
+  CHECK(j["log"]["format"] == "CSV");
+  CHECK(j["log"]["when"]["kept"] == 300);  // rows 100 to 399
+  CHECK(j["samples"] == 300);
+  worst_b = 0;
+  for (int i = 0; i < 3; ++i) worst_b = std::max(worst_b, std::abs(j["hard_iron"][i].get<double>() - truth.hard_iron()(i)));
+  CHECK(worst_b < 0.5);
+
+  // Bad conditions and inputs: each refused (exit 2) with the field or the position at fault.
+  const std::string text = dir.file("text.csv");
+  std::ofstream(text) << "t,mx,my,mz,mode\n0,1,2,3,1\n1,2,3,4,hover\n";
+  for (const auto& [file, cmd, want] : std::vector<std::tuple<std::string, std::string, std::string>>{
+           {bin, "fit --when 'GPS.Spdx > 3'", "message GPS has no field 'Spdx' (its fields: TimeUS, I, Status, GMS"},
+           {bin, "fit --when 'GPZ.Spd > 3'", "--when: no message 'GPZ' in this DataFlash log"},
+           {bin, "fit --when 'GPS.Spd > 300'", "keeps none of the 600 rows (GPS.Spd ranges over [3.5, 3.5])"},
+           {bin, "apply --calibration " + quote(fit) + " --when 'Spd > 3'", "'Spd' is not MSG.Field"},
+           {ulg, "fit --when 'sensor_gpz.lat > 0'", "--when: no topic 'sensor_gpz' is logged in this ULog"},
+           {ulg, "heading --level --calibration " + quote(fit) + " --when 'sensor_gps.speed > 0'",
+            "topic sensor_gps has no field 'speed' (its fields: alt, extra[0].a, extra[0].b, extra[1].a"},
+           {csv, "fit --when 'speed > 3'", "no column 'speed' in the header (columns: t_s, mx, my, mz, temperature)"},
+           {text, "fit --when 'mode > 0'", ":3: --when: column 'mode' holds 'hover', not a number"},
+           {csv, "fit --when 'GPS.Spd >> 3'", "--when: at character 10 of 'GPS.Spd >> 3': expected a finite number, found '> 3'"},
+           {csv, "fit --when 't_s > 1 and'", "at character 12 of 't_s > 1 and': expected a field name"},
+           {csv, "fit --when '(t_s > 1'", "expected ')', found the end"},
+           {csv, "fit --when 't_s > 1 xor t_s < 2'", "expected 'and', 'or' or the end, found 'xor t_s < 2'"},
+           {csv, "fit --when 't_s < nan'", "expected a finite number, found 'nan'"},
+           {bin, "apply --calibration " + quote(fit) + " --instance 2", "no magnetometer instance 2 in this DataFlash log"},
+           {bin, "apply --calibration " + quote(fit) + " --columns a,b,c", "--columns names CSV columns"},
+           {bin, "heading --calibration " + quote(fit) + " --accel auto", "--accel reads CSV columns; a DataFlash log gives"}}) {
+    r = magcal::test::run(kCli + " " + cmd + " " + quote(file), err);
+    const std::string message = magcal::test::slurp(err);
+    INFO(cmd << ": " << message);
+    CHECK(r.exit_code == 2);
+    CHECK(has(message, want));
+  }
+  const std::string cal2 = dir.file("cal2.json");
+  std::ofstream(cal2) << R"({"status": "ok", "dim": 2, "hard_iron": [0, 0], "correction": [[1, 0], [0, 1]]})";
+  r = magcal::test::run(kCli + " apply --calibration " + quote(cal2) + " " + quote(bin), err);
+  CHECK(r.exit_code == 2);
+  CHECK(has(magcal::test::slurp(err), "a log gives a 3-axis magnetometer: a 2-axis calibration does not apply to it"));
+}
