@@ -102,6 +102,65 @@ int run_export(const ExportArgs& a) {
 
 }  // namespace
 
+void add_fit_export_options(CLI::App& fit, FitExport& e) {
+  auto* to = fit.add_option("--export", e.to,
+                 "FIRMWARE: also write the calibration as ardupilot, px4, px4-shell, betaflight, inav or "
+                 "ros2 parameters (as magcal export does), unless the fit is not Ok or the quality "
+                 "gates reject it (--accept warn exports it anyway)")
+      ->check(CLI::IsMember({"ardupilot", "px4", "px4-shell", "betaflight", "inav", "ros2"}));
+  fit.add_option("--export-output", e.output,
+                 "FILE for --export's parameters (default: standard output, the JSON then only in --output)")
+      ->needs(to);
+  fit.add_option("--lsb-per-gauss", e.lsb_per_gauss, "betaflight, inav (with --export): the sensor's counts per gauss")
+      ->needs(to);
+}
+
+int export_fit(const FitExport& e, const nlohmann::json& j) {
+  ExportOptions opt;
+  parse_firmware(e.to, opt.to);  // checked by the option
+  ExportInput in;
+  const auto dim = static_cast<Eigen::Index>(j["hard_iron"].size());
+  in.hard_iron.resize(dim);
+  in.correction.resize(dim, dim);
+  for (Eigen::Index r = 0; r < dim; ++r) {
+    in.hard_iron(r) = j["hard_iron"][std::size_t(r)].get<double>();
+    for (Eigen::Index c = 0; c < dim; ++c) in.correction(r, c) = j["correction"][std::size_t(r)][std::size_t(c)].get<double>();
+  }
+  if (j.contains("unit") && j["unit"].is_string()) in.unit = j["unit"].get<std::string>();
+  if (j.contains("field") && j["field"].is_number()) in.field = j["field"].get<double>();
+  opt.lsb_per_gauss = e.lsb_per_gauss;
+  // A flight log's magnetometer goes into its own slot: ArduPilot compass I + 1, PX4 CAL_MAG<I>
+  // with the device id the log gives.
+  const auto log = j.find("log");
+  if (log != j.end() && log->is_object() && log->contains("instance")) {
+    const int instance = (*log)["instance"].get<int>();
+    const std::string format = (*log)["format"].get<std::string>();
+    const bool px4 = opt.to == Firmware::PX4 || opt.to == Firmware::PX4Shell;
+    if (opt.to == Firmware::ArduPilot && format.rfind("DataFlash", 0) == 0 && instance < 3) opt.index = instance + 1;
+    if (px4 && format == "ULog" && instance < 4) opt.index = instance;
+    if (px4 && format == "ULog" && log->contains("device_id")) opt.device_id = (*log)["device_id"].get<std::int64_t>();
+  }
+  const ExportResult r = export_calibration(in, opt);
+  if (!r.ok) {
+    std::cerr << "magcal fit: cannot export to " << e.to << ": " << r.reason << '\n';
+    return kExitCannotExport;
+  }
+  for (const auto& w : r.warnings) std::cerr << "magcal fit: export warning: " << w << '\n';
+  if (e.output.empty()) {
+    std::cout << r.text;
+    return kExitOk;
+  }
+  std::ofstream out(e.output, std::ios::binary);
+  out << r.text;
+  out.close();
+  if (!out) {
+    std::cerr << "magcal fit: cannot write '" << e.output << "'\n";
+    return kExitUsage;
+  }
+  std::cerr << "magcal fit: " << e.to << " parameters written to " << e.output << '\n';
+  return kExitOk;
+}
+
 CLI::App* add_export_command(CLI::App& app, int* exit_code) {
   auto args = std::make_shared<ExportArgs>();
   CLI::App* cmd = app.add_subcommand("export", "Write a calibration (JSON from `magcal fit`) as autopilot parameters");

@@ -4,7 +4,8 @@
 //            [--robust none|huber|cauchy] [--prior physical|none] [--accept strict|warn]
 //            [--strict] [--output F] [--plot F.svg]
 //            [--accel AX,AY,AZ|auto [--gyro GX,GY,GZ|auto [--no-joint]] [--time T]]
-//            [--instance N] [--when CONDITION] FILE.csv|FILE.ulg|FILE.bin|FILE.log|-
+//            [--instance N] [--when CONDITION] [--export FIRMWARE [--export-output F]]
+//            FILE.csv|FILE.ulg|FILE.bin|FILE.log|-
 // A PX4 ULog or ArduPilot DataFlash log is recognised by its first bytes (log_input.hpp) and its
 // magnetometer --instance N fitted; its GPS gives the reference field's place and date.
 // Without --columns the field columns are found by their common names (csv.hpp), and a unit
@@ -70,6 +71,7 @@ struct FitArgs {
   bool no_joint = false;  // --no-joint: the sequential alignment only (joint.hpp not run)
   int instance = 0;       // --instance: the magnetometer of a log
   std::string when;       // --when: the rows where a condition holds (log_input.hpp)
+  FitExport export_to;    // --export: the parameters written at the end (cmd_export.cpp)
 #ifdef MAGCAL_HAVE_GEOMAG
   FieldOptions where;
 #endif
@@ -435,7 +437,9 @@ int run_fit(const FitArgs& a) {
     std::ofstream out(a.output, std::ios::binary);
     if (!(out << text)) return usage_error("cannot write '" + a.output + "'");
   }
-  std::cout << text;
+  const bool exporting = !a.export_to.to.empty();
+  if (!exporting || !a.export_to.output.empty()) std::cout << text;
+  if (!ok && exporting) std::cerr << "magcal fit: the fit is not Ok: nothing exported\n";
   if (!ok) return kExitCannotCalibrate;
   // The failed gates, with their numbers, on stderr; a failed hard gate is exit 3 when strict.
   const auto& quality = j["quality"];
@@ -444,10 +448,10 @@ int run_fit(const FitArgs& a) {
   const bool rejected = quality["verdict"] == "reject";
   if (rejected && a.accept == "strict") {
     std::cerr << "magcal fit: rejected: a hard acceptance gate failed (--accept warn to accept "
-                 "it anyway; the JSON's \"quality\" lists every gate)\n";
+                 "it anyway; the JSON's \"quality\" lists every gate)" << (exporting ? "; nothing exported\n" : "\n");
     return kExitCannotCalibrate;
   }
-  return kExitOk;
+  return exporting ? export_fit(a.export_to, j) : kExitOk;
 }
 
 }  // namespace
@@ -467,6 +471,7 @@ CLI::App* add_fit_command(CLI::App& app, int* exit_code) {
                   "CONDITION: fit only the rows where it holds, MSG.Field OP NUMBER joined by and / "
                   "or, e.g. 'GPS.Spd > 3 and ATT.Roll < 30' (DataFlash), 'vehicle_gps_position.vel_m_s "
                   "> 3' (ULog) or a CSV column's name; before the window");
+  add_fit_export_options(*cmd, args->export_to);
   cmd->add_option("--dim", args->dim, "2 (level two-axis pair) or 3 (triad); default 3")
       ->check(CLI::IsMember({2, 3}));
   cmd->add_option("--model", args->model,

@@ -1111,3 +1111,62 @@ TEST_CASE("magcal apply, heading and fit --when on flight logs, against the trut
   CHECK(r.exit_code == 2);
   CHECK(has(magcal::test::slurp(err), "a log gives a 3-axis magnetometer: a 2-axis calibration does not apply to it"));
 }
+
+TEST_CASE("magcal fit --export: the exporter at the end of a fit, or the reason it did not run", "[cli][logs][export]") {
+  magcal::test::TempDir dir;
+  const std::string err = dir.file("err.txt");
+  const auto has = [](const std::string& text, const std::string& part) { return text.find(part) != std::string::npos; };
+  auto rng = magcal::test::seeded(3404, "CLI fit --export");
+  const Calibration3d truth = sim::random_axis_truth<3>(300.0, 0.9, 1.1, rng);
+  const auto h = sim::readings<double, 3>(truth, 500.0, 0.5, sim::cap_directions(600, 180, rng), rng);
+  const std::vector<double> raw(h.data(), h.data() + h.size());
+  magcal::test::VehicleCalibration none;
+  const std::string bin = dir.file("flight.bin"), ulg = dir.file("flight.ulg"), fit = dir.file("fit.json");
+  const std::string parm = dir.file("vehicle.parm");
+  std::ofstream(bin, std::ios::binary) << magcal::test::synthetic_dataflash(raw, 50.0, none);
+  std::vector<float> gauss(raw.size());
+  for (std::size_t i = 0; i < raw.size(); ++i) gauss[i] = static_cast<float>(raw[i] * 1e-3);
+  std::ofstream(ulg, std::ios::binary) << magcal::test::synthetic_ulog(gauss, 50.0);
+  const auto param = [](const std::string& text, const std::string& name, char sep) {
+    const auto p = text.find(name + sep);
+    return p == std::string::npos ? std::nan("") : std::stod(text.substr(p + name.size() + 1));
+  };
+
+  // ArduPilot: the same file as magcal export of the fit's JSON; COMPASS_OFS = -b of the truth.
+  auto r = magcal::test::run(kCli + " fit --model axis --no-refine --field 500 --window all --output " + quote(fit) +
+                                 " --export ardupilot --export-output " + quote(parm) + " " + quote(bin), err);
+  REQUIRE(r.exit_code == 0);
+  CHECK(nlohmann::json::parse(r.out)["status"] == "ok");  // the JSON stays on stdout
+  const std::string exported = magcal::test::slurp(parm);
+  CHECK(exported == magcal::test::run(kCli + " export " + quote(fit) + " --to ardupilot").out);
+  for (int a = 0; a < 3; ++a) {
+    const double ofs = param(exported, std::string("COMPASS_OFS_") + "XYZ"[a], ' ');
+    INFO(exported);
+    CHECK(std::abs(ofs + truth.hard_iron()(a)) < 0.5);
+  }
+  // PX4 from a ULog, to standard output (the JSON then in --output only): the log's device id.
+  r = magcal::test::run(kCli + " fit --model axis --no-refine --field 0.5 --window all --export px4 " + quote(ulg), err);
+  REQUIRE(r.exit_code == 0);
+  CHECK_FALSE(has(r.out, "\"status\""));
+  CHECK(has(r.out, "\tCAL_MAG0_ID\t17185\t"));
+  CHECK(std::abs(param(r.out, "CAL_MAG0_XOFF", '\t') - 1e-3 * truth.hard_iron()(0)) < 5e-4 * 1e-3 * 500);
+  // A firmware that cannot carry it: the exporter's reason, exit 3.
+  r = magcal::test::run(kCli + " fit --model axis --no-refine --field 500 --window all --export betaflight " + quote(bin), err);
+  CHECK(r.exit_code == 3);
+  CHECK(has(magcal::test::slurp(err), "cannot export to betaflight: betaflight needs --lsb-per-gauss"));
+  CHECK(r.out.empty());
+  // A fit the gates reject (12 readings): nothing exported unless --accept warn.
+  const std::string few = dir.file("few.bin"), few_parm = dir.file("few.parm");
+  std::ofstream(few, std::ios::binary)
+      << magcal::test::synthetic_dataflash(std::vector<double>(raw.begin(), raw.begin() + 36), 50.0, none);
+  r = magcal::test::run(kCli + " fit --model axis --field 500 --window all --export ardupilot --export-output " +
+                            quote(few_parm) + " " + quote(few), err);
+  CHECK(r.exit_code == 3);
+  CHECK(nlohmann::json::parse(r.out)["quality"]["verdict"] == "reject");
+  CHECK(has(magcal::test::slurp(err), "nothing exported"));
+  CHECK_FALSE(std::ifstream(few_parm).good());
+  r = magcal::test::run(kCli + " fit --model axis --field 500 --window all --accept warn --export ardupilot "
+                               "--export-output " + quote(few_parm) + " " + quote(few), err);
+  CHECK(r.exit_code == 0);
+  CHECK(has(magcal::test::slurp(few_parm), "COMPASS_OFS_X"));
+}
