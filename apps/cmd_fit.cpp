@@ -1,7 +1,7 @@
 // magcal fit [--dim 2|3] [--field R | --location LAT,LON,ALT_M --date YYYY-MM-DD
 //            [--field-model igrf14|wmm2025] [--unit uT|nT|G|mG|T]] [--columns mx,my,mz]
 //            [--window T0,T1|auto|all] [--model sphere|axis|full|auto] [--no-refine]
-//            [--robust none|huber|cauchy] [--prior physical|none] [--accept strict|warn]
+//            [--robust auto|none|huber|cauchy] [--prior physical|none] [--accept strict|warn]
 //            [--strict] [--output F] [--plot F.svg]
 //            [--accel AX,AY,AZ|auto [--gyro GX,GY,GZ|auto [--no-joint]] [--time T]]
 //            [--instance N] [--when CONDITION] [--export FIRMWARE [--export-output F]]
@@ -62,7 +62,7 @@ struct FitArgs {
   std::string accept = "strict";  // --accept: strict (a failed hard gate exits 3) or warn
   bool strict = false;
   bool no_refine = false;
-  std::string robust = "none";
+  std::string robust = "auto";
   std::string prior = "physical";
   double min_coverage = 0.05;
   std::string accel;  // AX,AY,AZ: align the magnetometer to the accelerometer (alignment.hpp)
@@ -86,6 +86,7 @@ struct FitContext {
   magcal::TwoStepOptions<double> options;
   bool refine = true;
   magcal::RefineOptions<double> refinement;
+  bool detect_spikes = true;  // --robust auto: AutoOptions::spikes
   std::string field_source;
   std::string unit;
   magcal::QualityOptions<double> quality;  // the gates' limits (the unit when it is known)
@@ -110,6 +111,7 @@ nlohmann::json fit_model(const Eigen::Ref<const Eigen::Matrix<double, Dim, Eigen
   opt.fit = c.options;
   opt.refine = c.refine;
   opt.refinement = c.refinement;
+  opt.spikes.detect = c.detect_spikes;
   const auto r = magcal::model_fit<Model, double, Dim>(h, opt);
   ok = r.ok();
   keep_fit<Dim>(r, c);
@@ -127,6 +129,7 @@ nlohmann::json fit_auto(const Eigen::Ref<const Eigen::Matrix<double, Dim, Eigen:
   opt.fit = c.options;
   opt.refine = c.refine;
   opt.refinement = c.refinement;
+  opt.spikes.detect = c.detect_spikes;
   opt.quality = c.quality;
   const auto r = magcal::auto_fit<double, Dim>(h, opt);
   ok = r.ok();
@@ -354,6 +357,7 @@ nlohmann::json fit_rows(const FitArgs& a, const FitInput& in, const ReferenceFie
   context.refinement.loss = a.robust == "huber"    ? magcal::Loss::Huber
                             : a.robust == "cauchy" ? magcal::Loss::Cauchy
                                                    : magcal::Loss::None;
+  context.detect_spikes = a.robust == "auto";
   context.field_source = f.source.get<std::string>();
   context.unit = in.unit;
   if (in.unit_known) context.quality.milligauss_per_unit = milligauss_per_unit(in.unit);
@@ -498,9 +502,10 @@ CLI::App* add_fit_command(CLI::App& app, int* exit_code) {
                 "report the plain two-step fit, without the maximum-likelihood refinement (and "
                 "so without sigmas)");
   cmd->add_option("--robust", args->robust,
-                  "loss of the refinement: none (the default, least squares), huber or cauchy "
-                  "(logs with spikes; also protects the two-step start)")
-      ->check(CLI::IsMember({"none", "huber", "cauchy"}));
+                  "loss of the refinement: auto (the default: least squares, refitted with huber "
+                  "when the residuals show spikes), none (least squares), huber or cauchy (a "
+                  "robust start, then the loss)")
+      ->check(CLI::IsMember({"auto", "none", "huber", "cauchy"}));
   cmd->add_option("--accept", args->accept,
                   "strict (the default): exit 3 when a hard acceptance gate fails (docs/guide/"
                   "quality.md); warn: print the failed gates on stderr and exit 0")

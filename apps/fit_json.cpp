@@ -44,6 +44,14 @@ void refinement_json(const magcal::FitResult<double, Dim, Model>& r, nlohmann::j
       j["data_hard_iron_sigma"] = nullptr;
     }
   }
+  if (s.spikes.computed) {
+    const auto& t = s.spikes;
+    j["spikes"] = {{"readings", t.readings}, {"count", t.count},       {"critical", t.critical},
+                   {"threshold", t.threshold}, {"level", t.level},     {"scale", t.scale},
+                   {"found", t.found()},       {"refitted", t.refitted}};
+  } else {
+    j["spikes"] = nullptr;
+  }
   const bool known = r.ok() && r.covariance_known && r.covariance.allFinite();
   if (s.refined && r.ok()) {
     j["cost_initial"] = s.initial_cost;

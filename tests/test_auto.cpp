@@ -8,8 +8,12 @@
 
 #include <Eigen/Geometry>
 
+#include <algorithm>
 #include <cmath>
+#include <cstdint>
+#include <cstdio>
 #include <optional>
+#include <random>
 #include <string>
 #include <utility>
 
@@ -213,6 +217,131 @@ TEST_CASE("the soft-iron test's level follows the hard-iron variance inflation",
   CHECK_FALSE(rp.full_vs_axis.shift_computed);
   CHECK(rp.full_vs_axis.statistic == rc.full_vs_axis.statistic);
   CHECK(rp.full_vs_axis.f_significant() == (rp.full_vs_axis.statistic > rp.full_vs_axis.critical));
+}
+
+namespace {
+
+/// Readings of an axis truth on a cap about a random pole (field 50,000 nT, 2 % noise) with a
+/// fraction `frac` of them spiked by 5,000-20,000 nT in a random direction (bench/refine.cpp's
+/// spikes), and the same readings clean.
+struct SpikyLog {
+  Calibration3d truth;
+  Eigen::Matrix<double, 3, Eigen::Dynamic> clean, spiky;
+};
+SpikyLog spiky_log(Eigen::Index n, double cap, double frac, std::mt19937_64& rng) {
+  const double field = 50000.0;
+  SpikyLog s;
+  s.truth = sim::random_axis_truth<3>(field, 0.9, 1.1, rng);
+  s.clean = sim::readings<double, 3>(s.truth, field, 0.02 * field,
+                                     sim::cap_directions(n, cap, rng, sim::random_unit_vector(rng)), rng);
+  s.spiky = s.clean;
+  std::uniform_int_distribution<Eigen::Index> which(0, n - 1);
+  std::uniform_real_distribution<double> mag(5000.0, 20000.0);
+  for (int q = 0; q < int(frac * double(n)); ++q) s.spiky.col(which(rng)) += mag(rng) * sim::random_unit_vector(rng);
+  return s;
+}
+
+}  // namespace
+
+TEST_CASE("spikes: found from the plain fit's residuals, refitted with Huber, said so", "[auto][spikes]") {
+  // The critical counts of the Poisson tail (4 robust scales, level 1e-3), against the
+  // distribution's own tail P(X > c) <= 1e-3 < P(X > c - 1) computed here by summing upwards.
+  for (std::int64_t n : {100, 300, 1000, 10000, 1000000}) {
+    const std::int64_t c = detail::spike_critical(n, 4.0, 1e-3);
+    const double lambda = double(n) * std::erfc(4.0 / std::sqrt(2.0));
+    double cdf = 0.0, pmf = std::exp(-lambda);
+    std::int64_t expect = -1;
+    for (std::int64_t k = 0; k < 100000 && expect < 0; ++k) {
+      cdf += pmf;
+      if (1.0 - cdf <= 1e-3) expect = k;
+      pmf *= lambda / double(k + 1);
+    }
+    INFO("n " << n << " lambda " << lambda);
+    CHECK(c == expect);
+  }
+  CHECK(detail::spike_critical(0, 4.0, 1e-3) == 0);
+
+  AutoOptions<double> opt;
+  opt.fit.field_strength = 50000.0;
+  AutoOptions<double> off = opt;
+  off.spikes.detect = false;
+  auto rng = magcal::test::seeded(880, "spikes");
+  // Clean Gaussian readings: a false alarm at the 1e-3 level per log (at most a few in 150).
+  int false_alarms = 0, tested = 0;
+  for (Eigen::Index n : {300, 1000, 3000}) {
+    for (int t = 0; t < 50; ++t) {
+      const auto s = spiky_log(n, t % 2 ? 180.0 : 90.0, 0.0, rng);
+      const auto r = auto_fit<double, 3>(s.clean, opt);
+      REQUIRE(r.ok());
+      tested += r.spikes.computed;
+      false_alarms += r.spikes.found();
+      if (!r.spikes.found()) {
+        // No refit: the result is the plain fit's, to the bit.
+        const auto p = auto_fit<double, 3>(s.clean, off);
+        CHECK(p.calibration().hard_iron() == r.calibration().hard_iron());
+        CHECK(!p.spikes.computed);
+      }
+    }
+  }
+  std::printf("  spike test on clean readings: %d false alarms in %d logs\n", false_alarms, tested);
+  CHECK(tested == 150);
+  CHECK(false_alarms <= 2);
+
+  // 2 % and 5 % spikes on 90-degree caps and full spheres, N = 1000: found, refitted with
+  // Huber; the hard iron within 2x (plus a noise floor) of the same fit on the clean readings,
+  // where the plain fit is many times off.
+  double worst_ratio = 0.0, plain_worst = 0.0;
+  for (double frac : {0.02, 0.05}) {
+    for (int t = 0; t < 10; ++t) {
+      const auto s = spiky_log(1000, t % 2 ? 180.0 : 90.0, frac, rng);
+      const auto clean = auto_fit<double, 3>(s.clean, opt);
+      const auto r = auto_fit<double, 3>(s.spiky, opt);
+      const auto plain = auto_fit<double, 3>(s.spiky, off);
+      REQUIRE(clean.ok());
+      REQUIRE(r.ok());
+      REQUIRE(plain.ok());
+      CHECK(r.spikes.found());
+      CHECK(r.spikes.refitted);
+      CHECK(r.spikes.count > r.spikes.critical);
+      r.visit([](const auto& x) {
+        CHECK(x.refinement.loss == Loss::Huber);
+        CHECK(x.refinement.spikes.refitted);
+      });
+      const double e_clean = (clean.calibration().hard_iron() - s.truth.hard_iron()).norm();
+      const double e = (r.calibration().hard_iron() - s.truth.hard_iron()).norm();
+      const double e_plain = (plain.calibration().hard_iron() - s.truth.hard_iron()).norm();
+      worst_ratio = std::max(worst_ratio, e / (e_clean + 20.0));
+      plain_worst = std::max(plain_worst, e_plain / (e_clean + 20.0));
+    }
+  }
+  std::printf("  spikes 2-5 %%: hard-iron error / clean fit's: defaults worst %.2f, plain least squares worst %.2f\n",
+              worst_ratio, plain_worst);
+  CHECK(worst_ratio < 2.0);
+  CHECK(plain_worst > 4.0);  // what the test is for
+
+  // One model (model_fit, magcal fit --model axis): the same test on its own residuals.
+  const auto s = spiky_log(1000, 180.0, 0.05, rng);
+  const auto one = model_fit<model::Axis, double, 3>(s.spiky, opt);
+  REQUIRE(one.ok());
+  CHECK(one.refinement.spikes.found());
+  CHECK(one.refinement.loss == Loss::Huber);
+  CHECK((one.calibration.hard_iron() - s.truth.hard_iron()).norm() < 300.0);
+  // A loss given is used as given: no test.
+  AutoOptions<double> given = opt;
+  given.refinement.loss = Loss::Cauchy;
+  const auto gc = model_fit<model::Axis, double, 3>(s.spiky, given);
+  CHECK(!gc.refinement.spikes.computed);
+  CHECK(gc.refinement.loss == Loss::Cauchy);
+  // Out-of-range spike options are refused by name.
+  AutoOptions<double> bad = opt;
+  bad.spikes.threshold = 1.0;
+  CHECK(std::string(auto_fit<double, 3>(s.spiky, bad).reason()).find("spikes.threshold") != std::string::npos);
+  bad = opt;
+  bad.spikes.level = 0.0;
+  CHECK(std::string(auto_fit<double, 3>(s.spiky, bad).reason()).find("spikes.level") != std::string::npos);
+  bad = opt;
+  bad.spikes.loss = Loss::None;
+  CHECK(auto_fit<double, 3>(s.spiky, bad).status() == Status::InvalidOption);
 }
 
 TEST_CASE("auto refuses a significance level outside (0, 0.5] and a bad refinement option", "[auto]") {

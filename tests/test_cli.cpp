@@ -284,6 +284,30 @@ TEST_CASE("magcal fit: the refinement's sigmas, --no-refine and --robust", "[cli
   for (int i = 0; i < 3; ++i)
     CHECK(std::abs(robust["hard_iron"][i].get<double>() - log.truth.hard_iron()(i)) <
           5.0 * j["hard_iron_sigma"][i].get<double>() + 2.0 * std::abs(j["hard_iron"][i].get<double>() - log.truth.hard_iron()(i)));
+  // The default, --robust auto: the clean log's test finds nothing; on the spiky one it finds the
+  // spikes and refits with Huber, near the truth as well; --robust none keeps least squares.
+  REQUIRE(j["spikes"].is_object());
+  CHECK(j["spikes"]["found"] == false);
+  CHECK(j["loss"] == "none");
+  const auto dflt = nlohmann::json::parse(
+      magcal::test::run(kCli + " fit --field 48500 " + quote(dir.file("spiky.csv"))).out);
+  REQUIRE(dflt["status"] == "ok");
+  REQUIRE(dflt["spikes"].is_object());
+  CHECK(dflt["spikes"]["found"] == true);
+  CHECK(dflt["spikes"]["refitted"] == true);
+  CHECK(dflt["spikes"]["count"].get<int>() > dflt["spikes"]["critical"].get<int>());
+  CHECK(dflt["loss"] == "huber");
+  const auto none = nlohmann::json::parse(
+      magcal::test::run(kCli + " fit --field 48500 --robust none " + quote(dir.file("spiky.csv"))).out);
+  CHECK(none["spikes"].is_null());
+  CHECK(none["loss"] == "none");
+  for (int i = 0; i < 3; ++i) {
+    const double e_auto = std::abs(dflt["hard_iron"][i].get<double>() - log.truth.hard_iron()(i));
+    const double e_none = std::abs(none["hard_iron"][i].get<double>() - log.truth.hard_iron()(i));
+    CHECK(e_auto < 5.0 * j["hard_iron_sigma"][i].get<double>() +
+                       2.0 * std::abs(j["hard_iron"][i].get<double>() - log.truth.hard_iron()(i)));
+    CHECK(e_auto < e_none);
+  }
 }
 
 TEST_CASE("magcal fit --accel: the magnetometer's mounting rotation, and apply uses it", "[cli]") {

@@ -273,7 +273,7 @@ def _resolve_field(samples_dim: int, field_strength: Optional[float],
 def fit(samples: Any, field: Optional[float] = None, location: Optional[Sequence[float]] = None,
         date: Any = None, model: str = "auto", *, field_model: str = "igrf14", unit: str = "nT",
         min_coverage: float = 0.05, alpha: float = 0.01, diagnostics: bool = True,
-        refine: bool = True, robust: Optional[str] = None, robust_scale: float = 0.0,
+        refine: bool = True, robust: Optional[str] = "auto", robust_scale: float = 0.0,
         max_iterations: int = 200, prior: Optional[str] = "physical") -> Calibration:
     """Fits a calibration to ``samples`` by the two-step estimator (batch Householder QR).
 
@@ -295,8 +295,11 @@ def fit(samples: Any, field: Optional[float] = None, location: Optional[Sequence
     ``refine``: refine the two-step estimate by maximum likelihood (refine.hpp: Levenberg-
     Marquardt on the residual normal to the ellipsoid), which gives ``sigma`` (the hard iron's
     1-sigma) and the covariance; with ``model="auto"`` every candidate is refined and the model is
-    chosen on the refined likelihoods (as ``magcal fit`` does). ``robust``: None, "huber" or "cauchy" (a robust start, then
-    the loss), with ``robust_scale`` (0: 1.4826 x the median |residual|). ``max_iterations``: the
+    chosen on the refined likelihoods (as ``magcal fit`` does). ``robust``: "auto" (the default, as ``magcal fit
+    --robust auto``: least squares, fitted again with Huber when more of its residuals pass 4
+    robust scales than clean Gaussian readings would, at the 1e-3 level; ``refinement["spikes"]``
+    gives the test), None (least squares), "huber" or "cauchy" (a robust start, then the loss),
+    with ``robust_scale`` (0: 1.4826 x the median |residual|). ``max_iterations``: the
     refinement's limit (when reached the estimate is kept, with the higher likelihood of the two,
     ``status`` stays "ok" and ``refinement["termination"]`` says "max_iterations", as in
     ``magcal fit``). The refinement runs in float64:
@@ -311,10 +314,10 @@ def fit(samples: Any, field: Optional[float] = None, location: Optional[Sequence
     not exceptions); raises ValueError for arguments that make no fit possible.
     No copy of ``samples`` when it is a C-contiguous float32/float64 array.
     """
-    if robust is not None and not refine:
-        raise ValueError("robust= needs refine=True")
-    if robust not in (None, "huber", "cauchy"):
-        raise ValueError(f"robust must be None, 'huber' or 'cauchy', got {robust!r}")
+    if robust in ("huber", "cauchy") and not refine:
+        raise ValueError("robust='huber' or 'cauchy' needs refine=True")
+    if robust not in ("auto", None, "huber", "cauchy"):
+        raise ValueError(f"robust must be 'auto', None, 'huber' or 'cauchy', got {robust!r}")
     if prior not in (None, "physical"):
         raise ValueError(f"prior must be None or 'physical', got {prior!r}")
     if int(max_iterations) < 1:

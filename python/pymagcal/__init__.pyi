@@ -59,7 +59,7 @@ def fit(samples: ArrayLike, field: Optional[float] = None,
         location: Optional[Sequence[float]] = None, date: Optional[DateLike] = None,
         model: str = "auto", *, field_model: str = "igrf14", unit: str = "nT",
         min_coverage: float = 0.05, alpha: float = 0.01, diagnostics: bool = True,
-        refine: bool = True, robust: Optional[str] = None, robust_scale: float = 0.0,
+        refine: bool = True, robust: Optional[str] = "auto", robust_scale: float = 0.0,
         max_iterations: int = 200, prior: Optional[str] = "physical") -> Calibration: ...
 
 def calibration_window(samples: ArrayLike, times: ArrayLike, min_coverage: float = 0.05) -> Dict[str, Any]: ...

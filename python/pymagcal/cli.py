@@ -53,6 +53,7 @@ def _refinement_json(r: Dict[str, Any], j: Dict[str, Any]) -> None:
     j["start_reweightings"] = int(s.get("start_reweightings", 0))
     j["starts"] = int(s.get("starts", 0))
     j["second_start_kept"] = bool(s.get("second_start_kept", False))
+    j["spikes"] = s.get("spikes")
     j["prior"] = bool(s.get("prior", False))
     ok = r["status"] == "ok"
     if j["prior"] and refined and ok:
@@ -389,8 +390,9 @@ def main(argv: Optional[Sequence[str]] = None) -> int:
     f.add_argument("--strict", action="store_true", help="refuse non-finite rows instead of skipping them")
     f.add_argument("--no-refine", action="store_true",
                    help="the plain two-step fit, without the maximum-likelihood refinement (no sigmas)")
-    f.add_argument("--robust", choices=("none", "huber", "cauchy"), default="none",
-                   help="loss of the refinement (logs with spikes: huber or cauchy)")
+    f.add_argument("--robust", choices=("auto", "none", "huber", "cauchy"), default="auto",
+                   help="loss of the refinement: auto (the default: least squares, refitted with "
+                        "huber when the residuals show spikes), none, huber or cauchy")
     f.add_argument("--prior", choices=("physical", "none"), default="physical",
                    help="prior of the refinement: physical (the default; scale factors about 1, "
                         "sigma 0.1; hard iron sigma 2 field strengths) or none (maximum likelihood)")

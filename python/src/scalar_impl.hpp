@@ -33,7 +33,7 @@ const char* scalar_suffix() {
 /// arithmetic nobody needs (pymagcal converts float32 samples to float64 for it, and says so).
 struct RefineArgs {
   bool enabled = false;
-  std::string loss = "none";
+  std::string loss = "auto";  ///< "auto" (least squares, refitted with Huber on spikes), "none", "huber", "cauchy"
   double loss_scale = 0;
   int max_iterations = 200;
   std::string prior = "physical";  ///< "physical" (RefinePrior::physical(), maximum a posteriori) or "none"
@@ -45,10 +45,10 @@ inline magcal::RefineOptions<double> refine_options(const RefineArgs& a) {
   if (a.prior == "physical") o.prior = magcal::RefinePrior<double>::physical();
   else if (a.prior != "none")
     throw nb::value_error(("prior must be 'physical' or None, got '" + a.prior + "'").c_str());
-  if (a.loss == "none") o.loss = magcal::Loss::None;
+  if (a.loss == "none" || a.loss == "auto") o.loss = magcal::Loss::None;
   else if (a.loss == "huber") o.loss = magcal::Loss::Huber;
   else if (a.loss == "cauchy") o.loss = magcal::Loss::Cauchy;
-  else throw nb::value_error(("robust must be None, 'huber' or 'cauchy', got '" + a.loss + "'").c_str());
+  else throw nb::value_error(("robust must be 'auto', None, 'huber' or 'cauchy', got '" + a.loss + "'").c_str());
   o.loss_scale = a.loss_scale;
   o.max_iterations = a.max_iterations;
   return o;
@@ -64,6 +64,7 @@ magcal::AutoOptions<S> auto_options(const magcal::TwoStepOptions<S>& options, co
   if constexpr (std::is_same_v<S, double>) {
     opt.refine = ra.enabled;
     if (ra.enabled) opt.refinement = refine_options(ra);
+    opt.spikes.detect = ra.loss == "auto";  // as magcal fit --robust auto
   }
   return opt;
 }
@@ -79,6 +80,20 @@ void add_refinement(nb::dict& d, const magcal::FitResult<S, D, Model>& r) {
   j["start_reweightings"] = x.start_reweightings;
   j["starts"] = x.starts;
   j["second_start_kept"] = x.second_start_kept;
+  if (x.spikes.computed) {
+    nb::dict t;
+    t["readings"] = x.spikes.readings;
+    t["count"] = x.spikes.count;
+    t["critical"] = x.spikes.critical;
+    t["threshold"] = double(x.spikes.threshold);
+    t["level"] = double(x.spikes.level);
+    t["scale"] = double(x.spikes.scale);
+    t["found"] = x.spikes.found();
+    t["refitted"] = x.spikes.refitted;
+    j["spikes"] = t;
+  } else {
+    j["spikes"] = nb::none();
+  }
   j["prior"] = x.prior;
   j["prior_share"] = double(x.prior_share);
   j["prior_determined"] = x.prior_determined();

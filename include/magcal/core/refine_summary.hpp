@@ -23,6 +23,25 @@ constexpr const char* to_string(Loss l) noexcept {
   return "unknown";
 }
 
+/// The spike test of model_fit() and auto_fit() (auto_fit.hpp, AutoOptions::spikes): the
+/// plain fit's residuals r_k (|W (h_k - b)| - R) against the robust scale s = 1.4826 x their
+/// median |r_k|; spikes are found when more than `critical` readings have |r_k| > threshold s,
+/// `critical` being the count that clean Gaussian readings of that number exceed with
+/// probability at most `level`.
+template <typename Scalar>
+struct SpikeTest {
+  bool computed = false;
+  std::int64_t readings = 0;  ///< residuals tested
+  std::int64_t count = 0;     ///< of them beyond threshold x scale
+  std::int64_t critical = 0;  ///< the largest count clean Gaussian readings reach (at `level`)
+  Scalar threshold = Scalar(0);  ///< in robust scales
+  Scalar level = Scalar(0);      ///< the test's false-alarm probability on clean readings
+  Scalar scale = Scalar(0);      ///< s (data's unit)
+  /// The fit was refitted with a robust loss because of it (RefineSummary::loss says which).
+  bool refitted = false;
+  bool found() const noexcept { return computed && count > critical; }
+};
+
 /// The refinement's account of itself: the solver's (LmSummary: iterations, termination,
 /// initial_cost, final_cost) and its own. Costs are sums over the samples of the loss of the
 /// residual in the sensor's own unit (see refine.hpp), so the data's unit squared.
@@ -59,6 +78,9 @@ struct RefineSummary : LmSummary<Scalar> {
   Scalar prior_share = Scalar(0);
   /// prior_share > 0.5.
   bool prior_determined() const noexcept { return prior_share > Scalar(0.5); }
+  /// The spike test that chose the loss (not computed when the loss was given, or without
+  /// AutoOptions::spikes).
+  SpikeTest<Scalar> spikes;
 };
 
 }  // namespace magcal

@@ -55,6 +55,20 @@
 // that has none); a Wald test of those terms took that bias for signal. The refinement removes
 // the bias, and its F test on the likelihood is the test of the extra parameters against their
 // uncertainty, to first order.
+//
+// Spikes (AutoOptions::spikes, on by default when the refinement's loss is None): a least-squares
+// fit is pulled by a few gross readings, a robust loss costs efficiency on partial coverage, so
+// the robust loss is used where the data ask for it. The plain fit's residuals r_k = |W (h_k -
+// b)| - R are standardised by s = 1.4826 median |r_k| (consistent for Gaussian noise, and a
+// model error, smooth over the directions, does not reach many s) and counted beyond
+// threshold x s (4 by default). Clean Gaussian residuals exceed it with probability p =
+// erfc(threshold / sqrt 2) each (6.3e-5 at 4), so their count is about Poisson(N p); spikes are
+// found when the count passes the largest one that distribution reaches with probability above
+// `level` (1e-3: at N = 300 two residuals beyond 4 s, at 10^4 five, at 10^6 ninety). Then the
+// fit is made again with `loss` (Huber by default: a robust start, then the loss); auto_fit()
+// tests the richest Ok candidate and refits all three, so that the choice compares fits of one
+// loss. The test and whether it refitted are kept in refinement.spikes (and
+// AutoFitResult::spikes).
 #pragma once
 
 #include "magcal/core/option_check.hpp"
@@ -88,6 +102,19 @@ constexpr const char* to_string(ModelCriterion c) noexcept {
   return c == ModelCriterion::Evidence ? "evidence" : "f_test";
 }
 
+/// Robust where the data ask for it (header comment, "Spikes"): when the refinement's loss is
+/// None, the plain fit's residuals are tested for spikes and, when they are found, the fit is
+/// made again with `loss` (a robust start, then the loss).
+template <typename Scalar>
+struct SpikeOptions {
+  bool detect = true;
+  /// A residual beyond `threshold` robust scales (1.4826 x the median |r_k|) counts (>= 2).
+  Scalar threshold = Scalar(4);
+  /// The test's false-alarm probability on clean Gaussian readings, in (0, 0.5].
+  Scalar level = Scalar(1e-3);
+  Loss loss = Loss::Huber;  ///< of the refit: Huber or Cauchy
+};
+
 template <typename Scalar>
 struct AutoOptions {
   TwoStepOptions<Scalar> fit;             ///< the options every candidate is fitted with
@@ -115,6 +142,8 @@ struct AutoOptions {
   /// candidates' evidence weights; header comment).
   bool model_uncertainty = true;
   QualityOptions<Scalar> quality;    ///< the limits of the chosen model's gates (quality.hpp)
+  /// The spike test and the robust refit it may ask for (refine only; refinement.loss None).
+  SpikeOptions<Scalar> spikes;
 };
 
 /// The first of AutoOptions' own levels out of (0, 0.5] (index -1: none), from the table of
@@ -139,6 +168,19 @@ InvalidOption<Scalar> invalid_option(const AutoOptions<Scalar>& options) noexcep
        [](const O& o, Scalar& v) noexcept {
          v = Scalar(static_cast<int>(o.criterion));
          return o.criterion == ModelCriterion::Evidence || o.criterion == ModelCriterion::FTest;
+       }},
+      {"spikes.threshold",
+       [](const O& o, Scalar& v) noexcept {
+         return detail::finite_at_least(v = o.spikes.threshold, Scalar(2));
+       }},
+      {"spikes.level",
+       [](const O& o, Scalar& v) noexcept {
+         return (v = o.spikes.level) > Scalar(0) && v <= Scalar(0.5);
+       }},
+      {"spikes.loss",
+       [](const O& o, Scalar& v) noexcept {
+         v = Scalar(static_cast<int>(o.spikes.loss));
+         return o.spikes.loss == Loss::Huber || o.spikes.loss == Loss::Cauchy;
        }},
   };
   return first_invalid_option(table, options);
@@ -198,6 +240,9 @@ struct AutoFitResult {
   /// The chosen fit's hard-iron covariance was widened by what the choice left out (header
   /// comment): the other candidates' weights times their covariance and offset from it.
   bool hard_iron_widened = false;
+  /// The spike test on the richest Ok candidate (AutoOptions::spikes; not computed when the
+  /// loss was given): when it found spikes, every candidate was fitted with the robust loss.
+  SpikeTest<Scalar> spikes;
 
   Status status() const noexcept { return visit([](const auto& r) { return r.status; }); }
   bool ok() const noexcept { return status() == Status::Ok; }
@@ -354,15 +399,78 @@ bool widen_hard_iron(FitResult<Scalar, Dim, Model>& chosen,
   return true;
 }
 
-}  // namespace detail
+/// The largest count c of `n` clean Gaussian residuals beyond `threshold` standard deviations
+/// that is reached with probability above `level` (P(X > c) <= level), X Poisson with mean
+/// n erfc(threshold / sqrt 2) (the binomial's limit for so small a probability); in double.
+inline std::int64_t spike_critical(std::int64_t n, double threshold, double level) noexcept {
+  const double lambda = double(n) * std::erfc(threshold / std::sqrt(2.0));
+  if (!(lambda > 0.0)) return 0;
+  // The upper tail summed from far above the mean down (no cancellation), then the cumulative
+  // sum from the top until it passes `level`.
+  const double top = lambda + 40.0 * std::sqrt(lambda) + 60.0;
+  const std::int64_t cmax = static_cast<std::int64_t>(top);
+  double tail = 0.0;
+  for (std::int64_t c = cmax; c >= 0; --c) {
+    const double log_pmf = -lambda + double(c) * std::log(lambda) - std::lgamma(double(c) + 1.0);
+    tail += std::exp(log_pmf);  // P(X >= c)
+    if (tail > level) return c;  // P(X > c) = P(X >= c + 1) <= level
+  }
+  return 0;
+}
 
-/// One model's fit as auto_fit() makes it: the two-step fit of `Model`, refined when
-/// options.refine (from a robust start when options.refinement.loss is set). A refinement that
-/// reached its iteration limit is kept (its estimate has the higher likelihood; the result is Ok
-/// and refinement.termination says max_iterations); one that failed otherwise (a singular
-/// information) gives the two-step fit with the refinement's summary (refinement.refined false).
+/// The spike test (SpikeTest) of `fit` on `samples`.
+template <typename Scalar, int Dim, typename Model>
+SpikeTest<Scalar> spike_test(const Eigen::Ref<const Eigen::Matrix<Scalar, Dim, Eigen::Dynamic>>& samples,
+                             const FitResult<Scalar, Dim, Model>& fit,
+                             const SpikeOptions<Scalar>& options) noexcept {
+  SpikeTest<Scalar> t;
+  t.threshold = options.threshold;
+  t.level = options.level;
+  if (!fit.ok()) return t;
+  const auto& cal = fit.calibration;
+  const Scalar field = fit.field_strength;
+  auto resid = [&](Eigen::Index k, Scalar& v) {
+    const Eigen::Matrix<Scalar, Dim, 1> h = samples.col(k);
+    if (!h.allFinite()) return false;
+    v = cal.apply(h).norm() - field;
+    return std::isfinite(v);
+  };
+  t.scale = Scalar(1.4826) * median_abs<Scalar>(samples.cols(), resid);
+  if (!(t.scale > Scalar(0)) || !std::isfinite(t.scale)) return t;
+  const Scalar limit = t.threshold * t.scale;
+  Scalar v = Scalar(0);
+  for (Eigen::Index k = 0; k < samples.cols(); ++k) {
+    if (!resid(k, v)) continue;
+    ++t.readings;
+    if (std::abs(v) > limit) ++t.count;
+  }
+  t.critical = spike_critical(t.readings, double(t.threshold), double(t.level));
+  t.computed = true;
+  return t;
+}
+
+/// The spike test applies: asked for, the refinement on, its loss plain.
+template <typename Scalar>
+bool spikes_apply(const AutoOptions<Scalar>& options) noexcept {
+  return options.spikes.detect && options.refine && options.refinement.loss == Loss::None;
+}
+
+/// `options` with the refit's robust loss.
+template <typename Scalar>
+AutoOptions<Scalar> robust_options(const AutoOptions<Scalar>& options) noexcept {
+  AutoOptions<Scalar> robust = options;
+  robust.refinement.loss = options.spikes.loss;
+  return robust;
+}
+
+/// model_fit() without the spike test (what auto_fit() fits each candidate with): the
+/// two-step fit of `Model`, refined when options.refine (from a robust start when
+/// options.refinement.loss is set). A refinement that reached its iteration limit is kept (its
+/// estimate has the higher likelihood; the result is Ok and refinement.termination says
+/// max_iterations); one that failed otherwise (a singular information) gives the two-step fit
+/// with the refinement's summary (refinement.refined false).
 template <typename Model, typename Scalar, int Dim>
-FitResult<Scalar, Dim, Model> model_fit(
+FitResult<Scalar, Dim, Model> model_fit_once(
     const Eigen::Ref<const Eigen::Matrix<Scalar, Dim, Eigen::Dynamic>>& samples,
     const AutoOptions<Scalar>& options) {
   auto start = TwoStep<Scalar, Dim, Model>().fit(samples, options.fit);
@@ -414,6 +522,28 @@ FitResult<Scalar, Dim, Model> model_fit(
   return start;
 }
 
+}  // namespace detail
+
+/// One model's fit as auto_fit() makes it (detail::model_fit_once()), tested for spikes when
+/// the refinement's loss is plain (AutoOptions::spikes: the test is kept in
+/// refinement.spikes) and, when they are found, fitted again with options.spikes.loss; should
+/// that refit fail, the plain fit is kept (its spike test says it was found).
+template <typename Model, typename Scalar, int Dim>
+FitResult<Scalar, Dim, Model> model_fit(
+    const Eigen::Ref<const Eigen::Matrix<Scalar, Dim, Eigen::Dynamic>>& samples,
+    const AutoOptions<Scalar>& options) {
+  auto plain = detail::model_fit_once<Model, Scalar, Dim>(samples, options);
+  if (!detail::spikes_apply(options) || !plain.ok()) return plain;
+  const SpikeTest<Scalar> test = detail::spike_test(samples, plain, options.spikes);
+  plain.refinement.spikes = test;
+  if (!test.found()) return plain;
+  auto robust = detail::model_fit_once<Model, Scalar, Dim>(samples, detail::robust_options(options));
+  if (!robust.ok()) return plain;
+  robust.refinement.spikes = test;
+  robust.refinement.spikes.refitted = true;
+  return robust;
+}
+
 /// Fits the sphere, axis and full models to `samples` (one reading per column, sensor frame,
 /// data's unit) and chooses one by the F tests of the header comment. Uses fixed-size Eigen
 /// types only; no heap (tests/test_no_malloc.cpp runs it under Eigen's allocation guard). An
@@ -438,9 +568,34 @@ AutoFitResult<Scalar, Dim> auto_fit(
     if (const InvalidOption<Scalar> bad = invalid_option(options.refinement))
       return refuse(Reason<Scalar>::make(ReasonCode::RefineInvalidOption).invalid(bad));
   }
-  out.sphere = model_fit<model::Sphere, Scalar, Dim>(samples, options);
-  out.axis = model_fit<model::Axis, Scalar, Dim>(samples, options);
-  out.full = model_fit<model::Full, Scalar, Dim>(samples, options);
+  out.sphere = detail::model_fit_once<model::Sphere, Scalar, Dim>(samples, options);
+  out.axis = detail::model_fit_once<model::Axis, Scalar, Dim>(samples, options);
+  out.full = detail::model_fit_once<model::Full, Scalar, Dim>(samples, options);
+  if (detail::spikes_apply(options)) {
+    // One test for all three, on the richest Ok candidate's residuals (the least of them model
+    // error); when it finds spikes every candidate is fitted again with the robust loss, so the
+    // choice compares like with like.
+    SpikeTest<Scalar> test;
+    if (out.full.ok()) test = detail::spike_test(samples, out.full, options.spikes);
+    else if (out.axis.ok()) test = detail::spike_test(samples, out.axis, options.spikes);
+    else if (out.sphere.ok()) test = detail::spike_test(samples, out.sphere, options.spikes);
+    if (test.found()) {
+      const AutoOptions<Scalar> robust = detail::robust_options(options);
+      auto sphere = detail::model_fit_once<model::Sphere, Scalar, Dim>(samples, robust);
+      auto axis = detail::model_fit_once<model::Axis, Scalar, Dim>(samples, robust);
+      auto full = detail::model_fit_once<model::Full, Scalar, Dim>(samples, robust);
+      if (sphere.ok() || axis.ok() || full.ok()) {  // else the plain fits stay
+        out.sphere = sphere;
+        out.axis = axis;
+        out.full = full;
+        test.refitted = true;
+      }
+    }
+    out.sphere.refinement.spikes = test;
+    out.axis.refinement.spikes = test;
+    out.full.refinement.spikes = test;
+    out.spikes = test;
+  }
   constexpr int p_sphere = model::Sphere::parameters<Dim>;
   constexpr int p_axis = model::Axis::parameters<Dim>;
   constexpr int p_full = model::Full::parameters<Dim>;
