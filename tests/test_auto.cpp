@@ -160,6 +160,8 @@ TEST_CASE("auto never takes an undetermined full model, and its sigma carries th
     beyond_old += c_old.beyond_5_sigma;
     ok_old += c_old.ok;
   }
+  std::printf("  30-degree caps, all N: %d of %d Ok beyond 5 sigma; ML + F test %d of %d\n", beyond, ok,
+              beyond_old, ok_old);
   CHECK(ok >= 115);
   // The issue's target is < 0.5 % (none of 120); the defaults leave 2 of 120 (N = 1000 and
   // 3000), against 33 with maximum likelihood and the F tests.
