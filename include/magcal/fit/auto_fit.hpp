@@ -61,10 +61,12 @@
 // the robust loss is used where the data ask for it. The plain fit's residuals r_k = |W (h_k -
 // b)| - R are standardised by s = 1.4826 median |r_k| (consistent for Gaussian noise, and a
 // model error, smooth over the directions, does not reach many s) and counted beyond
-// threshold x s (4 by default). Clean Gaussian residuals exceed it with probability p =
-// erfc(threshold / sqrt 2) each (6.3e-5 at 4), so their count is about Poisson(N p); spikes are
-// found when the count passes the largest one that distribution reaches with probability above
-// `level` (1e-3: at N = 300 two residuals beyond 4 s, at 10^4 five, at 10^6 ninety). Then the
+// threshold x s (6 by default: spikes are gross errors; a real recording's tail of model error
+// reaches 4-6 s, BROAD trials 32 and 33 having 21 and 6 of 16,000 residuals beyond 4 s and none
+// beyond 6). Clean Gaussian residuals exceed it with probability p = erfc(threshold / sqrt 2)
+// each (2.0e-9 at 6), so their count is about Poisson(N p); spikes are found when the count
+// passes the largest one that distribution reaches with probability above `level` (1e-3: at 6 s
+// one residual below N = 5e5, two at 10^6 and 10^7, four at 10^8). Then the
 // fit is made again with `loss` (Huber by default: a robust start, then the loss); auto_fit()
 // tests the richest Ok candidate and refits all three, so that the choice compares fits of one
 // loss. The test and whether it refitted are kept in refinement.spikes (and
@@ -109,7 +111,7 @@ template <typename Scalar>
 struct SpikeOptions {
   bool detect = true;
   /// A residual beyond `threshold` robust scales (1.4826 x the median |r_k|) counts (>= 2).
-  Scalar threshold = Scalar(4);
+  Scalar threshold = Scalar(6);
   /// The test's false-alarm probability on clean Gaussian readings, in (0, 0.5].
   Scalar level = Scalar(1e-3);
   Loss loss = Loss::Huber;  ///< of the refit: Huber or Cauchy
