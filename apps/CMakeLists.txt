@@ -16,9 +16,10 @@ add_library(magcal_cli_core STATIC csv.cpp calibration_file.cpp plot_svg.cpp exp
 target_include_directories(magcal_cli_core PUBLIC ${CMAKE_CURRENT_SOURCE_DIR})
 target_link_libraries(magcal_cli_core PUBLIC magcal::magcal PRIVATE nlohmann_json::nlohmann_json magcal_warnings)
 
-# magcal fit is three translation units: the command (cmd_fit.cpp), the JSON of its results
-# (fit_json.cpp) and its alignment step (fit_alignment.cpp); they compile in parallel.
-add_executable(magcal_cli main.cpp cmd_fit.cpp fit_json.cpp fit_alignment.cpp cmd_apply.cpp
+# magcal fit is four translation units: the command (cmd_fit.cpp), the JSON of its results
+# (fit_json.cpp), its alignment step (fit_alignment.cpp) and the vector fit with the logged
+# attitude (fit_vector.cpp); they compile in parallel.
+add_executable(magcal_cli main.cpp cmd_fit.cpp fit_json.cpp fit_alignment.cpp fit_vector.cpp cmd_apply.cpp
                           cmd_heading.cpp cmd_export.cpp)
 set_target_properties(magcal_cli PROPERTIES OUTPUT_NAME magcal)
 # magcal_instances_double: TwoStep, diagnose and auto_fit in double, compiled in their own

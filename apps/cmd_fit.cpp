@@ -4,6 +4,8 @@
 //            [--robust auto|none|huber|cauchy] [--prior physical|none] [--accept strict|warn]
 //            [--strict] [--output F] [--plot F.svg]
 //            [--accel AX,AY,AZ|auto [--gyro GX,GY,GZ|auto [--no-joint]] [--time T]]
+//            [--attitude QW,QX,QY,QZ|ROLL,PITCH,YAW|auto [--current C] [--temperature T]
+//             [--field-ned N,E,D] [--attitude-sigma DEG] [--fit-yaw-offset]] (fit_vector.hpp)
 //            [--instance N] [--when CONDITION] [--export FIRMWARE [--export-output F]]
 //            FILE.csv|FILE.ulg|FILE.bin|FILE.log|-
 // A PX4 ULog or ArduPilot DataFlash log is recognised by its first bytes (log_input.hpp) and its
@@ -23,6 +25,7 @@
 #include "csv.hpp"
 #include "fit_alignment.hpp"
 #include "fit_json.hpp"
+#include "fit_vector.hpp"
 #include "log_input.hpp"
 #include "plot_svg.hpp"
 
@@ -72,6 +75,7 @@ struct FitArgs {
   int instance = 0;       // --instance: the magnetometer of a log
   std::string when;       // --when: the rows where a condition holds (log_input.hpp)
   FitExport export_to;    // --export: the parameters written at the end (cmd_export.cpp)
+  VectorRequest vector;   // --attitude ...: the vector fit (fit_vector.cpp)
 #ifdef MAGCAL_HAVE_GEOMAG
   FieldOptions where;
 #endif
@@ -410,8 +414,10 @@ std::string write_plot(const FitArgs& a, const FitInput& in, bool ok, const nloh
   return {};
 }
 
-int run_fit(const FitArgs& a) {
+int run_fit(FitArgs a) {
   std::string why = check_arguments(a);
+  const bool vector = !a.vector.attitude.empty();
+  if (why.empty() && vector) why = prepare_vector_fit(a.vector, a.dim, !a.accel.empty(), a.field, a.window);
   if (!why.empty()) return usage_error(why);
   FitInput in;
   why = read_input(a, in);
@@ -423,6 +429,10 @@ int run_fit(const FitArgs& a) {
   bool ok = false;
   Fit3 kept;
   nlohmann::json j = fit_rows(a, in, f, ok, kept);
+  if (vector) {  // the vector fit takes the place of the ellipsoid fit, kept in it for comparison
+    why = vector_fit_json(a.vector, in.loaded, in.description, f.model, in.unit, j, ok);
+    if (!why.empty()) return usage_error(why);
+  }
   if (!a.accel.empty() && ok) {
     std::optional<double> expected_dip;
     if (!f.model.is_null()) expected_dip = f.model["inclination"].get<double>();
@@ -445,6 +455,7 @@ int run_fit(const FitArgs& a) {
   if (!exporting || !a.export_to.output.empty()) std::cout << text;
   if (!ok && exporting) std::cerr << "magcal fit: the fit is not Ok: nothing exported\n";
   if (!ok) return kExitCannotCalibrate;
+  if (vector) return kExitOk;
   // The failed gates, with their numbers, on stderr; a failed hard gate is exit 3 when strict.
   const auto& quality = j["quality"];
   for (const std::string& line : quality_messages(quality))
@@ -531,6 +542,7 @@ CLI::App* add_fit_command(CLI::App& app, int* exit_code) {
                 "\"joint\" object)");
   cmd->add_option("--time", args->time,
                   "time column in seconds for --window auto and --gyro (default t or t_s)");
+  add_vector_options(*cmd, args->vector);
   cmd->add_option("--min-coverage", args->min_coverage,
                   "smallest accepted spread ratio of the samples (default 0.05)");
   auto* unit = cmd->add_option("--unit", args->unit,

@@ -567,6 +567,11 @@ bool load_input(const std::string& path, const SampleSelection& selection, const
     }
   }
   describe(log, *m, unit, description);
+  description.attitude_t = std::move(log.attitude_t);
+  description.attitude = std::move(log.attitude_q);
+  description.attitude_euler = format != LogFormat::ULog;
+  description.current_t = std::move(log.battery_t);
+  description.current = std::move(log.battery_current);
   for (const auto& w : description.warnings)
     std::cerr << "magcal " << options.command << ": warning: " << label << ": " << w << '\n';
   // The table's cells are the values below printed exactly (shortest round trip): the readings

@@ -68,6 +68,12 @@ struct InputDescription {
   std::optional<std::string> location;  ///< "LAT,LON,ALT_M" as --location takes it
   std::optional<std::string> date;      ///< "YYYY-MM-DD"
   std::vector<std::string> warnings;    ///< damage, truncation and the reader's notes
+  /// A log's attitude and battery current (empty for CSV), for magcal fit --attitude auto: the
+  /// times (s, the log's clock) and 4 values per message, ULog's q (w, x, y, z, body to NED) or
+  /// DataFlash's ATT roll, pitch, yaw (deg) and 0 (`attitude_euler`); the current in A.
+  std::vector<double> attitude_t, attitude;
+  bool attitude_euler = false;
+  std::vector<double> current_t, current;
 };
 
 /// Reads `path` ("-": standard input). CSV goes to load_samples(); a ULog or DataFlash log to its

@@ -8,6 +8,8 @@
 #include "log_writer.hpp"
 #include "test_support.hpp"
 
+#include <magcal/baseline/flight.hpp>
+
 #include <nlohmann/json.hpp>
 
 #include <Eigen/Geometry>
@@ -1194,3 +1196,253 @@ TEST_CASE("magcal fit --export: the exporter at the end of a fit, or the reason 
   CHECK(r.exit_code == 0);
   CHECK(has(magcal::test::slurp(few_parm), "COMPASS_OFS_X"));
 }
+
+namespace {
+
+/// The vector calibration of `magcal fit --attitude`'s JSON (M, b, c, d in the data's unit,
+/// `per_nt` of them per nT) on the flight's noise-free readings with the true attitude: the RMS
+/// heading error (deg) against the model field.
+double vector_heading_rms(const nlohmann::json& j, const sim::Flight& f, double per_nt) {
+  const auto& x = j["vector"];
+  Eigen::Matrix3d m;
+  Eigen::Vector3d b, c = Eigen::Vector3d::Zero(), d = Eigen::Vector3d::Zero();
+  for (int r = 0; r < 3; ++r) {
+    b(r) = j["hard_iron"][r].get<double>();
+    for (int k = 0; k < 3; ++k) m(r, k) = x["m"][r][k].get<double>();
+    if (x["current"].contains("coefficient")) c(r) = x["current"]["coefficient"][r].get<double>();
+    if (x.contains("temperature") && x["temperature"].contains("coefficient"))
+      d(r) = x["temperature"]["coefficient"][r].get<double>();
+  }
+  const double t0 = x.contains("temperature") ? x["temperature"].value("reference", 0.0) : 0.0;
+  const double truth = std::atan2(f.field_ned(1), f.field_ned(0));
+  double sum = 0;
+  for (std::size_t k = 0; k < f.size(); ++k) {
+    const Eigen::Vector3d ned =
+        f.attitude[k] * (m.inverse() * (per_nt * f.clean[k] - b - c * f.current[k] - d * (f.temperature[k] - t0)));
+    const double e = std::remainder(std::atan2(ned(1), ned(0)) - truth, 2 * pi<double>);
+    sum += e * e;
+  }
+  return rad_to_deg(std::sqrt(sum / double(f.size())));
+}
+
+/// The largest error of a 3-vector of the JSON against the truth (scaled by `per_nt`).
+double vector_error(const nlohmann::json& v, const Eigen::Vector3d& truth, double per_nt) {
+  double worst = 0;
+  for (int r = 0; r < 3; ++r) worst = std::max(worst, std::abs(v[r].get<double>() - per_nt * truth(r)));
+  return worst;
+}
+
+/// A ULog of the flight: sensor_mag (gauss, float) at every reading, vehicle_attitude (the
+/// logged attitude) at every other reading when `attitude`, battery_status at every fifth and
+/// the GPS fix of synthetic_ulog().
+std::string flight_ulog(const sim::Flight& f, bool attitude) {
+  magcal::test::UlogWriter w;
+  magcal::test::ulog_definitions(w);
+  w.subscribe(0, 0, "sensor_mag");
+  w.subscribe(0, 1, "vehicle_attitude");
+  w.subscribe(0, 2, "sensor_gps");
+  w.subscribe(0, 3, "battery_status");
+  for (std::size_t i = 0; i < f.size(); ++i) {
+    const auto t = static_cast<std::uint64_t>(1e6 + 1e6 * f.time[i]);
+    const Eigen::Vector3d g = 1e-5 * f.readings[i];
+    w.data(0, magcal::test::ulog_mag(t, 0x4321, float(g(0)), float(g(1)), float(g(2))));
+    if (attitude && i % 2 == 0) {
+      const Eigen::Quaterniond q(f.logged[i]);
+      magcal::test::Bytes att;
+      att.put<std::uint64_t>(t).put<std::uint64_t>(t);
+      att.put<float>(float(q.w())).put<float>(float(q.x())).put<float>(float(q.y())).put<float>(float(q.z()));
+      for (int k = 0; k < 4; ++k) att.put<float>(0);
+      att.put<std::uint8_t>(0);
+      w.data(1, att);
+    }
+    if (i % 5 != 0) continue;
+    magcal::test::Bytes bat;
+    bat.put<std::uint64_t>(t).put<float>(16.0f).put<float>(float(f.current[i]));
+    w.data(3, bat);
+    if (i % 10 != 0) continue;
+    magcal::test::Bytes gps;
+    gps.put<std::uint64_t>(t).put<float>(1.0f).put<std::uint8_t>(2).put<float>(3.0f).put<std::uint8_t>(4);
+    gps.put<std::uint64_t>(1749988800000000ull).put<std::int32_t>(-353632621);
+    gps.put<std::int32_t>(1491652374).put<std::int32_t>(584500).put<std::uint8_t>(3);
+    w.data(2, gps);
+    if (i % 100 == 0) w.sync();
+  }
+  return w.bytes();
+}
+
+}  // namespace
+
+TEST_CASE("magcal fit --attitude: the vector fit of simulated flights against their truth", "[cli][vector]") {
+  magcal::test::TempDir dir;
+  const std::string err = dir.file("err.txt");
+  const auto has = [](const std::string& text, const std::string& part) { return text.find(part) != std::string::npos; };
+  // The model field at the synthetic logs' GPS fix, when the build has the field model.
+  sim::FlightOptions o;
+  o.kind = sim::FlightKind::FixedWing;
+  o.seed = 33;
+  o.duration_s = 240;         // 2400 readings at 10 Hz
+  o.mount_rotation = 2;       // ROTATION_YAW_90, and 2 deg more about a random axis
+  o.current_fraction = 0.45;  // compassmot's grey band
+  const std::string place = "--location -35.3632621,149.1652374,584.5 --date 2025-06-15";
+  std::string where_csv = "--field-ned 21,1.5,44", where_log = "--field-ned 0.21,0.015,0.44";
+#ifdef MAGCAL_CLI_HAS_GEOMAG
+  const auto model = nlohmann::json::parse(magcal::test::run(kCli + " field " + place).out);
+  o.field_ned = Eigen::Vector3d(model["north"].get<double>(), model["east"].get<double>(), model["down"].get<double>());
+  where_csv = place;
+  where_log.clear();  // the log's GPS
+#endif
+  const sim::Flight f = sim::simulate_flight(o);
+  const double field_ut = 1e-3 * f.field_ned.norm();
+
+  // CSV in uT: the logged attitude as a quaternion, and as Euler angles whose yaw is off by 2 deg.
+  const std::string csv = dir.file("flight.csv");
+  {
+    std::FILE* out = std::fopen(csv.c_str(), "w");
+    std::fprintf(out, "t,mx_uT,my_uT,mz_uT,qw,qx,qy,qz,roll_deg,pitch_deg,yaw_deg,current,temp_c\n");
+    for (std::size_t k = 0; k < f.size(); ++k) {
+      const Eigen::Quaterniond q(f.logged[k]);
+      const Eigen::Vector3d e = sim::detail::euler_of(f.logged[k]);
+      const Eigen::Vector3d h = 1e-3 * f.readings[k];
+      std::fprintf(out, "%.2f,%.9g,%.9g,%.9g,%.9f,%.9f,%.9f,%.9f,%.6f,%.6f,%.6f,%.4f,%.4f\n", f.time[k], h(0), h(1),
+                   h(2), q.w(), q.x(), q.y(), q.z(), rad_to_deg(e(0)), rad_to_deg(e(1)), rad_to_deg(e(2)) + 2.0,
+                   f.current[k], f.temperature[k]);
+    }
+    std::fclose(out);
+  }
+  auto r = magcal::test::run(kCli + " fit --attitude auto --current current --temperature temp_c " + where_csv +
+                                 " " + quote(csv),
+                             err);
+  INFO(magcal::test::slurp(err));
+  REQUIRE(r.exit_code == 0);
+  auto j = nlohmann::json::parse(r.out);
+  REQUIRE(j["status"] == "ok");
+  CHECK(j["model"] == "aligned");
+  CHECK(j["samples"] == 2400);
+  CHECK(j["unit"] == "uT");
+  CHECK(j["window"]["source"] == "all");
+  const auto& x = j["vector"];
+  CHECK(x["attitude"]["form"] == "quaternion_wxyz");
+  CHECK(x["current"]["fitted"] == true);
+  const double b_err = vector_error(j["hard_iron"], f.truth.hard_iron, 1e-3);
+  const Eigen::Vector3d c_truth = 1e-3 * f.truth.current;
+  const double c_rel = vector_error(x["current"]["coefficient"], f.truth.current, 1e-3) / c_truth.norm();
+  const double d_err = vector_error(x["temperature"]["coefficient"], f.truth.temperature, 1e-3);
+  const double heading = vector_heading_rms(j, f, 1e-3);
+  // compassmot's figure of the truth: |M^-1 c i_max| / |B| at the largest current logged.
+  const double i_max = *std::max_element(f.current.begin(), f.current.end());
+  const double percent_truth = 100 * (f.truth.m().inverse() * f.truth.current).norm() * i_max / f.field_ned.norm();
+  std::printf("magcal fit --attitude flight.csv: hard iron error %.3f uT of %.1f, current %.2f%%, temperature "
+              "%.4f uT/K, heading %.3f deg (%.3f without the current term), current's field %.1f%% (truth "
+              "%.1f%%), mount %s %s ratio %.2f\n",
+              b_err, field_ut, 100 * c_rel, d_err, heading, x["without_current"]["heading_rms_deg"].get<double>(),
+              x["interference"]["current_percent"].get<double>(), percent_truth,
+              x["mount"]["code"].get<std::string>().c_str(), x["mount"]["best"]["name"].get<std::string>().c_str(),
+              x["mount"]["cost_ratio"].get<double>());
+  // 2400 readings with a temperature ramp: the hard iron's sigma is 0.3-0.5 % of the field.
+  CHECK(b_err < 0.015 * field_ut);
+  CHECK(c_rel < 0.05);
+  CHECK(d_err < 0.2 * 1e-3 * f.truth.temperature.norm());
+  CHECK(heading <= 0.3);
+  CHECK(x["without_current"]["heading_rms_deg"].get<double>() > 1.0);
+  CHECK(std::abs(x["interference"]["current_percent"].get<double>() - percent_truth) < 0.05 * percent_truth);
+  CHECK(x["interference"]["band"] == "grey");
+  CHECK(has(magcal::test::slurp(err), "compassmot: grey"));
+  CHECK(x["mount"]["code"] == "found");
+  CHECK(x["mount"]["best"]["value"] == 2);
+  CHECK(x["ellipsoid"].contains("status"));
+  // The yaw 2 deg off in the Euler columns: the offset fitted, the calibration as good.
+  r = magcal::test::run(kCli + " fit --attitude roll_deg,pitch_deg,yaw_deg --current current --temperature temp_c "
+                               "--fit-yaw-offset " + where_csv + " " + quote(csv),
+                        err);
+  REQUIRE(r.exit_code == 0);
+  j = nlohmann::json::parse(r.out);
+  REQUIRE(j["status"] == "ok");
+  CHECK(j["vector"]["attitude"]["form"] == "euler_deg");
+  const double offset = j["vector"]["yaw_offset_deg"].get<double>();
+  const double heading_euler = vector_heading_rms(j, f, 1e-3);
+  std::printf("magcal fit --attitude roll,pitch,yaw (yaw 2 deg off) --fit-yaw-offset: offset %.3f deg, heading %.3f deg\n",
+              offset, heading_euler);
+  CHECK(std::abs(offset - 2.0) < 0.1);
+  CHECK(heading_euler <= 0.3);
+
+  // A ULog of a second flight without a temperature term: attitude at every other reading
+  // (interpolated), the battery's current at every fifth, the field at its GPS fix.
+  o.seed = 34;
+  o.duration_s = 200;
+  o.temperature_coefficient_max = 0;
+  const sim::Flight g = sim::simulate_flight(o);
+  const std::string ulg = dir.file("flight.ulg");
+  std::ofstream(ulg, std::ios::binary) << flight_ulog(g, true);
+  r = magcal::test::run(kCli + " fit --attitude auto " + where_log + " " + quote(ulg), err);
+  REQUIRE(r.exit_code == 0);
+  j = nlohmann::json::parse(r.out);
+  REQUIRE(j["status"] == "ok");
+  CHECK(j["unit"] == "G");
+  // The last reading has no attitude after it, the three before it no current report.
+  CHECK(j["samples"] == 1996);
+  CHECK(j["vector"]["rows_without_attitude"] == 1);
+  CHECK(j["vector"]["rows_without_current"] == 3);
+  CHECK(j["vector"]["attitude"]["source"] == "vehicle_attitude.q");
+  CHECK(j["vector"]["current"]["source"] == "battery_status.current_a");
+  CHECK(j["vector"]["mount"]["list"] == "PX4");
+#ifdef MAGCAL_CLI_HAS_GEOMAG
+  CHECK(j["reference_field"]["from_log"] == true);
+#endif
+  const double b_log = vector_error(j["hard_iron"], g.truth.hard_iron, 1e-5);
+  const double c_log = vector_error(j["vector"]["current"]["coefficient"], g.truth.current, 1e-5) /
+                       (1e-5 * g.truth.current.norm());
+  const double heading_log = vector_heading_rms(j, g, 1e-5);
+  std::printf("magcal fit --attitude auto flight.ulg: hard iron error %.2f mG, current %.2f%%, heading %.3f deg\n",
+              1e3 * b_log, 100 * c_log, heading_log);
+  CHECK(b_log < 0.015 * 1e-5 * g.field_ned.norm());
+  CHECK(c_log < 0.05);
+  CHECK(heading_log <= 0.3);
+
+  // Refusals, each with its reason and exit code.
+  const std::string plain = dir.file("plain.csv"), level = dir.file("level.csv"), bad_q = dir.file("bad_q.csv");
+  {
+    std::FILE* p = std::fopen(plain.c_str(), "w");
+    std::FILE* l = std::fopen(level.c_str(), "w");
+    std::FILE* q = std::fopen(bad_q.c_str(), "w");
+    std::fprintf(p, "t,mx,my,mz\n");
+    std::fprintf(l, "t,mx,my,mz,roll,pitch,yaw\n");
+    std::fprintf(q, "t,mx,my,mz,qw,qx,qy,qz\n");
+    for (std::size_t k = 0; k < 200; ++k) {
+      // Level turns: the body-frame field never leaves its cone about z.
+      const double yaw = 3.0 * double(k);
+      const Eigen::Vector3d h = sim::detail::euler(0, 0, deg_to_rad(yaw)).transpose() * Eigen::Vector3d(21, 1.5, 44) +
+                                Eigen::Vector3d(5, -3, 8);
+      std::fprintf(p, "%zu,%.6f,%.6f,%.6f\n", k, h(0), h(1), h(2));
+      std::fprintf(l, "%zu,%.6f,%.6f,%.6f,0,0,%.1f\n", k, h(0), h(1), h(2), yaw);
+      std::fprintf(q, "%zu,%.6f,%.6f,%.6f,%d,0,0,0\n", k, h(0), h(1), h(2), k == 7 ? 2 : 1);
+    }
+    std::fclose(p);
+    std::fclose(l);
+    std::fclose(q);
+  }
+  r = magcal::test::run(kCli + " fit --attitude auto --field-ned 21,1.5,44 " + quote(level), err);
+  CHECK(r.exit_code == 3);
+  j = nlohmann::json::parse(r.out);
+  CHECK(j["status"] != "ok");
+  CHECK(j["reason_code"] == "attitude_unexcited");
+  CHECK(has(j["reason"].get<std::string>(), "level flight turns about z only"));
+  CHECK(j["hard_iron"].is_null());
+  CHECK(j["vector"]["attitude"]["form"] == "euler_deg");
+  const std::string bare = dir.file("bare.ulg");
+  std::ofstream(bare, std::ios::binary) << flight_ulog(g, false);
+  for (const auto& [file, args, want] : std::vector<std::tuple<std::string, std::string, std::string>>{
+           {plain, "--attitude auto --field-ned 21,1.5,44", "no attitude columns (qw,qx,qy,qz or q0..q3, or roll,pitch,yaw)"},
+           {plain, "--attitude qw,qx,qy,qz --field-ned 21,1.5,44", "--attitude: no column named 'qw'"},
+           {plain, "--attitude auto --field 48", "needs the field's direction, which --field does not give"},
+           {plain, "--attitude auto --dim 2", "--attitude needs a 3-axis fit"},
+           {bad_q, "--attitude auto --field-ned 21,1.5,44", "line 9: the quaternion (2, 0, 0, 0) has norm 2, not 1"},
+           {bare, "--attitude auto --field-ned 0.21,0.015,0.44", "the log has no vehicle_attitude messages"},
+           {ulg, "--attitude auto --temperature temp --field-ned 0.21,0.015,0.44", "a log's temperature is not read"}}) {
+    r = magcal::test::run(kCli + " fit " + args + " " + quote(file), err);
+    CHECK(r.exit_code == 2);
+    const std::string message = magcal::test::slurp(err);
+    INFO(args << ": " << message);
+    CHECK(has(message, want));
+  }
+}
+
