@@ -538,16 +538,29 @@ std::string vector_fit_json(const VectorRequest& v, const LoadedSamples& loaded,
   }
   if (b.current_used) b.current["fitted"] = f.current_fitted;
   ok = f.ok();
+  // A mirrored M is no sensor's: the motion left it undetermined (or an axis is wired reversed).
+  const double det = f.m.determinant();
+  const bool reflection = ok && !(det > 0);
+  ok = ok && !reflection;
 
   const nlohmann::json ellipsoid = std::move(j);
   j = nlohmann::json::object();
-  j["status"] = magcal::to_string(f.status);
+  j["status"] = magcal::to_string(reflection ? magcal::Status::Degenerate : f.status);
   j["reason"] = f.reason();
   j["reason_code"] = magcal::to_string(f.why().code);
+  if (reflection) {
+    j["reason"] = "the fitted M has determinant " + format_short(det) +
+                  " <= 0, a reflection no sensor gives: the motion does not determine it (the body-frame "
+                  "field's smallest spread " + format_short(f.spread) + " of |B|, " +
+                  format_short(100 * f.coverage) + " % of the directions visited; bank and pitch the "
+                  "vehicle), or an axis is reversed";
+    j["reason_code"] = "reflection";
+  }
   j["model"] = magcal::to_string(magcal::Model::Aligned);
   j["dim"] = 3;
   j["samples"] = static_cast<std::int64_t>(b.samples.size());
   nlohmann::json x;
+  if (reflection) x["m"] = matrix_json<3>(f.m);
   if (ok) {
     const auto cal = f.calibration();
     j["hard_iron"] = vec_json(cal.hard_iron());
@@ -574,6 +587,20 @@ std::string vector_fit_json(const VectorRequest& v, const LoadedSamples& loaded,
       return f.correct(b.samples[k].reading, b.samples[k].current, b.samples[k].temperature);
     });
     x["fit"]["against"] = "the logged attitude";
+    // What an Ok fit may still hide: too few readings, or a residual well above a sensor's noise.
+    nlohmann::json warnings = nlohmann::json::array();
+    const int p = 4 + (f.current_fitted ? 1 : 0) + (f.temperature_fitted ? 1 : 0);
+    if (f.samples < 10 * p)
+      warnings.push_back("only " + std::to_string(f.samples) + " readings for " + std::to_string(p) +
+                         " parameters per axis: the fit follows their noise");
+    const double residual = x["fit"]["residual_percent"].get<double>();
+    if (residual > 5)
+      warnings.push_back("the residual against the model field is " + format_short(residual) +
+                         " % of |B|: the model does not explain the readings (interference from a current "
+                         "that is not logged, the readings' and the attitude's times apart, a wrong place "
+                         "or date)");
+    for (const auto& w : warnings) std::cerr << "magcal fit: warning: " << w.get<std::string>() << '\n';
+    x["warnings"] = warnings;
     if (f.current_fitted) {
       magcal::VectorFitOptions<double> plain = o;
       plain.current = false;

@@ -1350,6 +1350,7 @@ TEST_CASE("magcal fit --attitude: the vector fit of simulated flights against th
   CHECK(x["mount"]["code"] == "found");
   CHECK(x["mount"]["best"]["value"] == 2);
   CHECK(x["ellipsoid"].contains("status"));
+  CHECK(x["warnings"].empty());
   // The yaw 2 deg off in the Euler columns: the offset fitted, the calibration as good.
   r = magcal::test::run(kCli + " fit --attitude roll_deg,pitch_deg,yaw_deg --current current --temperature temp_c "
                                "--fit-yaw-offset " + where_csv + " " + quote(csv),
@@ -1428,6 +1429,25 @@ TEST_CASE("magcal fit --attitude: the vector fit of simulated flights against th
   CHECK(has(j["reason"].get<std::string>(), "level flight turns about z only"));
   CHECK(j["hard_iron"].is_null());
   CHECK(j["vector"]["attitude"]["form"] == "euler_deg");
+  // One axis reversed: a mirrored M, which no sensor gives, is refused rather than written.
+  const std::string mirror = dir.file("mirror.csv");
+  {
+    std::FILE* out = std::fopen(mirror.c_str(), "w");
+    std::fprintf(out, "t,mx_uT,my_uT,mz_uT,qw,qx,qy,qz\n");
+    for (std::size_t k = 0; k < f.size(); k += 4) {
+      const Eigen::Quaterniond q(f.logged[k]);
+      const Eigen::Vector3d h = 1e-3 * f.readings[k];
+      std::fprintf(out, "%.2f,%.9g,%.9g,%.9g,%.9f,%.9f,%.9f,%.9f\n", f.time[k], -h(0), h(1), h(2), q.w(), q.x(),
+                   q.y(), q.z());
+    }
+    std::fclose(out);
+  }
+  r = magcal::test::run(kCli + " fit --attitude auto " + where_csv + " " + quote(mirror), err);
+  CHECK(r.exit_code == 3);
+  j = nlohmann::json::parse(r.out);
+  CHECK(j["status"] == "degenerate");
+  CHECK(j["reason_code"] == "reflection");
+  CHECK(j["correction"].is_null());
   const std::string bare = dir.file("bare.ulg");
   std::ofstream(bare, std::ios::binary) << flight_ulog(g, false);
   for (const auto& [file, args, want] : std::vector<std::tuple<std::string, std::string, std::string>>{
