@@ -173,14 +173,19 @@ std::string attitudes(const VectorRequest& v, const LoadedSamples& loaded, const
     std::vector<double> ts, times;
     std::vector<std::size_t> order;
     sorted_series(d.attitude_t, d.attitude, 4, ts, order);
+    // A ULog quaternion far from unit norm (a reset, an unset message) is left out.
     std::vector<Eigen::Quaterniond> q;
+    std::vector<double> kept;
     for (std::size_t i : order) {
       const double* a = &d.attitude[4 * i];
-      Eigen::Quaterniond x = d.attitude_euler
-                                 ? from_euler(magcal::deg_to_rad(a[0]), magcal::deg_to_rad(a[1]), magcal::deg_to_rad(a[2]))
-                                 : Eigen::Quaterniond(a[0], a[1], a[2], a[3]);
-      q.push_back(x.norm() > 0.5 ? x.normalized() : Eigen::Quaterniond::Identity());
+      const Eigen::Quaterniond x =
+          d.attitude_euler ? from_euler(magcal::deg_to_rad(a[0]), magcal::deg_to_rad(a[1]), magcal::deg_to_rad(a[2]))
+                           : Eigen::Quaterniond(a[0], a[1], a[2], a[3]);
+      if (!(std::abs(x.norm() - 1) < 0.1)) continue;
+      q.push_back(x.normalized());
+      kept.push_back(d.attitude_t[i]);
     }
+    ts.swap(kept);
     if (!row_times(loaded, times)) return "--attitude auto: the log's readings have no times";
     for (std::size_t k = 0; k < n; ++k) {
       const double x = times[k];
