@@ -56,6 +56,7 @@ Eigen::Quaterniond from_euler(double roll, double pitch, double yaw) {
 struct Built {
   std::vector<Sample> samples;
   std::vector<std::size_t> rows;  ///< the table row of each sample
+  std::vector<std::size_t> index;  ///< its index among the fitted rows
   nlohmann::json attitude, current, temperature;  ///< their sources
   bool current_used = false, current_implicit = false, temperature_used = false;
   std::int64_t no_attitude = 0, no_current = 0, not_finite = 0;
@@ -324,6 +325,7 @@ std::string build_samples(const VectorRequest& v, const LoadedSamples& loaded, c
     }
     b.samples.push_back(s);
     b.rows.push_back(loaded.rows[k]);
+    b.index.push_back(k);
     b.max_current = std::max(b.max_current, std::abs(s.current));
   }
   if (b.samples.empty() && b.no_attitude > 0)
@@ -412,6 +414,44 @@ nlohmann::json mount_json(const std::vector<Sample>& s, const Eigen::Vector3d& f
   out["polar_deg"] = m.polar.best_deg;
   out["extra_deg"] = m.extra_deg;
   out["frame"] = "the readings' frame to the vehicle's";
+  return out;
+}
+
+/// A fit without the current term whose residual follows a current the log holds (its battery,
+/// or a CSV column found by its name): the largest correlation over the axes, and where the
+/// current came from; null when there is no such current.
+nlohmann::json current_suggestion(const VectorRequest& v, const LoadedSamples& loaded, const InputDescription& d,
+                                  const Built& b, const Fit& f, const Eigen::Vector3d& field) {
+  VectorRequest any = v;
+  any.current = "auto";
+  Built scratch;
+  std::vector<double> cur;
+  std::vector<char> have;
+  if (!currents(any, loaded, d, cur, have, scratch).empty() || !scratch.current_used) return nullptr;
+  // Correlation of each axis's residual h - M u - b - d (T - T0) with the current.
+  double n = 0, si = 0, sii = 0;
+  Eigen::Vector3d sr = Eigen::Vector3d::Zero(), srr = Eigen::Vector3d::Zero(), sri = Eigen::Vector3d::Zero();
+  for (std::size_t k = 0; k < b.samples.size(); ++k) {
+    const std::size_t row = b.index[k];
+    if (!have[row]) continue;
+    const Sample& s = b.samples[k];
+    Eigen::Vector3d r = s.reading - f.m * (s.attitude.transpose() * field) - f.hard_iron;
+    if (f.temperature_fitted) r -= f.temperature * (s.temperature - f.reference_temperature);
+    const double i = cur[row];
+    n += 1, si += i, sii += i * i;
+    sr += r, srr += r.cwiseProduct(r), sri += r * i;
+  }
+  if (n < 30) return nullptr;
+  const double vi = sii / n - (si / n) * (si / n);
+  double best = 0;
+  for (int a = 0; a < 3; ++a) {
+    const double vr = srr(a) / n - (sr(a) / n) * (sr(a) / n);
+    const double c = sri(a) / n - (sr(a) / n) * (si / n);
+    if (vi > 0 && vr > 0) best = std::max(best, std::abs(c) / std::sqrt(vi * vr));
+  }
+  nlohmann::json out = scratch.current;
+  out["correlation"] = best;
+  out["readings"] = n;
   return out;
 }
 
@@ -604,6 +644,19 @@ std::string vector_fit_json(const VectorRequest& v, const LoadedSamples& loaded,
                          " % of |B|: the model does not explain the readings (interference from a current "
                          "that is not logged, the readings' and the attitude's times apart, a wrong place "
                          "or date)");
+    if (!f.current_fitted) {
+      const nlohmann::json suggested = current_suggestion(v, loaded, description, b, f, used);
+      if (!suggested.is_null()) {
+        x["current"]["suggested"] = suggested;
+        const double c = suggested["correlation"].get<double>();
+        if (c > 0.3)
+          warnings.push_back("the residual follows the current of " +
+                             suggested.value("column", suggested.value("source", std::string("the log"))) +
+                             " (correlation " + format_short(c) + "): fit its term with --current " +
+                             (description.format == LogFormat::Csv ? suggested.value("column", std::string("COL"))
+                                                                   : std::string("auto")));
+      }
+    }
     for (const auto& w : warnings) std::cerr << "magcal fit: warning: " << w.get<std::string>() << '\n';
     x["warnings"] = warnings;
     if (f.current_fitted) {

@@ -1429,19 +1429,29 @@ TEST_CASE("magcal fit --attitude: the vector fit of simulated flights against th
   CHECK(has(j["reason"].get<std::string>(), "level flight turns about z only"));
   CHECK(j["hard_iron"].is_null());
   CHECK(j["vector"]["attitude"]["form"] == "euler_deg");
-  // One axis reversed: a mirrored M, which no sensor gives, is refused rather than written.
-  const std::string mirror = dir.file("mirror.csv");
-  {
-    std::FILE* out = std::fopen(mirror.c_str(), "w");
-    std::fprintf(out, "t,mx_uT,my_uT,mz_uT,qw,qx,qy,qz\n");
+  // Every fourth reading, once with one axis reversed (a mirrored M, which no sensor gives, is
+  // refused rather than written), once as read but the current left out (a current column
+  // the residual follows is suggested).
+  const std::string mirror = dir.file("mirror.csv"), no_current = dir.file("no_current.csv");
+  for (const std::string& path : {mirror, no_current}) {
+    const double sign = path == mirror ? -1.0 : 1.0;
+    std::FILE* out = std::fopen(path.c_str(), "w");
+    std::fprintf(out, "t,mx_uT,my_uT,mz_uT,qw,qx,qy,qz,current\n");
     for (std::size_t k = 0; k < f.size(); k += 4) {
       const Eigen::Quaterniond q(f.logged[k]);
       const Eigen::Vector3d h = 1e-3 * f.readings[k];
-      std::fprintf(out, "%.2f,%.9g,%.9g,%.9g,%.9f,%.9f,%.9f,%.9f\n", f.time[k], -h(0), h(1), h(2), q.w(), q.x(),
-                   q.y(), q.z());
+      std::fprintf(out, "%.2f,%.9g,%.9g,%.9g,%.9f,%.9f,%.9f,%.9f,%.4f\n", f.time[k], sign * h(0), h(1), h(2), q.w(),
+                   q.x(), q.y(), q.z(), f.current[k]);
     }
     std::fclose(out);
   }
+  r = magcal::test::run(kCli + " fit --attitude auto " + where_csv + " " + quote(no_current), err);
+  CHECK(r.exit_code == 0);
+  j = nlohmann::json::parse(r.out);
+  CHECK(j["vector"]["current"]["fitted"] == false);
+  CHECK(j["vector"]["current"]["suggested"]["column"] == "current");
+  CHECK(j["vector"]["current"]["suggested"]["correlation"].get<double>() > 0.5);
+  CHECK(has(magcal::test::slurp(err), "the residual follows the current of current (correlation"));
   r = magcal::test::run(kCli + " fit --attitude auto " + where_csv + " " + quote(mirror), err);
   CHECK(r.exit_code == 3);
   j = nlohmann::json::parse(r.out);
