@@ -455,7 +455,7 @@ int run_fit(FitArgs a) {
   if (!exporting || !a.export_to.output.empty()) std::cout << text;
   if (!ok && exporting) std::cerr << "magcal fit: the fit is not Ok: nothing exported\n";
   if (!ok) return kExitCannotCalibrate;
-  if (vector) return kExitOk;
+  if (vector) return exporting ? export_fit(a.export_to, j) : kExitOk;  // no acceptance gates
   // The failed gates, with their numbers, on stderr; a failed hard gate is exit 3 when strict.
   const auto& quality = j["quality"];
   for (const std::string& line : quality_messages(quality))
