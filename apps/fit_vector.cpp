@@ -605,7 +605,14 @@ std::string vector_fit_json(const VectorRequest& v, const LoadedSamples& loaded,
   j["dim"] = 3;
   j["samples"] = static_cast<std::int64_t>(b.samples.size());
   nlohmann::json x;
-  if (reflection) x["m"] = matrix_json<3>(f.m);
+  if (reflection) {  // what was refused, for the diagnosis
+    x["m"] = matrix_json<3>(f.m);
+    x["coverage"] = f.coverage;
+    x["spread"] = f.spread;
+    x["fit"] = figures(b.samples, used, [&](std::size_t k) -> Eigen::Vector3d {
+      return f.correct(b.samples[k].reading, b.samples[k].current, b.samples[k].temperature);
+    });
+  }
   if (ok) {
     const auto cal = f.calibration();
     j["hard_iron"] = vec_json(cal.hard_iron());
