@@ -1270,6 +1270,43 @@ std::string flight_ulog(const sim::Flight& f, bool attitude) {
   return w.bytes();
 }
 
+/// A binary DataFlash log of the flight: MAG (mG, int16) at every reading, ATT (the logged
+/// attitude, centidegrees) at every other, BAT (the current) at every fifth; no GPS.
+std::string flight_dataflash(const sim::Flight& f) {
+  magcal::test::DataFlashWriter w;
+  const std::uint8_t kMag = 65, kAtt = 66, kBat = 68;
+  w.fmt(kMag, "MAG", "QBhhhhhhhhhBI", "TimeUS,I,MagX,MagY,MagZ,OfsX,OfsY,OfsZ,MOX,MOY,MOZ,Health,S");
+  w.fmt(kAtt, "ATT", "QccccCCCCB", "TimeUS,DesRoll,Roll,DesPitch,Pitch,DesYaw,Yaw,ErrRP,ErrYaw,AEKF");
+  w.fmt(kBat, "BAT", "QBfffffcfB", "TimeUS,Instance,Volt,VoltR,Curr,CurrTot,EnrgTot,Temp,Res,RemPct");
+  for (std::size_t i = 0; i < f.size(); ++i) {
+    const auto t = static_cast<std::uint64_t>(1e6 + 1e6 * f.time[i]);
+    const Eigen::Vector3d mg = 1e-2 * f.readings[i];
+    magcal::test::Bytes b;
+    b.put<std::uint64_t>(t).put<std::uint8_t>(0);
+    for (int a = 0; a < 3; ++a) b.put<std::int16_t>(static_cast<std::int16_t>(std::lround(mg(a))));
+    for (int a = 0; a < 6; ++a) b.put<std::int16_t>(0);
+    b.put<std::uint8_t>(1).put<std::uint32_t>(static_cast<std::uint32_t>(t));
+    w.message(kMag, b);
+    if (i % 2 == 0) {
+      const Eigen::Vector3d e = sim::detail::euler_of(f.logged[i]);
+      double yaw = rad_to_deg(e(2));
+      if (yaw < 0) yaw += 360;
+      magcal::test::Bytes att;
+      att.put<std::uint64_t>(t).put<std::int16_t>(0).put<std::int16_t>(static_cast<std::int16_t>(std::lround(100 * rad_to_deg(e(0)))));
+      att.put<std::int16_t>(0).put<std::int16_t>(static_cast<std::int16_t>(std::lround(100 * rad_to_deg(e(1)))));
+      att.put<std::uint16_t>(0).put<std::uint16_t>(static_cast<std::uint16_t>(std::lround(100 * yaw) % 36000));
+      att.put<std::uint16_t>(0).put<std::uint16_t>(0).put<std::uint8_t>(1);
+      w.message(kAtt, att);
+    }
+    if (i % 5 != 0) continue;
+    magcal::test::Bytes bat;
+    bat.put<std::uint64_t>(t).put<std::uint8_t>(0).put<float>(16.0f).put<float>(16.1f).put<float>(float(f.current[i]));
+    bat.put<float>(100.0f).put<float>(5.0f).put<std::int16_t>(2500).put<float>(0.01f).put<std::uint8_t>(80);
+    w.message(kBat, bat);
+  }
+  return w.bytes();
+}
+
 }  // namespace
 
 TEST_CASE("magcal fit --attitude: the vector fit of simulated flights against their truth", "[cli][vector]") {
@@ -1398,6 +1435,26 @@ TEST_CASE("magcal fit --attitude: the vector fit of simulated flights against th
   CHECK(b_log < 0.015 * 1e-5 * g.field_ned.norm());
   CHECK(c_log < 0.05);
   CHECK(heading_log <= 0.3);
+
+  // The same flight as a DataFlash log: ATT's Euler angles (centidegrees), MAG in mG.
+  const std::string bin = dir.file("flight.bin");
+  std::ofstream(bin, std::ios::binary) << flight_dataflash(g);
+  r = magcal::test::run(kCli + " fit --attitude auto --field-ned " + std::to_string(1e-2 * g.field_ned(0)) + "," +
+                            std::to_string(1e-2 * g.field_ned(1)) + "," + std::to_string(1e-2 * g.field_ned(2)) + " " +
+                            quote(bin),
+                        err);
+  REQUIRE(r.exit_code == 0);
+  j = nlohmann::json::parse(r.out);
+  REQUIRE(j["status"] == "ok");
+  CHECK(j["unit"] == "mG");
+  CHECK(j["vector"]["attitude"]["source"] == "ATT.Roll,Pitch,Yaw");
+  CHECK(j["vector"]["current"]["source"] == "BAT.Curr (or CURR)");
+  CHECK(j["vector"]["mount"]["list"] == "ArduPilot");
+  const double heading_bin = vector_heading_rms(j, g, 1e-2);
+  const double b_bin = vector_error(j["hard_iron"], g.truth.hard_iron, 1e-2);
+  std::printf("magcal fit --attitude auto flight.bin: hard iron error %.2f mG, heading %.3f deg\n", b_bin, heading_bin);
+  CHECK(b_bin < 0.015 * 1e-2 * g.field_ned.norm());
+  CHECK(heading_bin <= 0.3);
 
   // Refusals, each with its reason and exit code.
   const std::string plain = dir.file("plain.csv"), level = dir.file("level.csv"), bad_q = dir.file("bad_q.csv");
