@@ -35,11 +35,12 @@ endif()
 # Sanitized builds (the sanitize preset): the commands' own translation units at -O0, which ASan
 # and UBSan instrument no less; the work they call (the instances, the CSV and calibration-file
 # readers of magcal_cli_core) keeps the preset's -O1.
-# fit_alignment.cpp keeps -O1: the alignment and the joint refinement it instantiates are the
-# work of the CLI test's longest case, 108 of test_cli's 122 s at -O0 (CI's time).
+# fit_alignment.cpp and fit_vector.cpp keep -O1: the alignment, the joint refinement and the
+# vector fit they instantiate are the work of the CLI test's longest cases (at -O0 the joint
+# case took 108 of test_cli's 122 s, the vector case 37 s; CI's time).
 if(MAGCAL_SANITIZED_BUILD)
   target_compile_options(magcal_cli PRIVATE -O0)
-  set_source_files_properties(fit_alignment.cpp PROPERTIES COMPILE_OPTIONS -O1)
+  set_source_files_properties(fit_alignment.cpp fit_vector.cpp PROPERTIES COMPILE_OPTIONS -O1)
 endif()
 
 if(MAGCAL_INSTALL)
