@@ -33,9 +33,11 @@ set(MAGCAL_FUZZ_TARGETS fuzz_csv fuzz_calibration fuzz_two_step fuzz_accumulator
                         fuzz_dataflash)
 add_executable(fuzz_csv fuzz_csv.cpp "${MAGCAL_ROOT}/apps/csv.cpp")
 target_include_directories(fuzz_csv PRIVATE "${MAGCAL_ROOT}/apps" "${MAGCAL_ROOT}/tests")
-# The calibration-file reader (calibration_file.cpp; its log helpers need csv.cpp to link).
+# The calibration-file reader (calibration_file.cpp; its log helpers need csv.cpp and, since
+# apply and heading read flight logs, the log input and readers to link).
 add_executable(fuzz_calibration fuzz_calibration.cpp "${MAGCAL_ROOT}/apps/calibration_file.cpp"
-                                "${MAGCAL_ROOT}/apps/csv.cpp")
+                                "${MAGCAL_ROOT}/apps/csv.cpp" "${MAGCAL_ROOT}/apps/log_input.cpp"
+                                "${MAGCAL_ROOT}/apps/log_ulog.cpp" "${MAGCAL_ROOT}/apps/log_dataflash.cpp")
 target_include_directories(fuzz_calibration PRIVATE "${MAGCAL_ROOT}/apps")
 target_link_libraries(fuzz_calibration PRIVATE nlohmann_json::nlohmann_json)
 # The native log readers (apps/log_*.cpp); seeds: tests/log_writer.hpp's synthetic logs of 30
