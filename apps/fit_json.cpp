@@ -315,21 +315,7 @@ template <int Dim>
 nlohmann::json model_choice_json(const magcal::AutoFitResult<double, Dim>& r) {
   const bool refined = r.axis.refinement.refined && r.full.refinement.refined;
   auto finite_or_null = [](double v) { return std::isfinite(v) ? nlohmann::json(v) : nlohmann::json(nullptr); };
-  if (r.criterion == magcal::ModelCriterion::Evidence)
-    return {
-        {"criterion", "Laplace-approximated evidence of the MAP fits (physical prior); a richer model needs a log Bayes factor above the margin"},
-        {"log_evidence", {{"sphere", finite_or_null(r.log_evidence[0])}, {"axis", finite_or_null(r.log_evidence[1])},
-                          {"full", finite_or_null(r.log_evidence[2])}}},
-        {"model_weight", {{"sphere", r.model_weight[0]}, {"axis", r.model_weight[1]}, {"full", r.model_weight[2]}}},
-        {"hard_iron_widened", r.hard_iron_widened},
-        {"candidates",
-         {{"sphere", candidate_json<Dim>(r.sphere)},
-          {"axis", candidate_json<Dim>(r.axis)},
-          {"full", candidate_json<Dim>(r.full)}}},
-        {"axis_vs_sphere", test_json(r.axis_vs_sphere)},
-        {"full_vs_axis", test_json(r.full_vs_axis)},
-        {"full_vs_sphere", test_json(r.full_vs_sphere)}};
-  return {
+  nlohmann::json j = {
       {"criterion", refined ? "F tests on the refined (maximum-likelihood) costs: soft iron at 1% / sqrt(hard-iron variance ratio) with the shift test, scale factors at 5%"
                             : "F tests on the geometric residuals: soft iron at 1%, scale factors at 5%"},
       {"candidates",
@@ -339,6 +325,14 @@ nlohmann::json model_choice_json(const magcal::AutoFitResult<double, Dim>& r) {
       {"axis_vs_sphere", test_json(r.axis_vs_sphere)},
       {"full_vs_axis", test_json(r.full_vs_axis)},
       {"full_vs_sphere", test_json(r.full_vs_sphere)}};
+  if (r.criterion == magcal::ModelCriterion::Evidence) {
+    j["criterion"] = "Laplace-approximated evidence of the MAP fits (physical prior); a richer model needs a log Bayes factor above the margin";
+    j["log_evidence"] = {{"sphere", finite_or_null(r.log_evidence[0])}, {"axis", finite_or_null(r.log_evidence[1])},
+                         {"full", finite_or_null(r.log_evidence[2])}};
+    j["model_weight"] = {{"sphere", r.model_weight[0]}, {"axis", r.model_weight[1]}, {"full", r.model_weight[2]}};
+    j["hard_iron_widened"] = r.hard_iron_widened;
+  }
+  return j;
 }
 
 #define MAGCAL_CLI_FIT_JSON(Dim)                                                                   \
