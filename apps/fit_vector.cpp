@@ -1,6 +1,7 @@
 // magcal fit --attitude: the vector fit (fit_vector.hpp).
 #include "fit_vector.hpp"
 #include "fit_json.hpp"
+#include "magcal_instances.hpp"  // the small factorisations, compiled once (instances/)
 
 #include <magcal/attitude/mount.hpp>
 #include <magcal/core/constants.hpp>

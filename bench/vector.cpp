@@ -25,6 +25,7 @@
 #include "magcal/baseline/flight.hpp"
 #include "magcal/fit/two_step_accumulator.hpp"
 #include "magcal/fit/vector_fit.hpp"
+#include "magcal_instances.hpp"  // the small factorisations, compiled once (instances/)
 
 #include <algorithm>
 #include <chrono>

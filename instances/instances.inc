@@ -16,6 +16,12 @@
 #define MAGCAL_I_REF Eigen::Ref<const MAGCAL_I_MATRIX>
 
 #if MAGCAL_I_COMMON
+#if MAGCAL_D == 3
+// The parameter-sized LDLT and symmetric eigen-decomposition (detail/small_dense.hpp), once per
+// scalar: Eigen's factorisations were a third of each refinement's compile time.
+MAGCAL_INSTANCE class magcal::detail::SmallLdlt<MAGCAL_S>;
+MAGCAL_INSTANCE class magcal::detail::SmallSymmetricEigen<MAGCAL_S>;
+#endif
 // The batch two-step and the streaming accumulator of every model (test_accumulator checks
 // every model's block add() in both scalars).
 MAGCAL_INSTANCE class magcal::TwoStep<MAGCAL_S, MAGCAL_D, magcal::model::Axis>;

@@ -69,8 +69,16 @@ magcal_add_test(test_models SOURCES test_models.cpp)
 # the numerics the other tests check; the cross presets leave them to x86-64 for CI's time
 # (MAGCAL_TEST_CHOICE_ALIGNMENT=OFF; docs/reliability.md).
 option(MAGCAL_TEST_CHOICE_ALIGNMENT "Build tests/test_auto.cpp and tests/test_alignment.cpp" ON)
+# Its Monte Carlo cases ([montecarlo]: the choice, sigma and spike statistics over hundreds of
+# fits, and the benchmark's trust targets) are statistics of arithmetic the test preset checks;
+# sanitized (Eigen at -O1 under ASan) they took 311 of the sanitize preset's 319 s of tests, so
+# a sanitized build runs the other cases, which take every path of auto_fit() on a few logs.
 if(MAGCAL_TEST_CHOICE_ALIGNMENT)
-  magcal_add_test(test_auto SOURCES test_auto.cpp)
+  if(MAGCAL_SANITIZED_BUILD)
+    magcal_add_test(test_auto SOURCES test_auto.cpp ARGS "~[montecarlo]")
+  else()
+    magcal_add_test(test_auto SOURCES test_auto.cpp)
+  endif()
 endif()
 # No heap in the hot paths: the test counts every allocation through glibc's replaceable
 # malloc family (tests/test_no_malloc.cpp), so it builds only against glibc. Heap use of

@@ -133,7 +133,7 @@ CapCounts cap_trials(int trials, std::uint64_t seed, double cap, Eigen::Index n,
 }  // namespace
 
 TEST_CASE("auto never takes an undetermined full model, and its sigma carries the choice",
-          "[auto][prior]") {
+          "[auto][prior][montecarlo]") {
   AutoOptions<double> opt;  // the defaults: MAP candidates, the evidence, the widened sigma
   opt.fit.field_strength = 50000.0;
   AutoOptions<double> old = opt;  // maximum likelihood and the F tests
@@ -245,7 +245,8 @@ SpikyLog spiky_log(Eigen::Index n, double cap, double frac, std::mt19937_64& rng
 
 }  // namespace
 
-TEST_CASE("spikes: found from the plain fit's residuals, refitted with Huber, said so", "[auto][spikes]") {
+TEST_CASE("spikes: the false-alarm rate on clean logs and the refit's error on spiky ones",
+          "[auto][spikes][montecarlo]") {
   // The critical counts of the Poisson tail (4 robust scales, level 1e-3), against the
   // distribution's own tail P(X > c) <= 1e-3 < P(X > c - 1) computed here by summing upwards.
   for (std::int64_t n : {100, 300, 1000, 10000, 1000000}) {
@@ -319,8 +320,33 @@ TEST_CASE("spikes: found from the plain fit's residuals, refitted with Huber, sa
   std::printf("  spikes 2-5 %%: hard-iron error / clean fit's: defaults worst %.2f, plain least squares worst %.2f\n",
               worst_ratio, plain_worst);
   CHECK(worst_ratio < 2.0);
-  CHECK(plain_worst > 2.5);  // what the test is for (3.9 with clang, the sanitize build)
+  CHECK(plain_worst > 2.5);  // what the test is for (3.9 with clang)
+}
 
+TEST_CASE("spikes: found from the plain fit's residuals, refitted with Huber, said so", "[auto][spikes]") {
+  AutoOptions<double> opt;
+  opt.fit.field_strength = 50000.0;
+  auto rng = magcal::test::seeded(881, "spikes");
+  {
+    const auto clean = spiky_log(1000, 90.0, 0.0, rng);
+    const auto r = auto_fit<double, 3>(clean.clean, opt);
+    REQUIRE(r.ok());
+    CHECK(r.spikes.computed);
+    CHECK_FALSE(r.spikes.found());
+    const auto s = spiky_log(1000, 180.0, 0.05, rng);
+    const auto rs = auto_fit<double, 3>(s.spiky, opt);
+    REQUIRE(rs.ok());
+    CHECK(rs.spikes.found());
+    CHECK(rs.spikes.refitted);
+    rs.visit([](const auto& x) { CHECK(x.refinement.loss == Loss::Huber); });
+    // Within 2x (plus a floor) of the same fit on the readings before the spikes.
+    const auto rc = auto_fit<double, 3>(s.clean, opt);
+    REQUIRE(rc.ok());
+    const double e = (rs.calibration().hard_iron() - s.truth.hard_iron()).norm();
+    const double e_clean = (rc.calibration().hard_iron() - s.truth.hard_iron()).norm();
+    INFO("error " << e << " nT, on the clean readings " << e_clean);
+    CHECK(e < 2.0 * (e_clean + 20.0));
+  }
   // One model (model_fit, magcal fit --model axis): the same test on its own residuals.
   const auto s = spiky_log(1000, 180.0, 0.05, rng);
   const auto one = model_fit<model::Axis, double, 3>(s.spiky, opt);

@@ -66,11 +66,23 @@ class SmallLdlt {
   }
 
  private:
-  void compute(const SmallMatrix<Scalar>& a) { ldlt_.compute(a); }
-  void solve_in_place(SmallMatrix<Scalar>& x) const { ldlt_.solveInPlace(x); }
+  void compute(const SmallMatrix<Scalar>& a);
+  void solve_in_place(SmallMatrix<Scalar>& x) const;
 
   Eigen::LDLT<SmallMatrix<Scalar>> ldlt_;
 };
+
+// Out of the class body, so not inline: a translation unit that sees an explicit instantiation
+// declaration (instances/magcal_instances.hpp) compiles none of Eigen's factorisation.
+template <typename Scalar>
+void SmallLdlt<Scalar>::compute(const SmallMatrix<Scalar>& a) {
+  ldlt_.compute(a);
+}
+
+template <typename Scalar>
+void SmallLdlt<Scalar>::solve_in_place(SmallMatrix<Scalar>& x) const {
+  ldlt_.solveInPlace(x);
+}
 
 /// Eigen's SelfAdjointEigenSolver of a symmetric matrix of at most kMaxParams rows (the lower
 /// triangle is read): eigenvalues ascending, eigenvectors (when asked) as columns.
@@ -99,11 +111,14 @@ class SmallSymmetricEigen {
   }
 
  private:
-  void compute(const SmallMatrix<Scalar>& a, bool vectors) {
-    es_.compute(a, vectors ? Eigen::ComputeEigenvectors : Eigen::EigenvaluesOnly);
-  }
+  void compute(const SmallMatrix<Scalar>& a, bool vectors);
 
   Eigen::SelfAdjointEigenSolver<SmallMatrix<Scalar>> es_;
 };
+
+template <typename Scalar>
+void SmallSymmetricEigen<Scalar>::compute(const SmallMatrix<Scalar>& a, bool vectors) {
+  es_.compute(a, vectors ? Eigen::ComputeEigenvectors : Eigen::EigenvaluesOnly);
+}
 
 }  // namespace magcal::detail
