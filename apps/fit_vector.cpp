@@ -584,14 +584,14 @@ std::string vector_fit_json(const VectorRequest& v, const LoadedSamples& loaded,
   }
   if (b.current_used) b.current["fitted"] = f.current_fitted;
   ok = f.ok();
-  // A mirrored M is no sensor's: the motion left it undetermined (or an axis is wired reversed).
+  // A mirrored M (the library's Degenerate, reason reflection): the motion left it undetermined,
+  // or an axis is wired reversed; the message says what to do.
   const double det = f.m.determinant();
-  const bool reflection = ok && !(det > 0);
-  ok = ok && !reflection;
+  const bool reflection = f.why().code == magcal::VectorCode::Reflection;
 
   const nlohmann::json ellipsoid = std::move(j);
   j = nlohmann::json::object();
-  j["status"] = magcal::to_string(reflection ? magcal::Status::Degenerate : f.status);
+  j["status"] = magcal::to_string(f.status);
   j["reason"] = f.reason();
   j["reason_code"] = magcal::to_string(f.why().code);
   if (reflection) {

@@ -386,6 +386,31 @@ TEST_CASE("vector fit: bad input is refused with its reason") {
     CHECK(std::strstr(r.reason(), "min_spread") != nullptr);
   }
   {
+    // An axis wired reversed: M = truth M diag(1, 1, -1), a reflection no sensor's scale, soft
+    // iron and mount give. Degenerate with its determinant, the fit kept for the diagnosis; the
+    // mount detection says reflection.
+    auto mirrored = s;
+    const M3 flip = V3(1, 1, -1).asDiagonal();
+    for (std::size_t k = 0; k < mirrored.size(); ++k)
+      mirrored[k].reading = f.truth.hard_iron + f.truth.m() * flip * (s[k].attitude.transpose() * f.field_ned);
+    VectorFitOptions<double> plain;
+    plain.current = plain.temperature = false;
+    const auto r = fit(mirrored, f.field_ned, plain);
+    INFO(r.reason());
+    CHECK(r.status == Status::Degenerate);
+    CHECK(r.why().code == VectorCode::Reflection);
+    CHECK(r.why().value[0] < 0);
+    CHECK(r.why().value[0] == Approx(r.m.determinant()));
+    CHECK((r.m - f.truth.m() * flip).norm() < 1e-6 * f.truth.m().norm());
+    CHECK(std::strstr(r.reason(), "reflection") != nullptr);
+    VectorAccumulator<double> acc(f.field_ned, plain);
+    for (std::size_t k = 0; k < n; ++k) acc.add(mirrored[k].reading, mirrored[k].attitude);
+    CHECK(acc.solve().why().code == VectorCode::Reflection);
+    CHECK(detect_mount(acc).code == MountCode::Reflection);
+    // The same readings unmirrored are Ok.
+    CHECK(fit(s, f.field_ned).ok());
+  }
+  {
     // The accumulator skips what it cannot use and says how many.
     VectorAccumulator<double> acc(f.field_ned);
     CHECK_FALSE(acc.add(V3(1, std::numeric_limits<double>::quiet_NaN(), 0), M3::Identity()));

@@ -162,11 +162,8 @@ MountDetection<Scalar> detect_mount(const VectorAccumulator<Scalar>& acc,
   MountDetection<Scalar> out;
   out.list = list;
   out.fit = acc.solve();
+  if (out.fit.why().code == VectorCode::Reflection) out.code = MountCode::Reflection;
   if (!out.fit.ok()) return out;
-  if (!(out.fit.m.determinant() > Scalar(0))) {
-    out.code = MountCode::Reflection;
-    return out;
-  }
   out.general_cost = out.fit.cost / out.fit.weight_sum;
   out.polar_mount = detail::polar_factor(out.fit.m).transpose();
   out.polar = nearest_standard_rotation(list, out.polar_mount);

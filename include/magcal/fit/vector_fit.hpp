@@ -68,6 +68,9 @@ enum class VectorCode : std::uint8_t {
   IllConditioned,        ///< value = {condition of the equilibrated normal matrix, max}
   NumericalFailure,      ///< a factorisation failed on finite input
   InvalidOption,         ///< option = its name, value[0] = its value
+  Reflection,            ///< value[0] = det M <= 0: a mirrored M, which no sensor's scale, soft
+                         ///< iron and mount give (the motion does not determine M, or an axis
+                         ///< is wired reversed); the result keeps the fit for the diagnosis
 };
 
 template <>
@@ -92,6 +95,7 @@ constexpr const char* to_string(VectorCode c) noexcept {
     case VectorCode::IllConditioned: return "ill_conditioned";
     case VectorCode::NumericalFailure: return "numerical_failure";
     case VectorCode::InvalidOption: return "invalid_option";
+    case VectorCode::Reflection: return "reflection";
   }
   return "unknown";
 }
@@ -161,6 +165,12 @@ void render_reason(const VectorReason<Scalar>& reason, char* out, std::size_t si
     case VectorCode::InvalidOption:
       print_to(out, size, "vector fit option %s out of range (got %.3g)",
                reason.option ? reason.option : "an option", double(v[0]));
+      return;
+    case VectorCode::Reflection:
+      print_to(out, size,
+               "the fitted M has determinant %.3g <= 0, a reflection no sensor gives: the motion "
+               "does not determine M (bank and pitch the vehicle), or an axis is wired reversed",
+               double(v[0]));
       return;
   }
   print_to(out, size, "unknown reason");
@@ -631,6 +641,11 @@ VectorFitResult<Scalar> VectorAccumulator<Scalar>::solve() const noexcept {
     out.set(Status::NumericalFailure, R::make(VectorCode::NumericalFailure));
     return out;
   }
+  const Scalar det = out.m.determinant();
+  if (!(det > Scalar(0))) {
+    out.set(Status::Degenerate, R::make(VectorCode::Reflection).values(det));
+    return out;
+  }
   out.set(Status::Ok, R::make(VectorCode::Ok).counts(count_, rejected_));
   return out;
 }
@@ -776,6 +791,8 @@ VectorFitResult<Scalar> vector_fit(const VectorSample<Scalar>* samples, std::siz
   detail::vector_covariance(out, sand6, Eigen::Matrix<Scalar, 6, 1>(Eigen::Matrix<Scalar, 6, 1>::Zero()));
   if (!out.m.allFinite() || !out.hard_iron.allFinite() || !out.covariance.allFinite())
     out.set(Status::NumericalFailure, R::make(VectorCode::NumericalFailure));
+  else if (!(out.m.determinant() > Scalar(0)))
+    out.set(Status::Degenerate, R::make(VectorCode::Reflection).values(out.m.determinant()));
   return out;
 }
 
@@ -812,7 +829,8 @@ YawOffsetFit<Scalar> fit_yaw_offset(const VectorSample<Scalar>* samples, std::si
       acc.add(samples[k].reading, samples[k].attitude, samples[k].current, samples[k].temperature,
               w[k] * samples[k].weight);
     const VectorFitResult<Scalar> r = acc.solve();
-    return r.ok() ? r.cost : std::numeric_limits<Scalar>::infinity();
+    // A mirrored M's cost too, so that the cost stays a smooth function of delta.
+    return r.ok() || r.why().code == VectorCode::Reflection ? r.cost : std::numeric_limits<Scalar>::infinity();
   };
   Scalar best = Scalar(0), best_cost = cost(Scalar(0));
   for (Scalar d = -max_offset_deg; d <= max_offset_deg; d += Scalar(2)) {
