@@ -29,6 +29,10 @@ nlohmann::json run_accuracy(const Settings& s, bool& ok);
 /// Runs the models' grid (random poles; axis, full and auto; model-choice rates and targets).
 nlohmann::json run_models(const Settings& s, bool& ok);
 
+/// Runs the trust study (bench/trust.hpp: the defaults against the fixed models, the sigmas and
+/// gates, the spikes, the blocked cell, the default path's cost; PASS/MISS targets).
+nlohmann::json run_trust(const Settings& s, bool& ok);
+
 /// Runs the refinement's study (efficiency against the bound, spikes, cost; bench/refine.cpp).
 nlohmann::json run_refine(const Settings& s, bool& ok);
 

@@ -5,7 +5,7 @@
 //   magcal_bench --full       the long grid (400 trials per cell, longer timing)
 //   magcal_bench --smoke      the smallest run; checks that it completes with finite numbers (CTest)
 //   --out DIR                 where CSV, JSON and plots go (default ./bench-results)
-//   --only speed,swing        only these studies (accuracy, models, refine, swing, vector, speed; csv:
+//   --only speed,swing        only these studies (accuracy, models, refine, swing, vector, trust, speed; csv:
 //                             the speed study's CSV reading alone)
 //
 // See docs/guide/benchmark.md for what every column means.
@@ -91,8 +91,8 @@ int main(int argc, char** argv) {
   app.add_flag("--no-speed", no_speed, "skip the speed study");
   app.add_flag("--no-plots", no_plots, "do not call gnuplot");
   std::vector<std::string> only;
-  app.add_option("--only", only, "run only these studies (accuracy, models, refine, swing, vector, speed; csv: the speed study's CSV reading alone)")
-      ->check(CLI::IsMember({"accuracy", "models", "refine", "swing", "vector", "speed", "csv"}))
+  app.add_option("--only", only, "run only these studies (accuracy, models, refine, swing, vector, trust, speed; csv: the speed study's CSV reading alone)")
+      ->check(CLI::IsMember({"accuracy", "models", "refine", "swing", "vector", "trust", "speed", "csv"}))
       ->delimiter(',');
   CLI11_PARSE(app, argc, argv);
   auto wanted = [&](const char* study) {
@@ -121,6 +121,7 @@ int main(int argc, char** argv) {
 #ifndef MAGCAL_BENCH_SPEED_ONLY  // magcal_bench_native: the speed study only
     if (wanted("accuracy")) j["accuracy"] = run_accuracy(s, ok);
     if (wanted("models")) j["models"] = run_models(s, ok);
+    if (wanted("trust")) j["trust"] = run_trust(s, ok);
     if (wanted("refine")) j["refine"] = run_refine(s, ok);
     if (wanted("vector")) j["vector"] = run_vector(s, ok);
 #ifdef MAGCAL_BENCH_SWING
@@ -149,7 +150,7 @@ int main(int argc, char** argv) {
     std::ofstream out(out_path(s, "results.json"));
     out << j.dump(2) << "\n";
   }
-  std::printf("\nCSV and JSON written to %s/ (accuracy.csv, claims.csv, divergence.csv, models.csv, refine.csv, swing.csv, speed.csv, "
+  std::printf("\nCSV and JSON written to %s/ (accuracy.csv, claims.csv, divergence.csv, models.csv, trust.csv, refine.csv, swing.csv, speed.csv, "
               "fig3_*.csv, ratio_vs_noise.dat, results.json)\n", s.out_dir.c_str());
 
   if (s.plots) {

@@ -17,19 +17,23 @@
 // never above 1.5x the better of axis and full, per cell.
 #include "bench.hpp"
 #include "grid.hpp"
+#include "trust.hpp"
 
 #include "magcal/fit/auto_fit.hpp"
 #include "magcal/fit/crlb.hpp"
 #include "magcal/baseline/simulation.hpp"
+#include "magcal/fit/two_step.hpp"
 #include "magcal_instances.hpp"  // auto_fit and crlb, compiled once (instances/)
 
 #include <algorithm>
+#include <chrono>
 #include <cmath>
 #include <cstdio>
 #include <fstream>
 #include <limits>
 #include <random>
 #include <string>
+#include <vector>
 
 namespace magcal::bench {
 namespace {
@@ -170,6 +174,167 @@ nlohmann::json run_models(const Settings& s, bool& ok) {
           {"targets",
            {{"full_sphere_worst", target.worst_full_sphere}, {"axis_pick_rate", axis_rate},
             {"soft_pick_rate", soft_rate}, {"auto_over_best_worst", target.worst_auto_over_best}}}};
+}
+
+namespace {
+
+/// Median wall time of `reps` calls of f, in seconds.
+template <typename F>
+double median_seconds(int reps, F&& f) {
+  std::vector<double> t;
+  for (int i = 0; i < reps; ++i) {
+    const auto a = std::chrono::steady_clock::now();
+    f();
+    t.push_back(std::chrono::duration<double>(std::chrono::steady_clock::now() - a).count());
+  }
+  std::sort(t.begin(), t.end());
+  return t[t.size() / 2];
+}
+
+}  // namespace
+
+nlohmann::json run_trust(const Settings& s, bool& ok) {
+  using trust::Cell;
+  using trust::Tally;
+  const bool smoke = s.mode == Mode::Smoke;
+  const int trials = s.trials > 0 ? s.trials : (smoke ? 3 : (s.mode == Mode::Full ? 100 : 20));
+  std::vector<double> caps{180, 90, 60, 45, 30}, noises{0.005, 0.02}, spikes{0, 0.02, 0.05};
+  std::vector<int> sizes{300, 1000, 3000};
+  if (smoke) {
+    caps = {180, 45};
+    noises = {0.02};
+    spikes = {0, 0.05};
+    sizes = {300};
+  }
+  std::printf("\n== Trust: auto_fit()'s defaults (MAP candidates, evidence, spike test) against the fixed models, "
+              "random-pole grid ==\n");
+  std::printf("F = %.1f G; 3-D caps about random poles; axis and soft truths; spikes of 0.05-0.2 G in random "
+              "directions; %d trials per cell.\nRMSEs over the trials where every fit is Ok; best = the better "
+              "of the true and the axis model, MAP or ML; >5s = Ok with an axis beyond 5 reported sigmas\n",
+              kF, trials);
+  std::printf("%-5s %5s %5s %4s %4s | %5s %5s | %8s %6s %6s %7s | %4s %4s | %4s %4s %4s\n", "truth", "cap", "N",
+              "%F", "%spk", "%ok", "%acc", "def mG", "/best", "MAP/ML", "/cln|pl", ">5s", ">10%", "%sph", "%axi",
+              "%ful");
+  std::ofstream csv(out_path(s, "trust.csv"));
+  csv << "truth,cap_deg,samples,noise_frac,spike_frac,trials,common,ok,accepted,beyond_5_sigma,beyond_10_percent,"
+         "spikes_found,pick_sphere,pick_axis,pick_full,defaults_mG,best_mG,axis_map_mG,axis_ml_mG,full_map_mG,"
+         "full_ml_mG,plain_mG,clean_mG,crlb_mG,bayes_mG\n";
+  nlohmann::json rows = nlohmann::json::array();
+  struct {
+    double worst_best = 0, worst_map_ml = 0, worst_spiky = 0, worst_clean = 0;
+    int ok = 0, beyond5 = 0, accepted = 0, beyond10 = 0;
+  } tg;
+  auto mg = [](double v) { return 1000.0 * v; };
+  auto nan_json = [](double v) -> nlohmann::json { return std::isfinite(v) ? nlohmann::json(v) : nlohmann::json(); };
+  std::uint64_t k = 0;
+  for (bool soft : {false, true})
+    for (double cap : caps)
+      for (int n : sizes)
+        for (double noise : noises)
+          for (double spk : spikes) {
+            const Cell c{cap, n, noise, soft, spk, false};
+            const Tally t = trust::run_cell(c, trials, s.seed + 9100000 + 1000 * k++);
+            const double def = t.rmse(trust::kDefaults), best = t.best_reference();
+            const double map_ml = t.rmse(t.true_map(soft)) / t.rmse(t.true_ml(soft));
+            const double other = spk > 0 ? t.rmse(trust::kClean) : t.rmse(trust::kPlain);
+            const double vs_other = def / other;
+            tg.worst_best = std::max(tg.worst_best, def / best);
+            if (spk == 0 && cap >= 90) tg.worst_map_ml = std::max(tg.worst_map_ml, map_ml);
+            if (spk > 0) tg.worst_spiky = std::max(tg.worst_spiky, vs_other);
+            if (spk == 0 && cap >= 60) tg.worst_clean = std::max(tg.worst_clean, vs_other);
+            tg.ok += t.ok;
+            tg.beyond5 += t.beyond_5_sigma;
+            tg.accepted += t.accepted;
+            tg.beyond10 += t.beyond_10_percent;
+            const int picked = t.pick[0] + t.pick[1] + t.pick[2];
+            auto pct = [](int a, int b) { return b ? 100.0 * a / b : std::nan(""); };
+            std::printf("%-5s %5.0f %5d %4.1f %4.0f | %5.1f %5.1f | %8.3f %6.2f %6.3f %7.3f | %4d %4d | %4.0f %4.0f %4.0f\n",
+                        soft ? "soft" : "axis", cap, n, 100 * noise, 100 * spk, pct(t.ok, t.trials),
+                        pct(t.accepted, t.trials), mg(def), def / best, map_ml, vs_other, t.beyond_5_sigma,
+                        t.beyond_10_percent, pct(t.pick[0], picked), pct(t.pick[1], picked), pct(t.pick[2], picked));
+            csv << (soft ? "soft" : "axis") << "," << cap << "," << n << "," << noise << "," << spk << "," << t.trials
+                << "," << t.common << "," << t.ok << "," << t.accepted << "," << t.beyond_5_sigma << ","
+                << t.beyond_10_percent << "," << t.spikes_found << "," << t.pick[0] << "," << t.pick[1] << ","
+                << t.pick[2] << "," << mg(def) << "," << mg(best) << "," << mg(t.rmse(trust::kAxisMap)) << ","
+                << mg(t.rmse(trust::kAxisMl)) << "," << mg(t.rmse(trust::kFullMap)) << ","
+                << mg(t.rmse(trust::kFullMl)) << "," << mg(t.rmse(trust::kPlain)) << ","
+                << mg(t.rmse(trust::kClean)) << "," << mg(t.crlb_rms()) << "," << mg(t.bayes_rms()) << "\n";
+            rows.push_back({{"truth", soft ? "soft" : "axis"}, {"cap_deg", cap}, {"samples", n},
+                            {"noise_frac", noise}, {"spike_frac", spk}, {"trials", t.trials},
+                            {"common", t.common}, {"ok", t.ok}, {"accepted", t.accepted},
+                            {"beyond_5_sigma", t.beyond_5_sigma}, {"beyond_10_percent", t.beyond_10_percent},
+                            {"spikes_found", t.spikes_found}, {"pick_sphere", t.pick[0]}, {"pick_axis", t.pick[1]},
+                            {"pick_full", t.pick[2]}, {"defaults_mG", nan_json(mg(def))},
+                            {"defaults_over_best", nan_json(def / best)}, {"map_over_ml", nan_json(map_ml)},
+                            {"defaults_over_clean_or_plain", nan_json(vs_other)},
+                            {"crlb_mG", nan_json(mg(t.crlb_rms()))}, {"bayes_mG", nan_json(mg(t.bayes_rms()))}});
+            if (t.common > 0 && !std::isfinite(def)) ok = false;
+          }
+
+  // The cell the ML fit could not reach (45-degree cap about a sensor axis, 2 %, N = 300):
+  // MAP against the posterior bound at the truth, ML against the CRLB.
+  const int blocked_trials = smoke ? 6 : 5 * trials;
+  const Tally bt = trust::run_cell(Cell{45, 300, 0.02, false, 0, true}, blocked_trials, s.seed + 9190000);
+  const double map_bayes = bt.rmse(trust::kAxisMap) / bt.bayes_rms();
+  const double ml_crlb = bt.rmse(trust::kAxisMl) / bt.crlb_rms();
+  const double def_bayes = bt.rmse(trust::kDefaults) / bt.bayes_rms();
+  std::printf("blocked cell (45-degree cap about a sensor axis, 2 %%, N = 300, axis truths, %d trials): axis MAP "
+              "%.3f mG = %.2fx the posterior bound %.3f; defaults %.2fx; axis ML %.3f mG = %.2fx the CRLB %.3f\n",
+              blocked_trials, mg(bt.rmse(trust::kAxisMap)), map_bayes, mg(bt.bayes_rms()), def_bayes,
+              mg(bt.rmse(trust::kAxisMl)), ml_crlb, mg(bt.crlb_rms()));
+
+  // Cost of the default path on 10^4 readings (90-degree cap about a random pole, 2 %, an axis
+  // truth), clean and with 2 % spikes, against the full model's two-step.
+  const int reps = smoke ? 1 : (s.mode == Mode::Full ? 11 : 5);
+  std::mt19937_64 rng(s.seed + 9199000);
+  const auto truth = grid::axis_truth<3>(kF, rng);
+  const Eigen::Matrix3Xd u = grid::cap_about_random_pole(10000, 90.0, rng);
+  const Eigen::Matrix3Xd h = sim::readings<double, 3>(truth, kF, 0.02 * kF, u, rng);
+  Eigen::Matrix3Xd hs = h;
+  std::uniform_real_distribution<double> mag(0.05, 0.2);
+  std::uniform_int_distribution<Eigen::Index> which(0, h.cols() - 1);
+  for (int q = 0; q < 200; ++q) hs.col(which(rng)) += mag(rng) * sim::random_unit_vector(rng);
+  AutoOptions<double> opt;
+  opt.fit.field_strength = kF;
+  double sink = 0;
+  const double t_two = median_seconds(reps, [&] {
+    sink += TwoStep<double, 3, model::Full>().fit(h, opt.fit).calibration.hard_iron()(0);
+  });
+  const double t_clean = median_seconds(reps, [&] { sink += auto_fit<double, 3>(h, opt).calibration().hard_iron()(0); });
+  const double t_spiky = median_seconds(reps, [&] { sink += auto_fit<double, 3>(hs, opt).calibration().hard_iron()(0); });
+  if (!std::isfinite(sink)) ok = false;
+  std::printf("cost on 10^4 readings (90-degree cap, 2 %%; median of %d): full two-step %.2f ms; defaults %.2f ms "
+              "(%.1fx) clean, %.2f ms (%.1fx) with 2 %% spikes\n",
+              reps, 1e3 * t_two, 1e3 * t_clean, t_clean / t_two, 1e3 * t_spiky, t_spiky / t_two);
+
+  auto pm = [](bool pass) { return pass ? "PASS" : "MISS"; };
+  const double rate5 = tg.ok ? 100.0 * tg.beyond5 / tg.ok : 0;
+  std::printf("targets: defaults <= 1.3x the better of the true and the axis model  %s (worst %.2f) | MAP <= 1.05x ML "
+              "on caps >= 90 deg  %s (worst %.3f)\n"
+              "         Ok beyond 5 sigma <= 0.5 %%  %s (%d of %d, %.2f %%) | accepted beyond 10 %% F: none  %s (%d of %d)\n"
+              "         spikes: <= 2x the clean fit  %s (worst %.2f) | clean: <= 1.05x the plain fit, caps >= 60 deg  "
+              "%s (worst %.3f)\n"
+              "         blocked cell: MAP <= 1.1x the posterior bound  %s (%.2f; ML %.2fx the CRLB) | default path "
+              "<= 8x the two-step  %s (%.1fx clean, %.1fx spiky)\n",
+              pm(tg.worst_best <= 1.3), tg.worst_best, pm(tg.worst_map_ml <= 1.05), tg.worst_map_ml,
+              pm(rate5 <= 0.5), tg.beyond5, tg.ok, rate5, pm(tg.beyond10 == 0), tg.beyond10, tg.accepted,
+              pm(tg.worst_spiky <= 2), tg.worst_spiky, pm(tg.worst_clean <= 1.05), tg.worst_clean,
+              pm(map_bayes <= 1.1), map_bayes, ml_crlb, pm(std::max(t_clean, t_spiky) / t_two <= 8),
+              t_clean / t_two, t_spiky / t_two);
+  return {{"rows", rows},
+          {"trials", trials},
+          {"blocked",
+           {{"trials", blocked_trials}, {"axis_map_mG", nan_json(mg(bt.rmse(trust::kAxisMap)))},
+            {"axis_ml_mG", nan_json(mg(bt.rmse(trust::kAxisMl)))}, {"bayes_mG", nan_json(mg(bt.bayes_rms()))},
+            {"crlb_mG", nan_json(mg(bt.crlb_rms()))}, {"map_over_bayes", nan_json(map_bayes)},
+            {"defaults_over_bayes", nan_json(def_bayes)}, {"ml_over_crlb", nan_json(ml_crlb)}}},
+          {"cost", {{"samples", 10000}, {"reps", reps}, {"two_step_full_s", t_two}, {"defaults_clean_s", t_clean},
+                    {"defaults_spiky_s", t_spiky}}},
+          {"targets",
+           {{"defaults_over_best_worst", tg.worst_best}, {"map_over_ml_worst", tg.worst_map_ml},
+            {"ok", tg.ok}, {"beyond_5_sigma", tg.beyond5}, {"accepted", tg.accepted},
+            {"beyond_10_percent", tg.beyond10}, {"spiky_over_clean_worst", tg.worst_spiky},
+            {"clean_over_plain_worst", tg.worst_clean}}}};
 }
 
 }  // namespace magcal::bench

@@ -429,9 +429,95 @@ def frag_embedded(doc):
     return "\n\n".join(([head] if head else []) + parts)
 
 
+def frag_trust(doc):
+    tr = doc["trust"]
+    rows = []
+    for r in tr["rows"]:
+        n = r["pick_sphere"] + r["pick_axis"] + r["pick_full"]
+        pct = [f(100.0 * k / n, "%.0f") if n else "n/a" for k in (r["pick_sphere"], r["pick_axis"], r["pick_full"])]
+        rows.append([r["truth"], "cap%.0f" % r["cap_deg"], r["samples"], f(100 * r["noise_frac"], "%.1f"),
+                     f(100 * r["spike_frac"], "%.0f"), f(100.0 * r["ok"] / r["trials"], "%.0f"),
+                     f(100.0 * r["accepted"] / r["trials"], "%.0f"), f(r["defaults_mG"], "%.3f"),
+                     f(r["defaults_over_best"]), f(r["map_over_ml"], "%.3f"),
+                     f(r["defaults_over_clean_or_plain"], "%.3f"), r["beyond_5_sigma"],
+                     r["beyond_10_percent"]] + pct)
+    t = tr["targets"]
+    b = tr["blocked"]
+    c = tr["cost"]
+    rate = 100.0 * t["beyond_5_sigma"] / t["ok"] if t["ok"] else 0.0
+    extra = ("Grid: random poles (a 3-D cap of half-angle 180, 90, 60, 45 or 30 deg about a random pole per "
+             "trial); F = 0.5 G; N = 300, 1000, 3000; noise 0.5 %% and 2 %% of F per axis; truths `axis` (hard "
+             "iron up to F per axis, scale factors 0.85-1.15) and `soft` (the same hard iron, symmetric soft iron, "
+             "eigenvalues 0.8-1.2); spikes: 0, 2 or 5 %% of the readings moved by 0.05-0.2 G in random "
+             "directions; %d trials per cell. `defaults`: `auto_fit()` with its default options (MAP "
+             "candidates, the evidence, the spike test); RMSEs of the hard iron over the trials where every fit "
+             "is Ok. `/best`: over the better of the true model's and the axis model's fit, MAP or maximum "
+             "likelihood, on the same readings; `MAP/ML`: the true model's MAP over its ML fit; `/clean|plain`: "
+             "with spikes, over the defaults on the same readings before the spikes; without, over `auto_fit()` "
+             "without the spike test; `>5s`: Ok results with an axis more than 5 reported sigmas off; `>10%%F`: "
+             "results that passed every gate with a hard-iron error above 10 %% of F." % tr["trials"])
+    head = ["truth", "cover", "N", "noise %F", "spikes %", "Ok %", "accepted %", "defaults mG", "/best",
+            "MAP/ML", "/clean\\|plain", ">5s", ">10%F", "%sphere", "%axis", "%full"]
+    body = table(head, rows, "ll" + "r" * (len(head) - 2))
+    targets = "\n".join([
+        "Targets:",
+        "",
+        "- defaults <= 1.3x the better of the true and the axis model (MAP or ML) in every cell: %s (worst %s)" % (
+            pm(t["defaults_over_best_worst"] <= 1.3), f(t["defaults_over_best_worst"])),
+        "- MAP <= 1.05x ML where the data determine the parameters (caps of 90 and 180 deg, no spikes): %s "
+        "(worst %s)" % (pm(t["map_over_ml_worst"] <= 1.05), f(t["map_over_ml_worst"], "%.3f")),
+        "- Ok results more than 5 sigmas off in <= 0.5 %% of them: %s (%d of %d, %s %%)" % (
+            pm(rate <= 0.5), t["beyond_5_sigma"], t["ok"], f(rate)),
+        "- no result that passed every gate more than 10 %% of F off: %s (%d of %d)" % (
+            pm(t["beyond_10_percent"] == 0), t["beyond_10_percent"], t["accepted"]),
+        "- with spikes, defaults <= 2x the defaults on the clean readings: %s (worst %s)" % (
+            pm(t["spiky_over_clean_worst"] <= 2), f(t["spiky_over_clean_worst"])),
+        "- without spikes, defaults <= 1.05x the fit without the spike test, caps of 60 deg and more: %s "
+        "(worst %s)" % (pm(t["clean_over_plain_worst"] <= 1.05), f(t["clean_over_plain_worst"], "%.3f")),
+        "- the blocked cell (45-deg cap about a sensor axis, 2 %%, N = 300, axis truths, %d trials): axis MAP "
+        "%s mG <= 1.1x the posterior bound at the truth (%s mG): %s (%s); axis ML %s mG, %sx the CRLB (%s mG)" % (
+            b["trials"], f(b["axis_map_mG"], "%.3f"), f(b["bayes_mG"], "%.3f"),
+            pm(b["map_over_bayes"] is not None and b["map_over_bayes"] <= 1.1), f(b["map_over_bayes"]),
+            f(b["axis_ml_mG"], "%.3f"), f(b["ml_over_crlb"]), f(b["crlb_mG"], "%.3f")),
+        "- the default path on 10^4 readings (90-deg cap, 2 %%) <= 8x the full model's two-step (%s ms): %s "
+        "(clean %s ms, %sx; with 2 %% spikes %s ms, %sx)" % (
+            f(1e3 * c["two_step_full_s"]), pm(max(c["defaults_clean_s"], c["defaults_spiky_s"]) <= 8 * c["two_step_full_s"]),
+            f(1e3 * c["defaults_clean_s"]), f(c["defaults_clean_s"] / c["two_step_full_s"], "%.1f"),
+            f(1e3 * c["defaults_spiky_s"]), f(c["defaults_spiky_s"] / c["two_step_full_s"], "%.1f"))])
+    return "\n\n".join([provenance(doc, "trust", extra), targets, body])
+
+
+def frag_trust_readme(doc):
+    tr = doc["trust"]
+    caps = sorted({r["cap_deg"] for r in tr["rows"]}, reverse=True)
+    rows = []
+    for cap in caps:
+        out = ["cap%.0f" % cap]
+        for spiky in (False, True):
+            rr = [r for r in tr["rows"] if r["cap_deg"] == cap and (r["spike_frac"] > 0) == spiky]
+            ok = sum(r["ok"] for r in rr)
+            b5 = sum(r["beyond_5_sigma"] for r in rr)
+            b10 = sum(r["beyond_10_percent"] for r in rr)
+            best = max((r["defaults_over_best"] for r in rr if r["defaults_over_best"] is not None), default=None)
+            other = max((r["defaults_over_clean_or_plain"] for r in rr
+                         if r["defaults_over_clean_or_plain"] is not None), default=None)
+            out += [f(best), f(other), f(100.0 * b5 / ok if ok else None, "%.1f"), b10]
+        rows.append(out)
+    extra = ("Grid: random poles (a cap about a random pole per trial); F = 0.5 G; N = 300, 1000, 3000; noise "
+             "0.5 %% and 2 %%; axis and soft truths; spikes 2 and 5 %% of the readings (0.05-0.2 G); %d trials per "
+             "cell. Worst cell of each cap: `/best` the defaults' hard-iron RMSE over the better fixed model's "
+             "(true or axis, MAP or ML); `/plain` (clean) over the fit without the spike test, `/clean` (spikes) "
+             "over the defaults on the readings before the spikes; `>5s %%` of the Ok results an axis more "
+             "than 5 reported sigmas off; `>10%%F` results that passed every gate more than 10 %% of F off."
+             % tr["trials"])
+    head = ["cover", "clean: /best", "/plain", ">5s %", ">10%F", "spikes: /best", "/clean", ">5s %", ">10%F"]
+    return "\n\n".join([provenance(doc, "trust", extra), table(head, rows)])
+
+
 # name -> (the study it needs, renderer, title)
 FRAGMENTS = {
     "models": ("models", frag_models, "Models on the random-pole grid (axis, full, auto)"),
+    "trust": ("trust", frag_trust, "The defaults on the random-pole grid: model choice, sigmas, gates, spikes"),
     "refine": ("refine", frag_refine, "Maximum-likelihood refinement against the Cramer-Rao bound"),
     "spikes": ("refine", frag_spikes, "Robust refinement with spikes"),
     "sample-buffer": ("refine", frag_buffer, "Refinement on a fixed-capacity SampleBuffer"),
@@ -444,12 +530,14 @@ FRAGMENTS = {
     # README blocks (not files of their own)
     "readme-accuracy": ("models", frag_models_readme, None),
     "readme-speed": ("speed", frag_speed_readme, None),
+    "readme-trust": ("trust", frag_trust_readme, None),
 }
 
 # docs/results/<file>.md -> the fragments it holds, in order
 FILES = {
     "accuracy": ["models", "sensor-axes", "claims"],
     "refinement": ["refine", "spikes", "sample-buffer", "refine-cost"],
+    "trust": ["trust"],
     "swing": ["swing"],
     "speed": ["speed"],
     "embedded": ["embedded"],
@@ -491,7 +579,8 @@ def render_files(docs):
     out = {}
     for fname, frags in FILES.items():
         parts = ["# " + {"accuracy": "Accuracy", "refinement": "Refinement", "swing": "Swing baseline",
-                         "speed": "Speed", "embedded": "Embedded figures"}[fname], GENERATED,
+                         "speed": "Speed", "embedded": "Embedded figures",
+                         "trust": "Trust in the defaults"}[fname], GENERATED,
                  "What every column means: [docs/guide/benchmark.md](../guide/benchmark.md). Regenerate with "
                  "`scripts/results.py render` after `scripts/results.py import` (CONTRIBUTING.md)."]
         for fr in frags:

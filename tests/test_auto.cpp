@@ -2,6 +2,7 @@
 // (diagnostics.hpp) against what the constructed motion must give.
 #include "catch.hpp"
 #include "test_support.hpp"
+#include "../bench/trust.hpp"
 
 #include <magcal/fit/auto_fit.hpp>
 #include <magcal/fit/quality.hpp>
@@ -786,4 +787,71 @@ TEST_CASE("quality: 2-D and float", "[quality]") {
   print_quality("2-D float normalised", qf);
   CHECK(qf.failed(Gate::MagnitudeSpread));
   CHECK(qf.verdict == Verdict::Reject);
+}
+
+TEST_CASE("trust: the benchmark's targets on a small seeded grid", "[auto][trust][montecarlo]") {
+  // The cells of bench/trust.hpp (magcal_bench --only trust), a few trials each: the targets the
+  // benchmark prints PASS/MISS for, on the cells where its grid passes them (docs/results/trust.md:
+  // full spheres and 90-degree caps, clean or spiked; the cap of 45 degrees clean). Spikes on caps
+  // of 60 degrees and less miss them there (the Huber refit's sigma and error) and are not
+  // claimed.
+  namespace tr = magcal::bench::trust;
+  const int trials = 8;
+  int beyond = 0, ok = 0;
+  auto run = [&](const tr::Cell& c, std::uint64_t seed) {
+    const tr::Tally t = tr::run_cell(c, trials, seed);
+    std::printf("  cap %.0f N %d noise %.1f %% %s spikes %.0f %%: Ok %d/%d (common %d), defaults %.3f mG, "
+                "/best %.2f, MAP/ML %.3f, /clean %.3f, /plain %.3f, > 5 sigma %d, accepted > 10 %% F %d\n",
+                c.cap_deg, c.samples, 100 * c.noise, c.soft ? "soft" : "axis", 100 * c.spikes, t.ok, t.trials,
+                t.common, 1e3 * t.rmse(tr::kDefaults), t.rmse(tr::kDefaults) / t.best_reference(),
+                t.rmse(t.true_map(c.soft)) / t.rmse(t.true_ml(c.soft)),
+                t.rmse(tr::kDefaults) / t.rmse(tr::kClean), t.rmse(tr::kDefaults) / t.rmse(tr::kPlain),
+                t.beyond_5_sigma, t.beyond_10_percent);
+    CHECK(t.ok == t.trials);
+    CHECK(t.common == t.trials);
+    CHECK(t.beyond_10_percent == 0);
+    beyond += t.beyond_5_sigma;
+    ok += t.ok;
+    return t;
+  };
+  // Determined cells: the defaults as good as the better fixed model, MAP costs nothing against
+  // ML, and without spikes the spike test changes nothing.
+  for (const tr::Cell& c : {tr::Cell{90, 1000, 0.005, true, 0.0, false}, tr::Cell{180, 300, 0.02, false, 0.0, false}}) {
+    const auto t = run(c, 9301 + std::uint64_t(c.cap_deg));
+    CHECK(t.rmse(tr::kDefaults) <= 1.3 * t.best_reference());
+    CHECK(t.rmse(t.true_map(c.soft)) <= 1.05 * t.rmse(t.true_ml(c.soft)));
+    CHECK(t.rmse(tr::kDefaults) <= 1.05 * t.rmse(tr::kPlain));
+  }
+  // Spikes on a full sphere and a 90-degree cap: within 2x of the same defaults on the readings
+  // before the spikes.
+  for (const tr::Cell& c : {tr::Cell{180, 300, 0.02, false, 0.05, false}, tr::Cell{90, 1000, 0.02, false, 0.02, false}}) {
+    const auto t = run(c, 9401 + std::uint64_t(c.cap_deg));
+    CHECK(t.rmse(tr::kDefaults) <= 1.3 * t.best_reference());
+    CHECK(t.rmse(tr::kDefaults) <= 2.0 * t.rmse(tr::kClean));
+    CHECK(t.spikes_found == t.trials);
+  }
+  // A narrow clean cap, where the full model is undetermined: no accepted result far off, and
+  // the sigma still holds.
+  run({45, 1000, 0.02, false, 0.0, false}, 9501);
+  CHECK(beyond == 0);
+  CHECK(ok == 5 * trials);
+  // A soft truth on a 45-degree cap, 0.5 %, N = 1000: in trial 20 of this seed the axis
+  // candidate's refinement failed and its two-step fit (hard iron 137 G, 275 F off) was Ok
+  // without evidence, which sent the choice to the F tests, which took it. Now the candidates
+  // with evidence decide (the full model, 0.009 G off).
+  const tr::Tally w = tr::run_cell({45, 1000, 0.005, true, 0.0, false}, 21, 29490401);
+  std::printf("  soft truth, 45-degree cap, 21 trials: defaults %.3f mG RMS\n", 1e3 * w.rmse(tr::kDefaults));
+  CHECK(w.common == 21);
+  CHECK(w.rmse(tr::kDefaults) < 0.1 * magcal::bench::grid::kField);
+  CHECK(w.pick[1] == 0);
+  // The blocked cell: a 45-degree cap about a sensor axis, 2 %, N = 300. The axis model's MAP fit
+  // within 1.1x the posterior bound at the truth, where its ML fit is far above the CRLB.
+  const tr::Tally e = tr::run_cell({45, 300, 0.02, false, 0.0, true}, 40, 9601);
+  const double map_bayes = e.rmse(tr::kAxisMap) / e.bayes_rms();
+  const double ml_crlb = e.rmse(tr::kAxisMl) / e.crlb_rms();
+  std::printf("  blocked cell: axis MAP %.2fx the posterior bound, axis ML %.2fx the CRLB (%d trials)\n", map_bayes,
+              ml_crlb, e.common);
+  CHECK(e.common >= 38);
+  CHECK(map_bayes <= 1.1);
+  CHECK(ml_crlb > 1.5);  // what the prior is for
 }

@@ -5,7 +5,9 @@
 //     log E = -C_data / (2 sigma^2) - chi2_prior / 2 + (log det C_post - log det C_prior) / 2
 // (MacKay 1992, eq. 2.12; sigma^2 the richest Ok candidate's noise variance, common to all; the
 // last term the Occam factor of the parameters the samples determine). The simplest Ok model is
-// kept unless a richer one's log E exceeds it by evidence_margin. The weights w_m = E_m / sum E
+// kept unless a richer one's log E exceeds it by evidence_margin; an Ok candidate whose
+// refinement did not end in a MAP fit (its two-step fit kept) has no evidence and is not
+// chosen. The weights w_m = E_m / sum E
 // widen the chosen hard iron's covariance by the positive part of sum_m w_m (C_b,m + d_m d_m' -
 // C_b) over the other candidates (d_m = b_m - b): the expected squared error of the chosen b
 // under the weighted models, so a close choice reports what it left out
@@ -627,11 +629,15 @@ AutoFitResult<Scalar, Dim> auto_fit(
     const auto& pr = options.refinement.prior;
     constexpr Scalar none = -std::numeric_limits<Scalar>::infinity();
     out.log_evidence = {{none, none, none}};
-    const int ok = int(out.sphere.ok()) + int(out.axis.ok()) + int(out.full.ok());
+    // An Ok candidate whose refinement did not end in a MAP fit (its two-step fit kept) takes
+    // no part: such a fit once sent the choice to the F tests below, which took it with a hard
+    // iron 275 field strengths off (bench/trust.hpp: a soft truth, 45-degree cap, N = 1000).
+    auto refined = [](const auto& r) { return r.ok() && r.refinement.refined; };
+    const int ok = int(refined(out.sphere)) + int(refined(out.axis)) + int(refined(out.full));
     int have = 0;
-    have += out.sphere.ok() && detail::log_evidence(out.sphere, variance, pr, out.log_evidence[0]);
-    have += out.axis.ok() && detail::log_evidence(out.axis, variance, pr, out.log_evidence[1]);
-    have += out.full.ok() && detail::log_evidence(out.full, variance, pr, out.log_evidence[2]);
+    have += refined(out.sphere) && detail::log_evidence(out.sphere, variance, pr, out.log_evidence[0]);
+    have += refined(out.axis) && detail::log_evidence(out.axis, variance, pr, out.log_evidence[1]);
+    have += refined(out.full) && detail::log_evidence(out.full, variance, pr, out.log_evidence[2]);
     evidence = ok > 0 && have == ok;
   }
   if (evidence) {
@@ -651,9 +657,11 @@ AutoFitResult<Scalar, Dim> auto_fit(
     if (!out.axis.ok()) bayes(out.full_vs_sphere, 2, 0);
     // The simplest Ok model, replaced by each richer one whose evidence exceeds the kept one's
     // by the margin.
-    int best = out.sphere.ok() ? 0 : (out.axis.ok() ? 1 : 2);
-    for (int m = best + 1; m < 3; ++m)
-      if (out.log_evidence[m] > out.log_evidence[best] + options.evidence_margin) best = m;
+    int best = -1;
+    for (int m = 0; m < 3; ++m)
+      if (std::isfinite(out.log_evidence[m]) &&
+          (best < 0 || out.log_evidence[m] > out.log_evidence[best] + options.evidence_margin))
+        best = m;
     out.chosen = best == 0 ? Model::Sphere : (best == 1 ? Model::AxisAligned : Model::Full);
     if (options.model_uncertainty) {
       // What the choice left out: sum over the other candidates m of w_m (C_b,m + d_m d_m' -
