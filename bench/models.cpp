@@ -291,9 +291,7 @@ nlohmann::json run_trust(const Settings& s, bool& ok) {
   const Eigen::Matrix3Xd u = grid::cap_about_random_pole(10000, 90.0, rng);
   const Eigen::Matrix3Xd h = sim::readings<double, 3>(truth, kF, 0.02 * kF, u, rng);
   Eigen::Matrix3Xd hs = h;
-  std::uniform_real_distribution<double> mag(0.05, 0.2);
-  std::uniform_int_distribution<Eigen::Index> which(0, h.cols() - 1);
-  for (int q = 0; q < 200; ++q) hs.col(which(rng)) += mag(rng) * sim::random_unit_vector(rng);
+  trust::add_spikes(hs, 200, rng);
   AutoOptions<double> opt;
   opt.fit.field_strength = kF;
   double sink = 0;

@@ -104,6 +104,14 @@ bool bounds(const Calibration<double, 3>& truth, double field, double sigma, con
   return std::isfinite(crlb_trace) && std::isfinite(bayes_trace);
 }
 
+/// Moves `count` readings of `h`, drawn with replacement, by 0.05-0.2 G each in a random
+/// direction (bench/refine.cpp's spikes).
+inline void add_spikes(Eigen::Matrix3Xd& h, int count, std::mt19937_64& rng) {
+  std::uniform_real_distribution<double> mag(0.05, 0.2);
+  std::uniform_int_distribution<Eigen::Index> which(0, h.cols() - 1);
+  for (int q = 0; q < count; ++q) h.col(which(rng)) += mag(rng) * sim::random_unit_vector(rng);
+}
+
 /// `trials` trials of one cell from `seed`; per trial, in this order: the truth, the cap's
 /// pole and directions, the readings, the spikes.
 inline Tally run_cell(const Cell& c, int trials, std::uint64_t seed) {
@@ -127,12 +135,7 @@ inline Tally run_cell(const Cell& c, int trials, std::uint64_t seed) {
     const Eigen::Matrix3Xd u = sim::cap_directions(c.samples, c.cap_deg, rng, pole);
     const Eigen::Matrix3Xd h = sim::readings<double, 3>(truth, kF, c.noise * kF, u, rng);
     Eigen::Matrix3Xd hs = h;
-    if (spiky) {
-      std::uniform_real_distribution<double> mag(0.05, 0.2);
-      std::uniform_int_distribution<Eigen::Index> which(0, c.samples - 1);
-      const int n = int(c.spikes * c.samples);
-      for (int q = 0; q < n; ++q) hs.col(which(rng)) += mag(rng) * sim::random_unit_vector(rng);
-    }
+    if (spiky) add_spikes(hs, int(c.spikes * c.samples), rng);
     ++t.trials;
     const auto r = auto_fit<double, 3>(hs, opt);
     const auto axis_ml = model_fit<model::Axis, double, 3>(hs, ml);

@@ -789,10 +789,11 @@ VectorFitResult<Scalar> vector_fit(const VectorSample<Scalar>* samples, std::siz
   if (map[5] >= 0) out.temperature = theta.row(map[5]).transpose();
   out.covariance.setZero();
   detail::vector_covariance(out, sand6, Eigen::Matrix<Scalar, 6, 1>(Eigen::Matrix<Scalar, 6, 1>::Zero()));
+  const Scalar det = out.m.determinant();
   if (!out.m.allFinite() || !out.hard_iron.allFinite() || !out.covariance.allFinite())
     out.set(Status::NumericalFailure, R::make(VectorCode::NumericalFailure));
-  else if (!(out.m.determinant() > Scalar(0)))
-    out.set(Status::Degenerate, R::make(VectorCode::Reflection).values(out.m.determinant()));
+  else if (!(det > Scalar(0)))
+    out.set(Status::Degenerate, R::make(VectorCode::Reflection).values(det));
   return out;
 }
 
