@@ -9,6 +9,8 @@
 #include <magcal/fit/refine.hpp>
 #include <magcal/fit/sample_buffer.hpp>
 
+#include <Eigen/Eigenvalues>
+
 #include <algorithm>
 #include <cmath>
 #include <limits>
@@ -302,6 +304,51 @@ TEMPLATE_TEST_CASE("the field estimated: the refinement keeps det(W) = 1 and rec
     CHECK(std::abs(r.calibration.hard_iron()(i) - truth.hard_iron()(i)) < 5.0 * s(i));
   CHECK(r.covariance_known);
   CHECK(r.covariance.allFinite());
+}
+
+TEST_CASE("the posterior's log det for the evidence: in the refinement's own parameters, the "
+          "field estimated or not", "[refine][prior]") {
+  // With the field estimated, the renormalisation (det A = 1) leaves the reported covariance
+  // singular along the scale; the evidence's Occam factor needs the posterior's log det before
+  // it (RefineSummary::log_det_posterior). The refinement with the field estimated holds R at
+  // the two-step's estimate; the same readings fitted with that R given are the same problem in
+  // the same parameters, so the two log dets agree to rounding, while the renormalised
+  // covariance's smallest equilibrated eigenvalue is rounding itself.
+  auto rng = test::seeded(790, "refine log det");
+  const double field = 50000.0;
+  const auto truth = sim::random_soft_iron_truth<3>(field, 0.1, 0.85, 1.15, rng);
+  const Eigen::Matrix3Xd h =
+      sim::readings<double, 3>(truth, field, 0.005 * field, sim::cap_directions(3000, 120.0, rng), rng);
+  const auto map = RefineOptions<double>::maximum_a_posteriori();
+  const auto two_step = TwoStep<double, 3, model::Full>().fit(h, TwoStepOptions<double>{});
+  REQUIRE(two_step.ok());
+  TwoStepOptions<double> given;
+  given.field_strength = two_step.field_strength;
+  const auto known = refined_fit<model::Full>(h, given, map);
+  const auto estimated = refined_fit<model::Full>(h, TwoStepOptions<double>{}, map);
+  REQUIRE(known.ok());
+  REQUIRE(estimated.ok());
+  REQUIRE(estimated.field_estimated);
+  REQUIRE(known.refinement.log_det_known);
+  REQUIRE(estimated.refinement.log_det_known);
+  // Field given: the log det of the covariance reported.
+  const double direct = std::log(known.covariance.determinant());
+  CHECK(std::abs(known.refinement.log_det_posterior - direct) < 1e-6 * std::abs(direct));
+  auto smallest = [](const Eigen::Matrix<double, 9, 9>& c) {
+    const Eigen::Matrix<double, 9, 1> d = c.diagonal().cwiseSqrt().cwiseInverse();
+    const Eigen::Matrix<double, 9, 9> e = d.asDiagonal() * c * d.asDiagonal();
+    return Eigen::SelfAdjointEigenSolver<Eigen::Matrix<double, 9, 9>>(e).eigenvalues()(0);
+  };
+  std::printf("  log det posterior: field given %.3f, estimated %.3f; smallest equilibrated eigenvalue "
+              "%.2e given, %.2e estimated (renormalised)\n", known.refinement.log_det_posterior,
+              estimated.refinement.log_det_posterior, smallest(known.covariance), smallest(estimated.covariance));
+  CHECK(std::abs(estimated.refinement.log_det_posterior - known.refinement.log_det_posterior) < 1e-6 * 90.0);
+  CHECK(smallest(known.covariance) > 1e-3);
+  CHECK(std::abs(smallest(estimated.covariance)) < 1e-10);
+  // Without the prior there is no evidence to compute: not known.
+  const auto ml = refined_fit<model::Full>(h, given);
+  REQUIRE(ml.ok());
+  CHECK_FALSE(ml.refinement.log_det_known);
 }
 
 TEMPLATE_TEST_CASE("float refinement agrees with double", "[refine]", (MD<model::Axis, 3>),

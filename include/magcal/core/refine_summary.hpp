@@ -71,6 +71,12 @@ struct RefineSummary : LmSummary<Scalar> {
   Scalar prior_variance = Scalar(0);
   /// The prior's term of final_cost (data's unit squared): prior_variance times its chi-square.
   Scalar prior_cost = Scalar(0);
+  /// log det of the posterior covariance in the refinement's own parameters (the prior on and
+  /// the covariance regular: `log_det_known`), taken before an estimated field's
+  /// renormalisation, which fixes det A = 1 and leaves `covariance` singular along the scale:
+  /// the Occam factor of auto_fit()'s evidence.
+  Scalar log_det_posterior = Scalar(0);
+  bool log_det_known = false;
   /// The largest share of the posterior information that the prior gives along any direction of
   /// the parameters, in [0, 1]: 0 without a prior, above 0.5 when along some direction the
   /// posterior variance is below half the data-only one (the prior, not the samples,

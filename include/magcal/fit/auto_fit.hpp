@@ -359,18 +359,12 @@ bool log_evidence(const FitResult<Scalar, Dim, Model>& r, Scalar variance,
   constexpr int P = Model::template parameters<Dim>;
   constexpr int Q = P - Dim;
   const auto& s = r.refinement;
-  if (!r.ok() || !s.refined || !s.prior || !r.covariance_known || !(s.prior_variance > Scalar(0)) ||
-      !(variance > Scalar(0)))
+  if (!r.ok() || !s.refined || !s.prior || !r.covariance_known || !s.log_det_known ||
+      !(s.prior_variance > Scalar(0)) || !(variance > Scalar(0)))
     return false;
-  // log det of the posterior covariance, equilibrated (its entries span many decades).
-  const Eigen::Matrix<Scalar, P, 1> d = r.covariance.diagonal();
-  if (!(d.minCoeff() > Scalar(0))) return false;
-  const Eigen::Matrix<Scalar, P, 1> dinv = d.cwiseSqrt().cwiseInverse();
-  const Eigen::Matrix<Scalar, P, P> c = dinv.asDiagonal() * r.covariance * dinv.asDiagonal();
-  const SmallLdlt<Scalar> ldlt(c);
-  const Eigen::Matrix<Scalar, P, 1> piv = ldlt.template vectorD<P>();
-  if (ldlt.info() != Eigen::Success || !(piv.minCoeff() > Scalar(0))) return false;
-  const Scalar log_det_post = d.array().log().sum() + piv.array().log().sum();
+  // In the refinement's own parameters: with the field estimated, `covariance` is singular
+  // along the scale that the renormalisation fixed (RefineSummary::log_det_posterior).
+  const Scalar log_det_post = s.log_det_posterior;
   const Scalar sb = prior.hard_iron * r.field_strength;
   Scalar log_det_prior = Scalar(Dim) * std::log(sb * sb);
   if constexpr (std::is_same_v<Model, model::Full>)

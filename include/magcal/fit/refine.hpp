@@ -655,6 +655,21 @@ void refine_renormalise(typename Refinement<Model, Scalar, Dim>::Theta& theta,
   data_cov = (t * data_cov * t.transpose()).eval();
 }
 
+/// log det of the symmetric `cov`, equilibrated (its entries span many decades); false unless
+/// every diagonal entry and every pivot of the equilibrated LDLT is positive.
+template <typename Scalar, int P>
+bool covariance_log_det(const Eigen::Matrix<Scalar, P, P>& cov, Scalar& out) noexcept {
+  const Eigen::Matrix<Scalar, P, 1> d = cov.diagonal();
+  if (!(d.minCoeff() > Scalar(0))) return false;
+  const Eigen::Matrix<Scalar, P, 1> dinv = d.cwiseSqrt().cwiseInverse();
+  const Eigen::Matrix<Scalar, P, P> c = dinv.asDiagonal() * cov * dinv.asDiagonal();
+  const SmallLdlt<Scalar> ldlt(c);
+  const Eigen::Matrix<Scalar, P, 1> piv = ldlt.template vectorD<P>();
+  if (ldlt.info() != Eigen::Success || !(piv.minCoeff() > Scalar(0))) return false;
+  out = d.array().log().sum() + piv.array().log().sum();
+  return std::isfinite(out);
+}
+
 /// One Levenberg-Marquardt run of refine() from `start` (options already checked): the robust
 /// scale, lm_minimise() with Nielsen's damping, the covariance, the renormalisation, and the
 /// result with its residual statistics and status (NumericalFailure without residuals,
@@ -668,6 +683,7 @@ FitResult<Scalar, Dim, Model> refine_once(const typename SamplesView<Scalar, Dim
   using Theta = typename R::Theta;
   using Vector = typename R::Vector;
   using Matrix = typename R::Matrix;
+  using PMatrix = typename R::PMatrix;
   constexpr int P = R::P;
 
   FitResult<Scalar, Dim, Model> out = start;
@@ -736,6 +752,9 @@ FitResult<Scalar, Dim, Model> refine_once(const typename SamplesView<Scalar, Dim
   out.refinement.prior_share = cv.prior_share;
   out.refinement.noise_sigma = std::sqrt(cv.variance);
   if (options.loss == Loss::None) out.refinement.scale = out.refinement.noise_sigma;
+  if (prior.on() && !cv.singular)
+    out.refinement.log_det_known = covariance_log_det<Scalar, P>(
+        PMatrix(Scalar(0.5) * (cv.cov + cv.cov.transpose())), out.refinement.log_det_posterior);
   Scalar field_out = field;
   if (start.field_estimated)
     refine_renormalise<Model, Scalar, Dim>(theta, cv.cov, cv.data_cov, field_out);
