@@ -513,7 +513,7 @@ CLI::App* add_fit_command(CLI::App& app, int* exit_code) {
                 "report the plain two-step fit, without the maximum-likelihood refinement (and "
                 "so without sigmas)");
   cmd->add_option("--robust", args->robust,
-                  "loss of the refinement: auto (the default: least squares, refitted with huber "
+                  "loss of the refinement: auto (the default: least squares, refitted with cauchy "
                   "when the residuals show spikes), none (least squares), huber or cauchy (a "
                   "robust start, then the loss)")
       ->check(CLI::IsMember({"auto", "none", "huber", "cauchy"}));

@@ -292,7 +292,7 @@ TEST_CASE("spikes: the false-alarm rate on clean logs and the refit's error on s
   CHECK(false_alarms <= 2);
 
   // 2 % and 5 % spikes on 90-degree caps and full spheres, N = 1000: found, refitted with
-  // Huber; the hard iron within 2x (plus a noise floor) of the same fit on the clean readings,
+  // Cauchy; the hard iron within 2x (plus a noise floor) of the same fit on the clean readings,
   // where the plain fit is many times off.
   double worst_ratio = 0.0, plain_worst = 0.0;
   for (double frac : {0.02, 0.05}) {
@@ -308,7 +308,7 @@ TEST_CASE("spikes: the false-alarm rate on clean logs and the refit's error on s
       CHECK(r.spikes.refitted);
       CHECK(r.spikes.count > r.spikes.critical);
       r.visit([](const auto& x) {
-        CHECK(x.refinement.loss == Loss::Huber);
+        CHECK(x.refinement.loss == Loss::Cauchy);
         CHECK(x.refinement.spikes.refitted);
       });
       const double e_clean = (clean.calibration().hard_iron() - s.truth.hard_iron()).norm();
@@ -324,7 +324,7 @@ TEST_CASE("spikes: the false-alarm rate on clean logs and the refit's error on s
   CHECK(plain_worst > 2.5);  // what the test is for (3.9 with clang)
 }
 
-TEST_CASE("spikes: found from the plain fit's residuals, refitted with Huber, said so", "[auto][spikes]") {
+TEST_CASE("spikes: found from the plain fit's residuals, refitted with Cauchy, said so", "[auto][spikes]") {
   AutoOptions<double> opt;
   opt.fit.field_strength = 50000.0;
   auto rng = magcal::test::seeded(881, "spikes");
@@ -339,7 +339,7 @@ TEST_CASE("spikes: found from the plain fit's residuals, refitted with Huber, sa
     REQUIRE(rs.ok());
     CHECK(rs.spikes.found());
     CHECK(rs.spikes.refitted);
-    rs.visit([](const auto& x) { CHECK(x.refinement.loss == Loss::Huber); });
+    rs.visit([](const auto& x) { CHECK(x.refinement.loss == Loss::Cauchy); });
     // Within 2x (plus a floor) of the same fit on the readings before the spikes.
     const auto rc = auto_fit<double, 3>(s.clean, opt);
     REQUIRE(rc.ok());
@@ -353,7 +353,7 @@ TEST_CASE("spikes: found from the plain fit's residuals, refitted with Huber, sa
   const auto one = model_fit<model::Axis, double, 3>(s.spiky, opt);
   REQUIRE(one.ok());
   CHECK(one.refinement.spikes.found());
-  CHECK(one.refinement.loss == Loss::Huber);
+  CHECK(one.refinement.loss == Loss::Cauchy);
   CHECK((one.calibration.hard_iron() - s.truth.hard_iron()).norm() < 300.0);
   // A loss given is used as given: no test.
   AutoOptions<double> given = opt;
@@ -792,9 +792,8 @@ TEST_CASE("quality: 2-D and float", "[quality]") {
 TEST_CASE("trust: the benchmark's targets on a small seeded grid", "[auto][trust][montecarlo]") {
   // The cells of bench/trust.hpp (magcal_bench --only trust), a few trials each: the targets the
   // benchmark prints PASS/MISS for, on the cells where its grid passes them (docs/results/trust.md:
-  // full spheres and 90-degree caps, clean or spiked; the cap of 45 degrees clean). Spikes on caps
-  // of 60 degrees and less miss them there (the Huber refit's sigma and error) and are not
-  // claimed.
+  // full spheres and 90- and 60-degree caps, clean or spiked; the cap of 45 degrees clean).
+  // Spikes on caps of 45 degrees and less miss some of them there and are not claimed.
   namespace tr = magcal::bench::trust;
   const int trials = 8;
   int beyond = 0, ok = 0;
@@ -822,9 +821,11 @@ TEST_CASE("trust: the benchmark's targets on a small seeded grid", "[auto][trust
     CHECK(t.rmse(t.true_map(c.soft)) <= 1.05 * t.rmse(t.true_ml(c.soft)));
     CHECK(t.rmse(tr::kDefaults) <= 1.05 * t.rmse(tr::kPlain));
   }
-  // Spikes on a full sphere and a 90-degree cap: within 2x of the same defaults on the readings
-  // before the spikes.
-  for (const tr::Cell& c : {tr::Cell{180, 300, 0.02, false, 0.05, false}, tr::Cell{90, 1000, 0.02, false, 0.02, false}}) {
+  // Spikes on a full sphere, a 90- and a 60-degree cap: within 2x of the same defaults on the
+  // readings before the spikes (with Huber's refit and the evidence's variance from its cost
+  // the grid's spiked 60-degree caps had 5.5 % of trials beyond 5 sigma, up to 5x the clean).
+  for (const tr::Cell& c : {tr::Cell{180, 300, 0.02, false, 0.05, false}, tr::Cell{90, 1000, 0.02, false, 0.02, false},
+                            tr::Cell{60, 1000, 0.02, false, 0.05, false}}) {
     const auto t = run(c, 9401 + std::uint64_t(c.cap_deg));
     CHECK(t.rmse(tr::kDefaults) <= 1.3 * t.best_reference());
     CHECK(t.rmse(tr::kDefaults) <= 2.0 * t.rmse(tr::kClean));
@@ -834,7 +835,7 @@ TEST_CASE("trust: the benchmark's targets on a small seeded grid", "[auto][trust
   // the sigma still holds.
   run({45, 1000, 0.02, false, 0.0, false}, 9501);
   CHECK(beyond == 0);
-  CHECK(ok == 5 * trials);
+  CHECK(ok == 6 * trials);
   // A soft truth on a 45-degree cap, 0.5 %, N = 1000: in trial 20 of this seed the axis
   // candidate's refinement failed and its two-step fit (hard iron 137 G, 275 F off) was Ok
   // without evidence, which sent the choice to the F tests, which took it. Now the candidates
@@ -844,6 +845,18 @@ TEST_CASE("trust: the benchmark's targets on a small seeded grid", "[auto][trust
   CHECK(w.common == 21);
   CHECK(w.rmse(tr::kDefaults) < 0.1 * magcal::bench::grid::kField);
   CHECK(w.pick[1] == 0);
+  // A soft truth on a 45-degree cap, 2 %, N = 300, 2 % spikes: in trial 69 of this seed the axis
+  // candidate's start had scale factors outside [0.2, 5], so it was refined without the prior
+  // and had no evidence, which again sent the choice to the F tests, which took it (hard iron
+  // 17.8 G, 35 F off; sigma 213 G). Now a candidate without evidence takes no part. (Trials 33
+  // and 85 stay 0.62 F off: the full model bends to the spikes, which moved readings off the
+  // cap, so the spike test does not fire; the gates reject both.)
+  const tr::Tally v = tr::run_cell({45, 300, 0.02, true, 0.02, false}, 70, 29488401);
+  std::printf("  soft truth, 45-degree cap, 2 %% spikes, 70 trials: defaults %.3f mG RMS over %d, %d accepted "
+              "beyond 10 %% F\n", 1e3 * v.rmse(tr::kDefaults), v.common, v.beyond_10_percent);
+  CHECK(v.ok == v.trials);
+  CHECK(v.beyond_10_percent == 0);
+  CHECK(v.rmse(tr::kDefaults) < 0.2 * magcal::bench::grid::kField);
   // The blocked cell: a 45-degree cap about a sensor axis, 2 %, N = 300. The axis model's MAP fit
   // within 1.1x the posterior bound at the truth, where its ML fit is far above the CRLB.
   const tr::Tally e = tr::run_cell({45, 300, 0.02, false, 0.0, true}, 40, 9601);

@@ -287,7 +287,7 @@ TEST_CASE("magcal fit: the refinement's sigmas, --no-refine and --robust", "[cli
     CHECK(std::abs(robust["hard_iron"][i].get<double>() - log.truth.hard_iron()(i)) <
           5.0 * j["hard_iron_sigma"][i].get<double>() + 2.0 * std::abs(j["hard_iron"][i].get<double>() - log.truth.hard_iron()(i)));
   // The default, --robust auto: the clean log's test finds nothing; on the spiky one it finds the
-  // spikes and refits with Huber, near the truth as well; --robust none keeps least squares.
+  // spikes and refits with Cauchy, near the truth as well; --robust none keeps least squares.
   REQUIRE(j["spikes"].is_object());
   CHECK(j["spikes"]["found"] == false);
   CHECK(j["loss"] == "none");
@@ -298,7 +298,7 @@ TEST_CASE("magcal fit: the refinement's sigmas, --no-refine and --robust", "[cli
   CHECK(dflt["spikes"]["found"] == true);
   CHECK(dflt["spikes"]["refitted"] == true);
   CHECK(dflt["spikes"]["count"].get<int>() > dflt["spikes"]["critical"].get<int>());
-  CHECK(dflt["loss"] == "huber");
+  CHECK(dflt["loss"] == "cauchy");
   const auto none = nlohmann::json::parse(
       magcal::test::run(kCli + " fit --field 48500 --robust none " + quote(dir.file("spiky.csv"))).out);
   CHECK(none["spikes"].is_null());

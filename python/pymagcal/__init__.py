@@ -296,7 +296,7 @@ def fit(samples: Any, field: Optional[float] = None, location: Optional[Sequence
     Marquardt on the residual normal to the ellipsoid), which gives ``sigma`` (the hard iron's
     1-sigma) and the covariance; with ``model="auto"`` every candidate is refined and the model is
     chosen on the refined likelihoods (as ``magcal fit`` does). ``robust``: "auto" (the default, as ``magcal fit
-    --robust auto``: least squares, fitted again with Huber when more of its residuals pass 6
+    --robust auto``: least squares, fitted again with Cauchy when more of its residuals pass 6
     robust scales than clean Gaussian readings would, at the 1e-3 level; ``refinement["spikes"]``
     gives the test), None (least squares), "huber" or "cauchy" (a robust start, then the loss),
     with ``robust_scale`` (0: 1.4826 x the median |residual|). ``max_iterations``: the

@@ -392,7 +392,7 @@ def main(argv: Optional[Sequence[str]] = None) -> int:
                    help="the plain two-step fit, without the maximum-likelihood refinement (no sigmas)")
     f.add_argument("--robust", choices=("auto", "none", "huber", "cauchy"), default="auto",
                    help="loss of the refinement: auto (the default: least squares, refitted with "
-                        "huber when the residuals show spikes), none, huber or cauchy")
+                        "cauchy when the residuals show spikes), none, huber or cauchy")
     f.add_argument("--prior", choices=("physical", "none"), default="physical",
                    help="prior of the refinement: physical (the default; scale factors about 1, "
                         "sigma 0.1; hard iron sigma 2 field strengths) or none (maximum likelihood)")

@@ -33,7 +33,7 @@ const char* scalar_suffix() {
 /// arithmetic nobody needs (pymagcal converts float32 samples to float64 for it, and says so).
 struct RefineArgs {
   bool enabled = false;
-  std::string loss = "auto";  ///< "auto" (least squares, refitted with Huber on spikes), "none", "huber", "cauchy"
+  std::string loss = "auto";  ///< "auto" (least squares, refitted with Cauchy on spikes), "none", "huber", "cauchy"
   double loss_scale = 0;
   int max_iterations = 200;
   std::string prior = "physical";  ///< "physical" (RefinePrior::physical(), maximum a posteriori) or "none"

@@ -201,9 +201,9 @@ def test_robust_refinement_resists_spikes(rng):
     err_plain = np.abs(plain.hard_iron - b).max()
     err_robust = np.abs(robust.hard_iron - b).max()
     assert err_robust < 0.05 < err_plain, (err_robust, err_plain)
-    # The default, robust="auto": the spike test fires on the plain fit and Huber refits.
+    # The default, robust="auto": the spike test fires on the plain fit and Cauchy refits.
     auto = pymagcal.fit(h, field=FIELD, model="axis")
-    assert auto.ok and auto.refinement["loss"] == "huber"
+    assert auto.ok and auto.refinement["loss"] == "cauchy"
     t = auto.refinement["spikes"]
     assert t["found"] and t["refitted"] and t["count"] > t["critical"] >= 0
     assert np.abs(auto.hard_iron - b).max() < 0.05 < err_plain

@@ -69,9 +69,13 @@
 // each (2.0e-9 at 6), so their count is about Poisson(N p); spikes are found when the count
 // passes the largest one that distribution reaches with probability above `level` (1e-3: at 6 s
 // one residual below N = 5e5, two at 10^6 and 10^7, four at 10^8). Then the
-// fit is made again with `loss` (Huber by default: a robust start, then the loss); auto_fit()
-// tests the richest Ok candidate and refits all three, so that the choice compares fits of one
-// loss. The test and whether it refitted are kept in refinement.spikes (and
+// fit is made again with `loss` (Cauchy by default: a robust start, then the loss; its weights
+// fall to nothing for gross errors, where Huber's keep a bounded pull, which on a narrow cap's
+// weakly determined directions left 1.3-2.2x the clean fit's error against Cauchy's 0.9-1.9x,
+// bench/trust.hpp); auto_fit() tests the richest Ok candidate and refits all three at the
+// richest refit's robust scale, so that the choice compares fits of one loss (the evidence then
+// takes the noise variance from the robust fit's scale, not from its cost, which the spikes
+// inflate). The test and whether it refitted are kept in refinement.spikes (and
 // AutoFitResult::spikes).
 #pragma once
 
@@ -116,7 +120,7 @@ struct SpikeOptions {
   Scalar threshold = Scalar(6);
   /// The test's false-alarm probability on clean Gaussian readings, in (0, 0.5].
   Scalar level = Scalar(1e-3);
-  Loss loss = Loss::Huber;  ///< of the refit: Huber or Cauchy
+  Loss loss = Loss::Cauchy;  ///< of the refit: Cauchy or Huber
 };
 
 template <typename Scalar>
@@ -578,10 +582,18 @@ AutoFitResult<Scalar, Dim> auto_fit(
     else if (out.axis.ok()) test = detail::spike_test(samples, out.axis, options.spikes);
     else if (out.sphere.ok()) test = detail::spike_test(samples, out.sphere, options.spikes);
     if (test.found()) {
-      const AutoOptions<Scalar> robust = detail::robust_options(options);
-      auto sphere = detail::model_fit_once<model::Sphere, Scalar, Dim>(samples, robust);
-      auto axis = detail::model_fit_once<model::Axis, Scalar, Dim>(samples, robust);
+      // At one robust scale, the richest Ok refit's (unless given): the candidates' losses
+      // are then one loss, and their costs compare in the evidence.
+      AutoOptions<Scalar> robust = detail::robust_options(options);
       auto full = detail::model_fit_once<model::Full, Scalar, Dim>(samples, robust);
+      const bool given = robust.refinement.loss_scale > Scalar(0);
+      if (!given && full.ok() && full.refinement.refined && full.refinement.scale > Scalar(0))
+        robust.refinement.loss_scale = full.refinement.scale;
+      auto axis = detail::model_fit_once<model::Axis, Scalar, Dim>(samples, robust);
+      if (!given && !(robust.refinement.loss_scale > Scalar(0)) && axis.ok() &&
+          axis.refinement.refined && axis.refinement.scale > Scalar(0))
+        robust.refinement.loss_scale = axis.refinement.scale;
+      auto sphere = detail::model_fit_once<model::Sphere, Scalar, Dim>(samples, robust);
       if (sphere.ok() || axis.ok() || full.ok()) {  // else the plain fits stay
         out.sphere = sphere;
         out.axis = axis;
@@ -611,9 +623,13 @@ AutoFitResult<Scalar, Dim> auto_fit(
   bool evidence = options.criterion == ModelCriterion::Evidence && options.refine &&
                   options.refinement.prior.enabled;
   if (evidence) {
+    // With a robust loss, the noise variance its residuals imply (the M-estimator's), not the
+    // cost per degree of freedom: the spikes' share of the cost would inflate it and discount
+    // the data against the Occam factors, keeping too simple a model.
     auto noise_of = [](const auto& r) {
       constexpr int p = std::decay_t<decltype(r)>::Parameters;
       const auto& s = r.refinement;
+      if (s.loss != Loss::None) return s.noise_sigma * s.noise_sigma;
       return r.samples > p ? (s.final_cost - s.prior_cost) / Scalar(r.samples - p) : Scalar(0);
     };
     Scalar variance = Scalar(0);
@@ -623,16 +639,17 @@ AutoFitResult<Scalar, Dim> auto_fit(
     const auto& pr = options.refinement.prior;
     constexpr Scalar none = -std::numeric_limits<Scalar>::infinity();
     out.log_evidence = {{none, none, none}};
-    // An Ok candidate whose refinement did not end in a MAP fit (its two-step fit kept) takes
-    // no part: such a fit once sent the choice to the F tests below, which took it with a hard
-    // iron 275 field strengths off (bench/trust.hpp: a soft truth, 45-degree cap, N = 1000).
+    // An Ok candidate without evidence takes no part: its refinement did not end in a MAP fit
+    // (its two-step fit kept), the prior was skipped (a start whose scale factors lie outside
+    // [0.2, 5]) or its posterior is singular. Such a fit once sent the whole choice to the F
+    // tests below, which took it with a hard iron 275 field strengths off (bench/trust.hpp: a
+    // soft truth, 45-degree cap, N = 1000), and another 35 (2 % spikes, N = 300).
     auto refined = [](const auto& r) { return r.ok() && r.refinement.refined; };
-    const int ok = int(refined(out.sphere)) + int(refined(out.axis)) + int(refined(out.full));
     int have = 0;
     have += refined(out.sphere) && detail::log_evidence(out.sphere, variance, pr, out.log_evidence[0]);
     have += refined(out.axis) && detail::log_evidence(out.axis, variance, pr, out.log_evidence[1]);
     have += refined(out.full) && detail::log_evidence(out.full, variance, pr, out.log_evidence[2]);
-    evidence = ok > 0 && have == ok;
+    evidence = have > 0;
   }
   if (evidence) {
     out.criterion = ModelCriterion::Evidence;

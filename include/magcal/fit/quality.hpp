@@ -88,7 +88,7 @@ enum class Gate : std::uint8_t {
   CorrectionOffDiagonal,  ///< every |W_ij| < off_diagonal_max, ArduPilot (hard)
   CorrectionEigenvalues,  ///< singular values of W in [eigen_min, eigen_max] (hard)
   ScaleFactor,            ///< singular values of W in [scale_min, scale_max] (soft)
-  Residual,               ///< RMS residual <= residual_max, ArduPilot's fitness (hard)
+  Residual,               ///< RMS residual (robust fit: its noise sigma) <= residual_max (hard)
   HardIronSigma,          ///< hard-iron 1-sigma (weakest direction) <= sigma_warn_ratio R (soft)
   HardIronSigmaMax,       ///< the same <= sigma_max_ratio R (hard)
   Converged,              ///< the refinement met its tolerances (soft)
@@ -404,7 +404,12 @@ Quality<Scalar> assess(const FitResult<Scalar, Dim, Model>& r, const Diagnostics
   set(Gate::ScaleFactor, false, extreme(o.scale_min, o.scale_max), o.scale_min, o.scale_max,
       GateUnit::None);
 
-  set(Gate::Residual, true, mg_value(r.residual_rms), -inf, mg_limit(o.residual_max_mg), mg_unit);
+  // With a robust loss, the noise its residuals imply (the M-estimator's scale): the spikes it
+  // set aside are not the sensor's noise, and the spike test reports them.
+  const auto& rs = r.refinement;
+  const bool robust = rs.refined && rs.loss != Loss::None && rs.noise_sigma > Scalar(0);
+  set(Gate::Residual, true, mg_value(robust ? rs.noise_sigma : r.residual_rms), -inf,
+      mg_limit(o.residual_max_mg), mg_unit);
 
   // The hard-iron 1-sigma along its weakest direction: the fit's covariance, else the bound.
   Scalar sigma = nan;
