@@ -134,6 +134,11 @@ class Calibration:
         self.diagnostics: Optional[Dict[str, Any]] = result.get("diagnostics")
         #: The automatic model choice (candidates and F tests) when model="auto" was asked.
         self.model_choice: Optional[Dict[str, Any]] = result.get("model_choice")
+        #: The acceptance gates (include/magcal/fit/quality.hpp, docs/guide/quality.md) as
+        #: ``magcal fit`` writes them: ``verdict`` ("accept", "warn" or "reject"), the counts of
+        #: failed hard and soft gates, and each gate's value, limit, unit and pass; None for a
+        #: streaming solve (it keeps no samples to judge).
+        self.quality: Optional[Dict[str, Any]] = result.get("quality")
         #: 1-sigma of the hard iron per axis (data's unit) from the refinement's covariance
         #: (refine.hpp); None for the linear two-step fit, which has none.
         self.sigma: Optional[np.ndarray] = (
@@ -157,6 +162,11 @@ class Calibration:
     @property
     def ok(self) -> bool:
         return self.status == "ok"
+
+    @property
+    def accepted(self) -> bool:
+        """Ok and no hard acceptance gate failed (what ``magcal fit`` exits 0 on, strict)."""
+        return self.ok and self.quality is not None and self.quality["verdict"] != "reject"
 
     @property
     def scale_factors(self) -> Optional[np.ndarray]:
@@ -271,7 +281,8 @@ def _resolve_field(samples_dim: int, field_strength: Optional[float],
 
 
 def fit(samples: Any, field: Optional[float] = None, location: Optional[Sequence[float]] = None,
-        date: Any = None, model: str = "auto", *, field_model: str = "igrf14", unit: str = "nT",
+        date: Any = None, model: str = "auto", *, field_model: str = "igrf14",
+        unit: Optional[str] = None,
         min_coverage: float = 0.05, alpha: float = 0.01, diagnostics: bool = True,
         refine: bool = True, robust: Optional[str] = "auto", robust_scale: float = 0.0,
         max_iterations: int = 200, prior: Optional[str] = "physical") -> Calibration:
@@ -280,8 +291,11 @@ def fit(samples: Any, field: Optional[float] = None, location: Optional[Sequence
     ``samples``: (N, 3) or (N, 2) array, one reading per row (sensor frame, any unit).
     ``field``: reference field strength in the data's unit (3-D: total intensity; 2-D:
     horizontal intensity); or ``location`` (lat_deg, lon_deg, height_m) with ``date`` to take it
-    from ``field_model`` ("igrf14" or "wmm2025"), the data being in ``unit`` (nT, uT, mG, G, T);
-    or neither, and the field is estimated with det(W) = 1.
+    from ``field_model`` ("igrf14" or "wmm2025"), the data being in ``unit`` (nT, uT, mG, G, T;
+    None: nT for the field model, and not known to the gates); or neither, and the field is
+    estimated with det(W) = 1. ``Calibration.quality`` holds the acceptance gates, with their
+    limits in mG when ``unit`` is given and as fractions of the field otherwise (as
+    ``magcal fit`` without a unit).
     ``model``: "sphere", "axis", "full" or "auto" (the default: with the prior and the
     refinement, the simplest model unless a richer one's Laplace-approximated evidence exceeds
     it by a log Bayes factor of 1, the chosen hard iron's sigma widened by what the choice left
@@ -325,7 +339,9 @@ def fit(samples: Any, field: Optional[float] = None, location: Optional[Sequence
     if model not in MODELS:
         raise ValueError(f"model must be one of {MODELS}, got {model!r}")
     a = _samples(samples)
-    strength, source, ref = _resolve_field(a.shape[1], field, location, date, field_model, unit)
+    if unit is not None and unit not in _NT_PER_UNIT:
+        raise ValueError(f"unit must be one of {sorted(_NT_PER_UNIT)} or None, got {unit!r}")
+    strength, source, ref = _resolve_field(a.shape[1], field, location, date, field_model, unit or "nT")
     if not (0.0 <= min_coverage < 1.0):
         raise ValueError(f"min_coverage must lie in [0, 1), got {min_coverage}")
     if not (0.0 < alpha <= 0.5):
@@ -333,7 +349,7 @@ def fit(samples: Any, field: Optional[float] = None, location: Optional[Sequence
     work = a.astype(np.float64) if (refine and a.dtype != np.float64) else a
     r = _core.fit(work, model, strength, float(min_coverage), float(alpha), bool(diagnostics),
                   bool(refine), robust or "none", float(robust_scale), int(max_iterations),
-                  prior or "none")
+                  prior or "none", _NT_PER_UNIT[unit] / 100.0 if unit else 0.0)
     r["field_source"] = source
     if ref is not None:
         r["reference_field"] = ref

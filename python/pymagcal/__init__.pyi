@@ -43,12 +43,15 @@ class Calibration:
     coverage: float
     diagnostics: Optional[Dict[str, Any]]
     model_choice: Optional[Dict[str, Any]]
+    quality: Optional[Dict[str, Any]]
     sigma: Optional[np.ndarray]
     correction_sigma: Optional[np.ndarray]
     refinement: Optional[Dict[str, Any]]
     covariance: Optional[np.ndarray]
     @property
     def ok(self) -> bool: ...
+    @property
+    def accepted(self) -> bool: ...
     @property
     def scale_factors(self) -> Optional[np.ndarray]: ...
     def raise_for_status(self) -> "Calibration": ...
@@ -57,7 +60,7 @@ class Calibration:
 
 def fit(samples: ArrayLike, field: Optional[float] = None,
         location: Optional[Sequence[float]] = None, date: Optional[DateLike] = None,
-        model: str = "auto", *, field_model: str = "igrf14", unit: str = "nT",
+        model: str = "auto", *, field_model: str = "igrf14", unit: Optional[str] = None,
         min_coverage: float = 0.05, alpha: float = 0.01, diagnostics: bool = True,
         refine: bool = True, robust: Optional[str] = "auto", robust_scale: float = 0.0,
         max_iterations: int = 200, prior: Optional[str] = "physical") -> Calibration: ...

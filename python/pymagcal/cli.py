@@ -186,7 +186,36 @@ def result_to_cli_json(cal: Calibration, unit: str) -> Dict[str, Any]:
     if cal.ok and cal.diagnostics is not None:
         j["diagnostics"] = _diagnostics_json(cal.diagnostics, cal.dim, cal.field_strength,
                                              cal.field_source, unit)
+    if cal.quality is not None:
+        j["quality"] = cal.quality
     return j
+
+
+def _short(v: Any) -> str:
+    """apps/fit_json.cpp format_short(): %.3g."""
+    return "%.3g" % v
+
+
+def quality_messages(q: Dict[str, Any]) -> List[str]:
+    """apps/fit_json.cpp quality_messages(): a line per failed gate, then the verdict."""
+    def text(v: Any, unit: str) -> str:
+        number = isinstance(v, (int, float)) and not isinstance(v, bool)
+        s = _short(v) if number else "unknown"
+        return s if (not unit or not number) else s + " " + unit
+    out: List[str] = []
+    for g in q["gates"]:
+        if g["pass"]:
+            continue
+        line = (f"gate {g['name']} failed ({'hard' if g['hard'] else 'soft'}): "
+                + text(g["value"], g["unit"]))
+        if g["bound"] == "range":
+            line += ", limits " + text(g["limit"][0], "") + " to " + text(g["limit"][1], g["unit"])
+        else:
+            line += (", at least " if g["bound"] == "min" else ", at most ") + text(g["limit"], g["unit"])
+        out.append(line + "; " + g["meaning"])
+    if out:
+        out.append(f"quality: {q['verdict']} ({q['hard_failures']} hard, {q['soft_failures']} soft gate(s) failed)")
+    return out
 
 
 def _parse_location(text: str) -> Sequence[float]:
@@ -287,6 +316,7 @@ def run_fit(args: argparse.Namespace) -> int:
             if named and args.unit_given and args.unit != named:
                 raise UsageError(f"--unit {args.unit} but the columns' names say {named} ({names[0]})")
             h, unit = loaded.mag, (named or args.unit)
+            unit_known = bool(named) or args.unit_given
             skipped, rows, in_window = loaded.meta["skipped_rows"], loaded.meta["rows"], loaded.meta["in_window"]
             if skipped:
                 print(f"magcal fit: warning: skipped {skipped} row(s) with NaN or Inf in the field "
@@ -297,6 +327,7 @@ def run_fit(args: argparse.Namespace) -> int:
                 raise UsageError("a log gives a 3-axis magnetometer: use --dim 3")
             # The fit works in the unit asked for (--unit, default the log's own).
             unit = args.unit if args.unit_given else loaded.unit
+            unit_known = True
             h = loaded.mag * readers.unit_factor(loaded.unit, unit)
             if window is not None:
                 keep = (loaded.t >= window[0]) & (loaded.t <= window[1])
@@ -330,7 +361,8 @@ def run_fit(args: argparse.Namespace) -> int:
         cal = fit_samples(h, field=args.field,
                           location=_parse_location(args.location) if args.location else None,
                           date=args.date or None, model=args.model, field_model=args.field_model,
-                          unit=unit if unit in _NT_PER_UNIT else "nT", min_coverage=args.min_coverage,
+                          unit=unit if (unit_known and unit in _NT_PER_UNIT) else None,
+                          min_coverage=args.min_coverage,
                           refine=not args.no_refine,
                           robust=None if args.robust == "none" else args.robust,
                           prior=None if args.prior == "none" else args.prior,
@@ -362,7 +394,20 @@ def run_fit(args: argparse.Namespace) -> int:
     sys.stdout.write(text)
     if args.plot:
         _plot(args.plot, h, cal)
-    return EXIT_OK if cal.ok else EXIT_CANNOT_CALIBRATE
+    if not cal.ok:
+        return EXIT_CANNOT_CALIBRATE
+    # The failed gates, with their numbers, on stderr; a failed hard gate is exit 3 when strict
+    # (as magcal fit --accept).
+    q = j.get("quality")
+    if q is None:
+        return EXIT_OK
+    for line in quality_messages(q):
+        print("magcal fit: " + line, file=sys.stderr)
+    if q["verdict"] == "reject" and args.accept == "strict":
+        print("magcal fit: rejected: a hard acceptance gate failed (--accept warn to accept it anyway; "
+              "the JSON's \"quality\" lists every gate)", file=sys.stderr)
+        return EXIT_CANNOT_CALIBRATE
+    return EXIT_OK
 
 
 def main(argv: Optional[Sequence[str]] = None) -> int:
@@ -393,6 +438,9 @@ def main(argv: Optional[Sequence[str]] = None) -> int:
     f.add_argument("--robust", choices=("auto", "none", "huber", "cauchy"), default="auto",
                    help="loss of the refinement: auto (the default: least squares, refitted with "
                         "cauchy when the residuals show spikes), none, huber or cauchy")
+    f.add_argument("--accept", choices=("strict", "warn"), default="strict",
+                   help="acceptance gates (docs/guide/quality.md): strict (the default) exits 3 when a "
+                        "hard gate fails; warn prints the failed gates on stderr and exits 0")
     f.add_argument("--prior", choices=("physical", "none"), default="physical",
                    help="prior of the refinement: physical (the default; scale factors about 1, "
                         "sigma 0.1; hard iron sigma 2 field strengths) or none (maximum likelihood)")

@@ -6,6 +6,7 @@
 
 #include "bindings.hpp"
 
+#include <magcal/fit/quality.hpp>
 #include <magcal/fit/refine.hpp>
 #include <magcal/fit/segments.hpp>
 // The module in the build tree (tests/python.cmake) links the explicit instantiations the tests
@@ -119,35 +120,85 @@ void add_refinement(nb::dict& d, const magcal::FitResult<S, D, Model>& r) {
   }
 }
 
+/// The acceptance gates (quality.hpp) as magcal fit writes its "quality" object
+/// (apps/fit_json.cpp quality_json()): the same keys, nulls and meanings.
+template <typename S>
+nb::dict quality_dict(const magcal::Quality<S>& q) {
+  auto number = [](double v) -> nb::object {
+    return std::isfinite(v) ? nb::object(nb::float_(v)) : nb::object(nb::none());
+  };
+  nb::list gates;
+  for (const auto& g : q.gates) {
+    nb::dict x;
+    x["name"] = g.name();
+    x["value"] = g.evaluated ? number(double(g.value)) : nb::object(nb::none());
+    if (g.has_lower() && g.has_upper()) {
+      nb::list limit;
+      limit.append(double(g.lower));
+      limit.append(double(g.upper));
+      x["limit"] = limit;
+    } else {
+      x["limit"] = g.has_lower() ? number(double(g.lower)) : number(double(g.upper));
+    }
+    x["bound"] = g.has_lower() && g.has_upper() ? "range" : (g.has_lower() ? "min" : "max");
+    x["unit"] = magcal::to_string(g.unit);
+    x["pass"] = g.pass;
+    x["hard"] = g.hard;
+    x["evaluated"] = g.evaluated;
+    if (!g.pass) x["meaning"] = magcal::describe_failure(g.id);
+    gates.append(x);
+  }
+  nb::dict d;
+  d["verdict"] = magcal::to_string(q.verdict);
+  d["hard_failures"] = q.failures(true);
+  d["soft_failures"] = q.failures(false);
+  d["gates"] = gates;
+  return d;
+}
+
+/// The gates' limits: in mG when the data's unit is known (mg_per_unit > 0), as magcal fit.
+template <typename S>
+magcal::QualityOptions<S> quality_options(double mg_per_unit) {
+  magcal::QualityOptions<S> o;
+  if (mg_per_unit > 0) o.milligauss_per_unit = S(mg_per_unit);
+  return o;
+}
+
 template <typename S, int D, typename Model>
 nb::dict fit_one(const SamplesIn<S, D>& a, const magcal::TwoStepOptions<S>& options,
-                 bool diagnostics, const RefineArgs& ra) {
+                 bool diagnostics, const RefineArgs& ra, double mg_per_unit) {
   // Through a Ref (no copy): the signatures of the instantiations instances/ shares.
   const Eigen::Ref<const Eigen::Matrix<S, D, Eigen::Dynamic>> h = as_columns<S, D>(a);
   // model_fit(): the path magcal fit --model takes (the two-step, refined when asked; a
   // refinement that reached its iteration limit is kept and Ok, its termination saying so).
   const auto opt = auto_options(options, ra);
   magcal::FitResult<S, D, Model> r;
-  magcal::Diagnostics<S, D> diag;
+  magcal::Diagnostics<S, D> diag, gated;
+  magcal::Quality<S> quality;
   {
     nb::gil_scoped_release release;
     r = magcal::model_fit<Model, S, D>(h, opt);
-    if (r.ok() && diagnostics) diag = magcal::diagnose<Model>(r, h);
+    // The gates read the diagnostics whatever the status (apps/cmd_fit.cpp fit_model()).
+    gated = magcal::diagnose<Model>(r, h);
+    if (r.ok() && diagnostics) diag = gated;
+    quality = magcal::assess(r, gated, h, quality_options<S>(mg_per_unit));
   }
   nb::dict d = result_dict(r);
   add_refinement(d, r);
   d["diagnostics"] = diagnostics_dict(diag);
+  d["quality"] = quality_dict(quality);
   return d;
 }
 
 template <typename S, int D>
 nb::dict fit_auto(const SamplesIn<S, D>& a, const magcal::TwoStepOptions<S>& options, S alpha,
-                  bool diagnostics, const RefineArgs& ra) {
+                  bool diagnostics, const RefineArgs& ra, double mg_per_unit) {
   const auto h = as_columns<S, D>(a);
   // auto_fit refines every candidate and chooses on the refined likelihoods (auto_fit.hpp), as
   // magcal fit does.
   auto opt = auto_options(options, ra);
   opt.alpha = alpha;
+  opt.quality = quality_options<S>(mg_per_unit);
   magcal::AutoFitResult<S, D> r;
   {
     nb::gil_scoped_release release;
@@ -181,6 +232,7 @@ nb::dict fit_auto(const SamplesIn<S, D>& a, const magcal::TwoStepOptions<S>& opt
   choice["model_weight"] = weight;
   choice["hard_iron_widened"] = r.hard_iron_widened;
   d["model_choice"] = choice;
+  d["quality"] = quality_dict(r.quality);
   return d;
 }
 
@@ -196,16 +248,18 @@ template <typename S, int D>
 nb::dict fit(const SamplesIn<S, D>& a, const std::string& model, std::optional<double> field,
              double min_coverage, double alpha, bool diagnostics, bool refine,
              const std::string& loss, double loss_scale, int max_iterations,
-             const std::string& prior) {
+             const std::string& prior, double mg_per_unit) {
   const auto o = make_options<S>(field, min_coverage);
   RefineArgs ra{refine, loss, loss_scale, max_iterations, prior};
   if (refine && !std::is_same_v<S, double>)
     throw nb::value_error("the refinement is bound in float64 only: pass float64 samples");
   if (refine) (void)refine_options(ra);  // an unknown loss is an error before any work
-  if (model == "sphere") return fit_one<S, D, magcal::model::Sphere>(a, o, diagnostics, ra);
-  if (model == "axis") return fit_one<S, D, magcal::model::Axis>(a, o, diagnostics, ra);
-  if (model == "full") return fit_one<S, D, magcal::model::Full>(a, o, diagnostics, ra);
-  if (model == "auto") return fit_auto<S, D>(a, o, S(alpha), diagnostics, ra);
+  if (!(mg_per_unit >= 0) || !std::isfinite(mg_per_unit))
+    throw nb::value_error("mg_per_unit must be finite and >= 0 (0: the unit is not known)");
+  if (model == "sphere") return fit_one<S, D, magcal::model::Sphere>(a, o, diagnostics, ra, mg_per_unit);
+  if (model == "axis") return fit_one<S, D, magcal::model::Axis>(a, o, diagnostics, ra, mg_per_unit);
+  if (model == "full") return fit_one<S, D, magcal::model::Full>(a, o, diagnostics, ra, mg_per_unit);
+  if (model == "auto") return fit_auto<S, D>(a, o, S(alpha), diagnostics, ra, mg_per_unit);
   throw nb::value_error(("model must be 'sphere', 'axis', 'full' or 'auto', got '" + model + "'").c_str());
 }
 
@@ -296,8 +350,9 @@ void register_fit(nb::module_& m) {
   m.def("fit", &fit<S, D>, nb::arg("samples"), nb::arg("model"), nb::arg("field").none(),
         nb::arg("min_coverage"), nb::arg("alpha"), nb::arg("diagnostics"), nb::arg("refine"),
         nb::arg("loss"), nb::arg("loss_scale"), nb::arg("max_iterations"), nb::arg("prior"),
+        nb::arg("mg_per_unit"),
         "fit(samples (N, D) C-contiguous, model, field, min_coverage, alpha, diagnostics, "
-        "refine, loss, loss_scale, max_iterations, prior) -> dict");
+        "refine, loss, loss_scale, max_iterations, prior, mg_per_unit) -> dict");
   if constexpr (std::is_same_v<S, double>) {
     // segments.hpp's calibration window (double only: pymagcal converts float32 for it).
     m.def("calibration_window", [](const SamplesIn<S, D>& a, const WeightsIn<S>& t, double min_coverage) {

@@ -16,7 +16,11 @@ import pymagcal
 from conftest import FIELD, TRUTHS, simulate
 
 
-def run(*args):
+def run(*args, accept="warn"):
+    """python -m pymagcal ARGS; `fit` with `--accept warn` unless `accept` says otherwise, as
+    cli_args() gives the C++ CLI, so that the exit codes say whether a fit was made."""
+    if args and args[0] == "fit" and accept is not None and "--accept" not in args:
+        args = ("fit", "--accept", accept, *args[1:])
     p = subprocess.run([sys.executable, "-m", "pymagcal", *args], capture_output=True, text=True,
                        env=dict(os.environ))
     return p.returncode, p.stdout, p.stderr
@@ -50,20 +54,10 @@ def assert_same_json(a, b, path="$"):
 
 
 def cli_args(args):
-    """The C++ CLI's arguments for a comparison with pymagcal: `--accept warn`, since pymagcal
-    has no acceptance gates yet (a failed hard gate makes `magcal fit` exit 3 by default)."""
+    """The C++ CLI's arguments for a comparison with pymagcal: `--accept warn`, as run() gives
+    pymagcal (a failed hard gate makes both exit 3 by default: test_fit_gates_strict)."""
     assert args[0] == "fit"
     return ["fit", "--accept", "warn", *args[1:]]
-
-
-def cli_only_removed(j):
-    """The C++ CLI's JSON without what pymagcal does not write yet: the acceptance gates
-    (`quality`, issue 32 part 4: include/magcal/fit/quality.hpp is not bound). The gates are
-    still checked for form here; their values by tests/test_auto.cpp and tests/test_cli.cpp."""
-    if "quality" in j:
-        q = j.pop("quality")
-        assert q["verdict"] in ("accept", "warn", "reject") and q["gates"], q
-    return j
 
 
 @pytest.mark.parametrize("model", ["auto", "axis", "full", "sphere"])
@@ -85,7 +79,33 @@ def test_fit_csv_prints_the_cli_json(rng, tmp_path, model):
     if cli:
         p = subprocess.run([cli, *cli_args(args)], capture_output=True, text=True)
         assert p.returncode == code
-        assert_same_json(cli_only_removed(json.loads(p.stdout)), j)
+        assert_same_json(json.loads(p.stdout), j)
+
+
+def test_fit_gates_strict(rng, tmp_path):
+    """The acceptance gates as magcal fit applies them: 30 readings for the axis model's 6
+    parameters fail samples_per_parameter (a hard gate): exit 3 by default, every failed gate
+    named on stderr with its numbers, the same JSON and lines from both CLIs; --accept warn 0."""
+    a, b = TRUTHS["axis"]
+    csv = tmp_path / "short.csv"
+    write_csv(csv, simulate(rng, 30, a, b, FIELD, 0.05))
+    args = ["fit", "--model", "axis", "--field", str(FIELD), str(csv)]
+    code, out, err = run(*args, accept=None)
+    assert code == 3, err
+    j = json.loads(out)
+    assert j["status"] == "ok" and j["quality"]["verdict"] == "reject"
+    gate = {g["name"]: g for g in j["quality"]["gates"]}["samples_per_parameter"]
+    assert not gate["pass"] and gate["hard"] and gate["value"] == 5 and gate["limit"] == 10
+    assert "gate samples_per_parameter failed (hard): 5 samples, at least 10 samples" in err
+    assert "rejected: a hard acceptance gate failed" in err
+    code, _, err_warn = run(*args, accept="warn")
+    assert code == 0 and "rejected" not in err_warn
+    cli = os.environ.get("MAGCAL_CLI")
+    if cli:
+        p = subprocess.run([cli, *args], capture_output=True, text=True)
+        assert p.returncode == 3
+        assert_same_json(json.loads(p.stdout), j)
+        assert p.stderr.splitlines() == err.splitlines()
 
 
 def test_fit_refusal_and_usage_exit_codes(rng, tmp_path):
@@ -101,7 +121,7 @@ def test_fit_refusal_and_usage_exit_codes(rng, tmp_path):
     if cli:
         p = subprocess.run([cli, *cli_args(["fit", "--model", "axis", str(csv)])], capture_output=True, text=True)
         assert p.returncode == 3
-        assert_same_json(cli_only_removed(json.loads(p.stdout)), j)
+        assert_same_json(json.loads(p.stdout), j)
     code, _, err = run("fit", "--field", "-1", str(csv))
     assert code == 2 and "--field must be a positive" in err
     code, _, err = run("fit", str(tmp_path / "missing.csv"))
@@ -202,7 +222,7 @@ def test_fit_window_matches_the_cli(tmp_path, window):
     if cli:
         p = subprocess.run([cli, *cli_args(args)], capture_output=True, text=True)
         assert p.returncode == code
-        assert_same_json(cli_only_removed(json.loads(p.stdout)), j)
+        assert_same_json(json.loads(p.stdout), j)
 
 
 def test_fit_window_auto_needs_time(tmp_path):

@@ -218,3 +218,23 @@ def test_float32_refinement_runs_in_double_and_returns_float32(rng):
     c64 = pymagcal.fit(h.astype(np.float32).astype(np.float64), field=FIELD, model="full")
     assert c32.hard_iron.dtype == np.float32 and c32.sigma.dtype == np.float32
     np.testing.assert_allclose(c32.hard_iron, c64.hard_iron, rtol=1e-6)
+
+
+def test_fit_quality_gates(rng):
+    """Calibration.quality: the acceptance gates of magcal fit (quality.hpp), in mG when the unit
+    is given, as fractions of the field otherwise; `accepted` false when a hard gate fails."""
+    a, b = TRUTHS["axis"]
+    h = simulate(rng, 800, a, b, FIELD, 0.05)
+    gate = lambda cal, name: {g["name"]: g for g in cal.quality["gates"]}[name]  # noqa: E731
+    cal = pymagcal.fit(h, field=FIELD)
+    assert cal.ok and cal.accepted and cal.quality["verdict"] == "accept"
+    assert cal.quality["hard_failures"] == 0 and gate(cal, "residual")["unit"] == "R"
+    assert gate(cal, "residual")["value"] == pytest.approx(cal.residual_rms / FIELD, rel=1e-12)
+    in_ut = pymagcal.fit(h, field=FIELD, unit="uT")  # 1 uT = 10 mG
+    assert gate(in_ut, "residual")["unit"] == "mG"
+    assert gate(in_ut, "residual")["value"] == pytest.approx(10.0 * in_ut.residual_rms, rel=1e-12)
+    few = pymagcal.fit(h[:30], field=FIELD, model="axis")
+    assert few.ok and not few.accepted and few.quality["verdict"] == "reject"
+    assert not gate(few, "samples_per_parameter")["pass"]
+    with pytest.raises(ValueError, match="unit must be one of"):
+        pymagcal.fit(h, field=FIELD, unit="furlongs")
