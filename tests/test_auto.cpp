@@ -334,7 +334,7 @@ TEST_CASE("spikes: found from the plain fit's residuals, refitted with Cauchy, s
     REQUIRE(r.ok());
     CHECK(r.spikes.computed);
     CHECK_FALSE(r.spikes.found());
-    const auto s = spiky_log(1000, 180.0, 0.05, rng);
+    const auto s = spiky_log(1000, 90.0, 0.05, rng);
     const auto rs = auto_fit<double, 3>(s.spiky, opt);
     REQUIRE(rs.ok());
     CHECK(rs.spikes.found());
@@ -345,7 +345,8 @@ TEST_CASE("spikes: found from the plain fit's residuals, refitted with Cauchy, s
     REQUIRE(rc.ok());
     const double e = (rs.calibration().hard_iron() - s.truth.hard_iron()).norm();
     const double e_clean = (rc.calibration().hard_iron() - s.truth.hard_iron()).norm();
-    INFO("error " << e << " nT, on the clean readings " << e_clean);
+    std::printf("  one 90-degree cap log, 5 %% spikes: hard-iron error %.0f nT, on the clean readings %.0f nT\n", e,
+                e_clean);
     CHECK(e < 2.0 * (e_clean + 20.0));
   }
   // One model (model_fit, magcal fit --model axis): the same test on its own residuals.
