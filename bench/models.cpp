@@ -7,9 +7,9 @@
 // - soft: the same hard iron and a symmetric A with diagonal in [0.8, 1.2], off-diagonal up to
 //   0.1, eigenvalues in [0.8, 1.2] (sim::random_soft_iron_truth).
 // F = 0.5 G, noise 0.5 % and 2 % of F per axis, `samples` readings per trial. Methods: the axis
-// and full models (R known), each the two-step refined by maximum likelihood (refine.hpp), as
-// auto_fit() makes its candidates, and auto_fit()'s choice among them (F test on the refined
-// costs). The Cramer-Rao bound is that of the truth's own model (axis or full, crlb.hpp) at the
+// and full models (R known) as auto_fit() makes its candidates with its defaults (the two-step
+// refined by MAP under the physical prior, the spike test), and auto_fit()'s choice among them
+// (the evidence). The Cramer-Rao bound is that of the truth's own model (axis or full, crlb.hpp) at the
 // truth; b/CR is the hard-iron RMSE over it.
 // Targets (printed PASS/MISS): the full model on a full sphere within 1.2x its bound; on axis
 // truths auto picks the axis model in >= 90 % of the trials whose axis bound is finite; on soft

@@ -104,8 +104,9 @@ def models_table(doc, dims=(3, 2)):
              "2-D arcs of 360, 180, 120 deg from a random start heading); F = 0.5 G; N = %s samples per "
              "trial; %s trials per cell; noise 0.5 %% and 2 %% of F per axis. Truths `axis`: hard iron up "
              "to F per axis, scale factors 0.85-1.15; `soft`: the same hard iron and a symmetric soft iron "
-             "(off-diagonals up to 0.1, eigenvalues 0.8-1.2). Fits: `axis` and `full` each the two-step "
-             "refined by maximum likelihood, `auto` choosing among the refined fits; all with F known."
+             "(off-diagonals up to 0.1, eigenvalues 0.8-1.2). Fits: `axis` and `full` are `auto_fit()`'s "
+             "candidates with its defaults (the two-step refined by MAP under the physical prior, the spike "
+             "test), `auto` its choice among them by the evidence; all with F known."
              % (samples(doc), "/".join(str(x) for x in trials)))
     head = ["truth", "cover", "noise %F", "CRLB_b mG", "axis b/CR", "full b/CR", "auto b/CR",
             "auto: %sphere", "%axis", "%full", "auto/best"]
@@ -369,7 +370,8 @@ def frag_speed(doc):
             v = b["ns_per_item"]
             batch.append(["`%s`" % b["benchmark"], f(v * b["items_per_iteration"] / 1e6, "%.3f")
                           if v is not None else "n/a", f(v)])
-    batch_t = table(["batch two-step (QR), F known", "ms per fit", "ns per sample"], batch)
+    batch_t = table(["batch two-step (`batch/qr/`: QR; the rest the default solver), F known", "ms per fit",
+                     "ns per sample"], batch)
     return "\n\n".join([provenance(doc, "speed", speed_extra(doc)), per_sample, batch_t, frag_speed_targets(doc)])
 
 
@@ -404,7 +406,7 @@ def frag_speed_readme(doc):
     tally = "Speed targets: %d of %d PASS%s (every target: [docs/results/speed.md](docs/results/speed.md))." % (
         n_pass, len(tg), ("; MISS: " + "; ".join(misses)) if misses else "")
     return "\n\n".join([provenance(doc, "speed", speed_extra(doc)), per,
-                        table(["batch two-step (QR), F known", "ms per fit"], batch), tally])
+                        table(["batch two-step (default solver), F known", "ms per fit"], batch), tally])
 
 
 def frag_embedded(doc):
