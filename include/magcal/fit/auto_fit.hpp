@@ -70,13 +70,12 @@
 // passes the largest one that distribution reaches with probability above `level` (1e-3: at 6 s
 // one residual below N = 5e5, two at 10^6 and 10^7, four at 10^8). Then the
 // fit is made again with `loss` (Cauchy by default: a robust start, then the loss; its weights
-// fall to nothing for gross errors, where Huber's keep a bounded pull, which on a narrow cap's
-// weakly determined directions left 1.3-2.2x the clean fit's error against Cauchy's 0.9-1.9x,
-// bench/trust.hpp); auto_fit() tests the richest Ok candidate and refits all three at the
-// richest refit's robust scale, so that the choice compares fits of one loss (the evidence then
-// takes the noise variance from the robust fit's scale, not from its cost, which the spikes
-// inflate). The test and whether it refitted are kept in refinement.spikes (and
-// AutoFitResult::spikes).
+// fall to nothing for gross errors, where Huber's keep a bounded pull that a narrow cap's weakly
+// determined directions follow: docs/theory/refinement.md); auto_fit() tests the richest Ok
+// candidate and refits all three at the richest refit's robust scale, so that the choice
+// compares fits of one loss (the evidence then takes the noise variance from the robust fit's
+// scale, not from its cost, which the spikes inflate). The test and whether it refitted are kept
+// in refinement.spikes (and AutoFitResult::spikes).
 #pragma once
 
 #include "magcal/core/option_check.hpp"
@@ -643,7 +642,7 @@ AutoFitResult<Scalar, Dim> auto_fit(
     // (its two-step fit kept), the prior was skipped (a start whose scale factors lie outside
     // [0.2, 5]) or its posterior is singular. Such a fit once sent the whole choice to the F
     // tests below, which took it with a hard iron 275 field strengths off (bench/trust.hpp: a
-    // soft truth, 45-degree cap, N = 1000), and another 35 (2 % spikes, N = 300).
+    // soft truth, 45-degree cap, N = 1000), and again on a spiked log (tests/test_auto.cpp).
     auto refined = [](const auto& r) { return r.ok() && r.refinement.refined; };
     int have = 0;
     have += refined(out.sphere) && detail::log_evidence(out.sphere, variance, pr, out.log_evidence[0]);
