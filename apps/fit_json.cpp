@@ -272,7 +272,7 @@ nlohmann::json quality_json(const magcal::Quality<double>& q) {
       x["limit"] = {g.lower, g.upper};
     else
       x["limit"] = g.has_lower() ? number(g.lower) : number(g.upper);
-    x["bound"] = g.has_lower() && g.has_upper() ? "range" : (g.has_lower() ? "min" : "max");
+    x["bound"] = g.bound();
     x["unit"] = magcal::to_string(g.unit);
     x["pass"] = g.pass;
     x["hard"] = g.hard;

@@ -305,7 +305,9 @@ def fit(samples: Any, field: Optional[float] = None, location: Optional[Sequence
     auto_fit.hpp and docs/theory/model-choice.md).
     ``min_coverage``: smallest accepted spread ratio of the samples, in [0, 1).
     ``diagnostics``: also diagnose the fit (coverage cells, Cramer-Rao bound, acceptance
-    checks: a second pass over the samples); False leaves ``Calibration.diagnostics`` None.
+    checks: a second pass over the samples); False leaves ``Calibration.diagnostics`` None
+    (the acceptance gates of ``Calibration.quality`` are assessed with them all the same, as
+    ``magcal fit`` does, so the pass is made).
     ``refine``: refine the two-step estimate by maximum likelihood (refine.hpp: Levenberg-
     Marquardt on the residual normal to the ellipsoid), which gives ``sigma`` (the hard iron's
     1-sigma) and the covariance; with ``model="auto"`` every candidate is refined and the model is

@@ -140,7 +140,7 @@ nb::dict quality_dict(const magcal::Quality<S>& q) {
     } else {
       x["limit"] = g.has_lower() ? number(double(g.lower)) : number(double(g.upper));
     }
-    x["bound"] = g.has_lower() && g.has_upper() ? "range" : (g.has_lower() ? "min" : "max");
+    x["bound"] = g.bound();
     x["unit"] = magcal::to_string(g.unit);
     x["pass"] = g.pass;
     x["hard"] = g.hard;

@@ -584,14 +584,15 @@ AutoFitResult<Scalar, Dim> auto_fit(
       // At one robust scale, the richest Ok refit's (unless given): the candidates' losses
       // are then one loss, and their costs compare in the evidence.
       AutoOptions<Scalar> robust = detail::robust_options(options);
+      auto adopt_scale = [&robust](const auto& r) {
+        Scalar& scale = robust.refinement.loss_scale;
+        if (!(scale > Scalar(0)) && r.ok() && r.refinement.refined && r.refinement.scale > Scalar(0))
+          scale = r.refinement.scale;
+      };
       auto full = detail::model_fit_once<model::Full, Scalar, Dim>(samples, robust);
-      const bool given = robust.refinement.loss_scale > Scalar(0);
-      if (!given && full.ok() && full.refinement.refined && full.refinement.scale > Scalar(0))
-        robust.refinement.loss_scale = full.refinement.scale;
+      adopt_scale(full);
       auto axis = detail::model_fit_once<model::Axis, Scalar, Dim>(samples, robust);
-      if (!given && !(robust.refinement.loss_scale > Scalar(0)) && axis.ok() &&
-          axis.refinement.refined && axis.refinement.scale > Scalar(0))
-        robust.refinement.loss_scale = axis.refinement.scale;
+      adopt_scale(axis);
       auto sphere = detail::model_fit_once<model::Sphere, Scalar, Dim>(samples, robust);
       if (sphere.ok() || axis.ok() || full.ok()) {  // else the plain fits stay
         out.sphere = sphere;

@@ -195,6 +195,10 @@ struct GateResult {
   const char* name() const noexcept { return to_string(id); }
   bool has_lower() const noexcept { return std::isfinite(lower); }
   bool has_upper() const noexcept { return std::isfinite(upper); }
+  /// Which sides bound it, as the tools write it: "range" (both), "min" or "max".
+  const char* bound() const noexcept {
+    return has_lower() && has_upper() ? "range" : (has_lower() ? "min" : "max");
+  }
 };
 
 /// Limits of the gates (header comment: where each comes from). Limits in milligauss apply as
