@@ -4,6 +4,7 @@
 // identifiability and a finite-difference check of the derivation (no full-model estimator yet,
 // so no Monte Carlo for it).
 #include "magcal/fit/crlb.hpp"
+#include "magcal/fit/diagnostics.hpp"
 #include "magcal/baseline/ekf.hpp"
 #include "magcal/baseline/simulation.hpp"
 #include "magcal_instances.hpp"  // crlb, ekf_fit: compiled once (instances/)
@@ -19,6 +20,7 @@
 #include <algorithm>
 #include <cmath>
 #include <cstdio>
+#include <limits>
 #include <random>
 #include <type_traits>
 #include <vector>
@@ -705,4 +707,53 @@ TEMPLATE_TEST_CASE("CRLB: one sample's information is the profiled Fisher inform
   check_single_samples<TestType, 2, magcal::model::Sphere>(rng, false, "sphere 2-D");
   check_single_samples<TestType, 2, magcal::model::Axis>(rng, false, "axis 2-D");
   check_single_samples<TestType, 2, magcal::model::Full>(rng, true, "full 2-D");
+}
+
+// The diagnostics' coverage cells (fit/diagnostics.hpp) take the longitude from an approximate
+// atan2 away from a sector boundary and from the exact one near it: the cell must be the exact
+// definition's for every direction, the boundaries themselves and their neighbours included.
+TEMPLATE_TEST_CASE("diagnostics: the fast cell of a direction is the exact definition's cell",
+                   "[crlb][diagnostics]", float, double) {
+  using S = TestType;
+  std::mt19937 rng(20261225);
+  std::normal_distribution<double> g(0.0, 1.0);
+  long checked = 0, mismatched3 = 0, mismatched2 = 0;
+  auto check3 = [&](const Eigen::Matrix<S, 3, 1>& u) {
+    ++checked;
+    mismatched3 += magcal::detail::cell_of<S, 3>(u) != magcal::detail::cell_of_exact<S, 3>(u);
+  };
+  auto check2 = [&](const Eigen::Matrix<S, 2, 1>& u) {
+    mismatched2 += magcal::detail::cell_of<S, 2>(u) != magcal::detail::cell_of_exact<S, 2>(u);
+  };
+  for (int k = 0; k < 400000; ++k) {
+    Eigen::Vector3d v(g(rng), g(rng), g(rng));
+    v.normalize();
+    check3(v.cast<S>());
+    check2(Eigen::Vector2d(v.head<2>().normalized()).cast<S>());
+  }
+  // Every sector boundary of both grids (multiples of 10 degrees), the axes, and the next
+  // representable directions on either side, at several heights.
+  for (int deg = -180; deg <= 180; deg += 10) {
+    const double a = deg * 3.14159265358979323846 / 180.0;
+    for (double z : {0.0, 0.3, -0.7, 0.999}) {
+      const double c = std::sqrt(1.0 - z * z);
+      const S x = S(c * std::cos(a)), y = S(c * std::sin(a));
+      for (S dx : {S(0), S(1), S(-1)})
+        for (S dy : {S(0), S(1), S(-1)}) {
+          const S xs = dx == 0 ? x : std::nextafter(x, dx * std::numeric_limits<S>::infinity());
+          const S ys = dy == 0 ? y : std::nextafter(y, dy * std::numeric_limits<S>::infinity());
+          check3(Eigen::Matrix<S, 3, 1>(xs, ys, S(z)));
+          check2(Eigen::Matrix<S, 2, 1>(xs, ys));
+        }
+    }
+  }
+  for (int i = 0; i < 3; ++i) {
+    check3(Eigen::Matrix<S, 3, 1>::Unit(i));
+    check3(-Eigen::Matrix<S, 3, 1>::Unit(i));
+  }
+  check2(Eigen::Matrix<S, 2, 1>(S(-1), S(0)));
+  check2(Eigen::Matrix<S, 2, 1>(S(-1), -S(0)));
+  CHECK(checked > 400000);
+  CHECK(mismatched3 == 0);
+  CHECK(mismatched2 == 0);
 }

@@ -36,7 +36,9 @@
 #include <array>
 #include <cmath>
 #include <cstdint>
+#include <limits>
 #include <optional>
+#include <type_traits>
 
 namespace magcal {
 
@@ -127,8 +129,10 @@ struct Diagnostics {
 };
 
 namespace detail {
+/// The cell of a unit direction `u` by its definition: 6 bands of equal height in z times 12
+/// sectors of longitude (3-D), 36 sectors (2-D), longitude from atan2 in Scalar.
 template <typename Scalar, int Dim>
-int cell_of(const Eigen::Matrix<Scalar, Dim, 1>& u) {
+int cell_of_exact(const Eigen::Matrix<Scalar, Dim, 1>& u) {
   const Scalar turn = (std::atan2(u(1), u(0)) + pi<Scalar>) / (Scalar(2) * pi<Scalar>);
   if constexpr (Dim == 3) {
     const int band = std::min(5, std::max(0, int(std::floor((u(2) + Scalar(1)) * Scalar(3)))));
@@ -136,6 +140,51 @@ int cell_of(const Eigen::Matrix<Scalar, Dim, 1>& u) {
     return band * 12 + sector;
   } else {
     return std::min(35, std::max(0, int(std::floor(turn * Scalar(36)))));
+  }
+}
+
+/// cos and sin of 10, 20, ..., 80 degrees: the sector boundaries within a quadrant.
+inline constexpr double kBoundaryCos[8] = {0.984807753012208,   0.9396926207859084,
+                                           0.8660254037844387,  0.766044443118978,
+                                           0.6427876096865394,  0.5000000000000001,
+                                           0.3420201433256688,  0.17364817766693041};
+inline constexpr double kBoundarySin[8] = {0.17364817766693033, 0.3420201433256687,
+                                           0.49999999999999994, 0.6427876096865393,
+                                           0.766044443118978,   0.8660254037844386,
+                                           0.9396926207859083,  0.984807753012208};
+
+/// cell_of_exact(u) without the atan2: the quadrant from the signs of u_x and u_y, the sector
+/// within it from the sides of the boundary lines it lies on (|u_y| cos a - |u_x| sin a, a
+/// multiple of 30 degrees in 3-D, of 10 in 2-D). Where u lies within `margin` of any boundary
+/// (the axes included), farther than the exact formula's own rounding in Scalar, the exact
+/// formula decides: the same cell for every u, at a fraction of the cost.
+template <typename Scalar, int Dim>
+int cell_of(const Eigen::Matrix<Scalar, Dim, 1>& u) {
+  constexpr int sectors = Dim == 3 ? 12 : 36;
+  constexpr int per_quadrant = sectors / 4;
+  constexpr double margin = std::is_same_v<Scalar, float> ? 1e-4 : 1e-7;
+  const double x = double(u(0)), y = double(u(1));
+  const double ax = std::abs(x), ay = std::abs(y);
+  bool near = !(ax > margin && ay > margin);
+  int k = 0;
+  for (int j = 1; j < per_quadrant; ++j) {
+    const int i = j * (9 / per_quadrant) - 1;
+    const double d = ay * kBoundaryCos[i] - ax * kBoundarySin[i];
+    k += d > 0.0 ? 1 : 0;
+    near = near || !(std::abs(d) > margin);
+  }
+  if (near) return cell_of_exact<Scalar, Dim>(u);
+  // By quadrant (x > 0, y > 0 as bits 0 and 1): k, S/2 - 1 - k, S - 1 - k, S/2 + k; table
+  // lookups, not branches, which random directions would mispredict.
+  constexpr int offset[4] = {0, sectors / 2 - 1, sectors - 1, sectors / 2};
+  constexpr int sign[4] = {1, -1, -1, 1};
+  const int quadrant = (x > 0.0 ? 1 : 0) + (y > 0.0 ? 2 : 0);
+  const int sector = offset[quadrant] + sign[quadrant] * k;
+  if constexpr (Dim == 3) {
+    const int band = std::min(5, std::max(0, int(std::floor((u(2) + Scalar(1)) * Scalar(3)))));
+    return band * 12 + sector;
+  } else {
+    return sector;
   }
 }
 }  // namespace detail
@@ -158,8 +207,19 @@ Diagnostics<Scalar, Dim> diagnose(const FitResult<Scalar, Dim, Model>& r,
   const Scalar field = r.field_strength;
   constexpr int p = Model::template parameters<Dim>;
 
-  // Directions, cells, sides, residuals, and the mean |n_k|^2.
+  // Directions, cells, sides, residuals, the mean |n_k|^2, and the Fisher information at unit
+  // noise (the noise scales it by 1 / sigma^2, applied below once sigma is known).
   std::array<bool, Diagnostics<Scalar, Dim>::kCells> visited{};
+  // CramerRao needs a symmetric A for the full model (its constructor checks it, to the same
+  // tolerance): without one the bound is left out, not the check failed.
+  bool bound_possible = true;
+  if constexpr (std::is_same_v<Model, model::Full>) {
+    const Matrix a = r.calibration.distortion();
+    bound_possible = (a - a.transpose()).cwiseAbs().maxCoeff() <=
+                     std::sqrt(std::numeric_limits<Scalar>::epsilon()) * a.cwiseAbs().maxCoeff();
+  }
+  std::optional<CramerRao<Scalar, Dim, Model>> unit_bound;
+  if (bound_possible) unit_bound.emplace(r.calibration, field, Scalar(1));
   Vector mean_u = Vector::Zero();
   Scalar rss = 0, n2 = 0;
   Eigen::Index n = 0;
@@ -167,7 +227,7 @@ Diagnostics<Scalar, Dim> diagnose(const FitResult<Scalar, Dim, Model>& r,
     if (!samples.col(k).allFinite()) continue;
     const Vector m = w * (samples.col(k) - b);
     const Scalar len = m.norm();
-    if (!(len > Scalar(0))) continue;
+    if (!(len > Scalar(0)) || !std::isfinite(len)) continue;
     const Vector u = m / len;
     visited[std::size_t(detail::cell_of<Scalar, Dim>(u))] = true;
     int axis = 0;
@@ -176,6 +236,7 @@ Diagnostics<Scalar, Dim> diagnose(const FitResult<Scalar, Dim, Model>& r,
     mean_u += u;
     rss += (len - field) * (len - field);
     n2 += (w.transpose() * u).squaredNorm();
+    if (unit_bound) unit_bound->add(m);
     ++n;
   }
   if (n == 0) {
@@ -194,14 +255,11 @@ Diagnostics<Scalar, Dim> diagnose(const FitResult<Scalar, Dim, Model>& r,
 
   // The bound at the estimate.
   if (d.noise_sigma > Scalar(0) && std::isfinite(d.noise_sigma)) {
-    CramerRao<Scalar, Dim, Model> bound(r.calibration, field, d.noise_sigma);
-    for (Eigen::Index k = 0; k < samples.cols(); ++k) {
-      if (!samples.col(k).allFinite()) continue;
-      const Vector m = w * (samples.col(k) - b);
-      if (m.norm() > Scalar(0)) bound.add(m);
-    }
-    const auto cr = bound.bound();
-    if (cr.ok()) {
+    auto cr = unit_bound ? unit_bound->bound() : CrlbResult<Scalar, Dim, Model>{};
+    const Scalar s2 = d.noise_sigma * d.noise_sigma;
+    cr.covariance *= s2;
+    cr.information /= s2;
+    if (cr.ok() && cr.covariance.allFinite() && cr.information.allFinite()) {
       d.bound_ok = true;
       d.hard_iron_sigma = cr.hard_iron_sd();
       const auto info = cr.information;

@@ -278,7 +278,6 @@ Scalar axis_spread_deg(const Calibration<Scalar, 3>& cal,
   using M = Eigen::Matrix<Scalar, 3, 3>;
   const M& w = cal.correction();
   const V& b = cal.hard_iron();
-  V mean = V::Zero();
   Eigen::Index n = 0;
   auto direction = [&](Eigen::Index k, V& u) {
     if (!samples.col(k).allFinite()) return false;
@@ -288,17 +287,22 @@ Scalar axis_spread_deg(const Calibration<Scalar, 3>& cal,
     u /= len;
     return true;
   };
-  V u;
+  // The mean and the scatter about it in one pass, from the offsets d = u - u0 from the first
+  // direction u0: sum d d' - n m_d m_d', whose cancellation scales with the spread of the
+  // directions (small where the gate matters), not with |u| = 1.
+  V u, u0 = V::Zero(), sum_d = V::Zero();
+  M moment = M::Zero();
   for (Eigen::Index k = 0; k < samples.cols(); ++k)
     if (direction(k, u)) {
-      mean += u;
+      if (n == 0) u0 = u;
+      const V d = u - u0;
+      sum_d += d;
+      moment.noalias() += d * d.transpose();
       ++n;
     }
   if (n < 2) return std::numeric_limits<Scalar>::quiet_NaN();
-  mean /= Scalar(n);
-  M scatter = M::Zero();
-  for (Eigen::Index k = 0; k < samples.cols(); ++k)
-    if (direction(k, u)) scatter += (u - mean) * (u - mean).transpose();
+  const V mean_d = sum_d / Scalar(n);
+  const M scatter = moment - Scalar(n) * (mean_d * mean_d.transpose());
   const Eigen::SelfAdjointEigenSolver<M> es(scatter);
   if (es.info() != Eigen::Success) return std::numeric_limits<Scalar>::quiet_NaN();
   const V axis = es.eigenvectors().col(0);
