@@ -5,9 +5,11 @@
 #include <Eigen/Core>
 
 #include <algorithm>
+#include <array>
 #include <cmath>
 #include <cstdint>
 #include <limits>
+#include <type_traits>
 
 namespace magcal::detail {
 
@@ -51,11 +53,18 @@ Scalar median_abs(Eigen::Index n, F&& value) noexcept {
   bin = std::min(bin, B - 1);
   const Scalar e0 = std::exp(log_lo + span * Scalar(bin) / Scalar(B));
   const Scalar e1 = std::exp(log_lo + span * Scalar(bin + 1) / Scalar(B));
+  // Only values near [e0, e1] can fall in the median's bin: the logarithm is taken for those
+  // alone. The margin is wider than log_bin()'s rounding and exp()'s (a few units in the last
+  // place of a logarithm of at most 745 in double, 104 in float), so the bins are the same.
+  constexpr Scalar margin = std::is_same_v<Scalar, float> ? Scalar(1e-3) : Scalar(1e-9);
+  const Scalar near_lo = bin == 0 ? Scalar(0) : e0 * (Scalar(1) - margin);
+  const Scalar near_hi = bin == B - 1 ? std::numeric_limits<Scalar>::infinity()
+                                      : e1 * (Scalar(1) + margin);
   std::array<std::int64_t, B> fine{};
   for (Eigen::Index k = 0; k < n; ++k) {
     if (!value(k, v) || v == Scalar(0)) continue;
     v = std::abs(v);
-    if (log_bin(v) != bin) continue;
+    if (v < near_lo || v > near_hi || log_bin(v) != bin) continue;
     const Scalar f = (v - e0) / (e1 - e0) * Scalar(B);
     ++fine[static_cast<std::size_t>(std::min(B - 1, std::max(0, static_cast<int>(f))))];
   }
