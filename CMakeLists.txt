@@ -37,6 +37,12 @@ target_include_directories(magcal INTERFACE
   $<INSTALL_INTERFACE:${CMAKE_INSTALL_INCLUDEDIR}>)
 target_link_libraries(magcal INTERFACE Eigen3::Eigen)
 target_compile_features(magcal INTERFACE cxx_std_17)
+# std::thread in the refinement's sums (RefineOptions::threads, fit/refine.hpp): the platform's
+# thread library where it has one (glibc 2.34 and later need none, older ones -pthread).
+find_package(Threads)
+if(Threads_FOUND)
+  target_link_libraries(magcal INTERFACE Threads::Threads)
+endif()
 
 # Warnings for magcal's own binaries only (never exported to consumers).
 add_library(magcal_warnings INTERFACE)

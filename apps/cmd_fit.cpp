@@ -43,6 +43,7 @@
 #include <cstdio>
 #include <fstream>
 #include <iostream>
+#include <limits>
 #include <memory>
 #include <optional>
 #include <string>
@@ -73,6 +74,7 @@ struct FitArgs {
   std::string time;   // the time column (s) for --gyro; default t or t_s
   bool no_joint = false;  // --no-joint: the sequential alignment only (joint.hpp not run)
   int instance = 0;       // --instance: the magnetometer of a log
+  int threads = 0;        // --threads: RefineOptions::threads (0: the machine's)
   std::string when;       // --when: the rows where a condition holds (log_input.hpp)
   FitExport export_to;    // --export: the parameters written at the end (cmd_export.cpp)
   VectorRequest vector;   // --attitude ...: the vector fit (fit_vector.cpp)
@@ -362,6 +364,7 @@ nlohmann::json fit_rows(const FitArgs& a, const FitInput& in, const ReferenceFie
                             : a.robust == "cauchy" ? magcal::Loss::Cauchy
                                                    : magcal::Loss::None;
   context.detect_spikes = a.robust == "auto";
+  context.refinement.threads = a.threads;
   context.field_source = f.source.get<std::string>();
   context.unit = in.unit;
   if (in.unit_known) context.quality.milligauss_per_unit = milligauss_per_unit(in.unit);
@@ -526,6 +529,11 @@ CLI::App* add_fit_command(CLI::App& app, int* exit_code) {
                   "sigma 0.1, off-diagonals sigma 0.1, hard iron sigma 2 field strengths; "
                   "docs/theory/refinement.md) or none (maximum likelihood)")
       ->check(CLI::IsMember({"physical", "none"}));
+  cmd->add_option("--threads", args->threads,
+                  "threads for the refinement's sums over the readings: 0 (the default) uses "
+                  "every hardware thread, 1 none besides the main one; a log shorter than "
+                  "16,384 readings a thread runs on fewer (the result differs only in rounding)")
+      ->check(CLI::Range(0, std::numeric_limits<int>::max()));
   cmd->add_flag("--strict", args->strict, "refuse rows with NaN or Inf instead of skipping them");
   cmd->add_option("--accel", args->accel,
                   "AX,AY,AZ: accelerometer columns (or auto: found by their common names, ax, "

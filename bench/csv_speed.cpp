@@ -32,6 +32,7 @@
 #include <limits>
 #include <random>
 #include <string>
+#include <thread>
 #include <vector>
 
 #ifndef MAGCAL_BENCH_CLI_PATH
@@ -251,6 +252,26 @@ nlohmann::json run_csv_speed(const Settings& s, bool& ok) {
   } else {
     std::printf("magcal fit end to end: skipped (the CLI was not built)\n");
   }
+  // The defaults (auto model, refinement, spike test, diagnostics), on one thread and on all.
+  ChildTime one, all;
+  one.ok = all.ok = false;  // until run
+  const int hw = static_cast<int>(std::thread::hardware_concurrency());
+  if (fit.ok) {
+    one = time_command({binary, "fit", "--field", "50", "--threads", "1", path}, reps);
+    all = time_command({binary, "fit", "--field", "50", path}, reps);
+    if (one.ok && all.ok) {
+      std::printf("%-52s %9.1f ms wall, %.1f ms CPU\n", "magcal fit --field 50 --threads 1", one.wall * 1e3,
+                  one.cpu * 1e3);
+      std::printf("%-52s %9.1f ms wall, %.1f ms CPU (%d hardware threads)\n", "magcal fit --field 50",
+                  all.wall * 1e3, all.cpu * 1e3, hw);
+      cli["defaults"] = {{"one_thread_wall_ms", one.wall * 1e3}, {"one_thread_cpu_ms", one.cpu * 1e3},
+                         {"wall_ms", all.wall * 1e3},           {"cpu_ms", all.cpu * 1e3},
+                         {"hardware_threads", hw}};
+    } else {
+      std::printf("magcal fit (defaults) failed on the generated log\n");
+      ok = false;
+    }
+  }
 
   nlohmann::json targets = nlohmann::json::array();
   const auto target = [&](const std::string& what, double value, double limit, bool less) {
@@ -266,6 +287,10 @@ nlohmann::json run_csv_speed(const Settings& s, bool& ok) {
     std::printf("-- CSV targets\n");
     target("CSV parse, load_samples from the file [MB/s]", mb / load_s, 300.0, false);
     if (fit.ok) target("magcal fit --model axis --no-refine, CPU [s]", fit.cpu, 0.15, true);
+    if (one.ok && all.ok) {
+      target("magcal fit, defaults, wall [s]", all.wall, 0.3, true);
+      if (hw >= 2) target("magcal fit, defaults, one thread / all [x]", one.wall / all.wall, 1.7, false);
+    }
   }
 
   return {{"rows", rows},       {"megabytes", mb}, {"repetitions", reps}, {"results", results},

@@ -41,6 +41,7 @@
 #include <limits>
 #include <random>
 #include <string>
+#include <thread>
 #include <vector>
 
 namespace magcal::bench {
@@ -398,7 +399,43 @@ nlohmann::json refine_cost(const Settings& s, bool& ok) {
   time_model(model::Full{}, hf, "full");
   std::printf("target: refinement of 10^4 samples < 5x the two-step's time  %s (worst %.2fx)\n", pass_or_miss(worst < 5.0),
               worst);
-  return {{"rows", crows}, {"worst_ratio", worst}};
+
+  // RefineOptions::threads: one thread against every hardware thread, on a large set.
+  const int big = s.mode == Mode::Smoke ? 100000 : 1000000;
+  const int hw = static_cast<int>(std::thread::hardware_concurrency());
+  const auto ub = grid::cap_about_random_pole(big, 90.0, rng);
+  const Eigen::Matrix3Xd hb = sim::readings<double, 3>(soft, kF, 0.005 * kF, ub, rng);
+  const int treps = s.mode == Mode::Full ? 7 : 3;
+  std::printf("\n== Refinement threads: %d samples, axis and full models on a soft-iron truth, one thread against %d (best of %d) ==\n", big, hw,
+              treps);
+  nlohmann::json trows = nlohmann::json::array();
+  double least = std::numeric_limits<double>::infinity();
+  auto time_threads = [&](auto tag, const char* name) {
+    using M = decltype(tag);
+    TwoStep<double, 3, M> solver;
+    const FitResult<double, 3, M> start = solver.fit(hb, o);
+    RefineOptions<double> one, all;
+    one.threads = 1;
+    all.threads = 0;
+    FitResult<double, 3, M> r1, ra;
+    const double t1 = best_seconds(treps, [&] { r1 = refine<M>(hb, start, one); });
+    const double ta = best_seconds(treps, [&] { ra = refine<M>(hb, start, all); });
+    const double diff = (r1.calibration.hard_iron() - ra.calibration.hard_iron()).cwiseAbs().maxCoeff() / kF;
+    std::printf("%-5s one thread %8.2f ms | %d threads %8.2f ms = %.2fx | hard iron apart by %.1e of the field\n", name,
+                1e3 * t1, hw, 1e3 * ta, t1 / ta, diff);
+    trows.push_back({{"model", name}, {"one_thread_ms", 1e3 * t1}, {"all_threads_ms", 1e3 * ta},
+                     {"speedup", t1 / ta}, {"hard_iron_difference", diff}});
+    if (!r1.ok() || !ra.ok() || !(diff < 1e-9)) ok = false;
+    least = std::min(least, t1 / ta);
+  };
+  time_threads(model::Axis{}, "axis");
+  time_threads(model::Full{}, "full");
+  if (hw >= 2)
+    std::printf("target: refinement of %d samples on %d threads >= 1.7x one thread  %s (least %.2fx)\n", big, hw,
+                pass_or_miss(least >= 1.7), least);
+  return {{"rows", crows},
+          {"worst_ratio", worst},
+          {"threads", {{"samples", big}, {"hardware_threads", hw}, {"rows", trows}, {"least_speedup", least}}}};
 }
 
 }  // namespace

@@ -721,3 +721,93 @@ TEST_CASE("SampleBuffer keeps a long dwell from crowding out the rest of the sph
   // The dwell alone determines the hard iron far worse, if at all.
   if (last.ok()) CHECK(last.hard_iron_sigma().norm() > 5.0 * s.norm());
 }
+
+TEST_CASE("threads: the refinement's sums split over threads agree with one thread's",
+          "[refine][threads]") {
+  auto rng = test::seeded(790, "refine threads");
+  const double field = 50000.0;
+  // Not a multiple of the 32-sample chunks; four parts of at least 16,384 samples.
+  const Eigen::Index n = 70001;
+  using R = detail::Refinement<model::Full, double, 3>;
+  CHECK(R::evaluation_parts(16383, 8) == 1);
+  CHECK(R::evaluation_parts(n, 1) == 1);
+  CHECK(R::evaluation_parts(n, 8) == (MAGCAL_THREADS ? 4 : 1));
+  CHECK(R::evaluation_parts(n, 3) == (MAGCAL_THREADS ? 3 : 1));
+  const auto truth = sim::random_soft_iron_truth<3>(0.5 * field, 0.1, 0.8, 1.2, rng);
+  Eigen::Matrix3Xd h =
+      sim::readings<double, 3>(truth, field, 0.01 * field, directions<3>(n, 90.0, rng), rng);
+  for (Eigen::Index k = 0; k < n; k += 50) h.col(k) += 10000.0 * sim::random_unit_vector(rng);
+  // A reading the refinement skips (the two-step refuses it, so it starts from the others).
+  Eigen::Matrix3Xd hn = h;
+  hn(1, 7) = std::nan("");
+  // The refinements on the first 33,000 (two parts: the sanitized build runs this case too).
+  const Eigen::Matrix3Xd h2 = h.leftCols(33000), hn2 = hn.leftCols(33000);
+  CHECK(R::evaluation_parts(hn2.cols(), 8) == (MAGCAL_THREADS ? 2 : 1));
+  auto compare = [&](const auto& one, const auto& many) {
+    REQUIRE(one.ok());
+    REQUIRE(many.ok());
+    CHECK(one.refinement.iterations == many.refinement.iterations);
+    CHECK(one.refinement.outliers == many.refinement.outliers);
+    CHECK(near(many.refinement.final_cost, one.refinement.final_cost, 1e-11));
+    CHECK((many.calibration.hard_iron() - one.calibration.hard_iron()).cwiseAbs().maxCoeff() <
+          1e-9 * field);
+    CHECK((many.calibration.correction() - one.calibration.correction()).cwiseAbs().maxCoeff() <
+          1e-11);
+    REQUIRE(one.covariance_known);
+    for (int i = 0; i < 3; ++i) CHECK(near(many.covariance(i, i), one.covariance(i, i), 1e-7));
+  };
+  for (Loss loss : {Loss::None, Loss::Cauchy}) {
+    RefineOptions<double> one = RefineOptions<double>::maximum_a_posteriori(), many = one;
+    one.loss = many.loss = loss;
+    many.threads = 8;
+    INFO(to_string(loss));
+    const auto start = fit_of<double, 3, model::Full>(h2, field);
+    REQUIRE(start.ok());
+    compare(refine<model::Full>(hn2, start, one), refine<model::Full>(hn2, start, many));
+    const auto axis_start = fit_of<double, 3, model::Axis>(h2, field);
+    REQUIRE(axis_start.ok());
+    compare(refine<model::Axis>(hn2, axis_start, one), refine<model::Axis>(hn2, axis_start, many));
+  }
+  // The sums themselves, at the axis model's two-step start: one part against 2, 3 and 4,
+  // plain and Cauchy, with and without the Jacobian; the same number of parts twice gives the
+  // same bits.
+  {
+    using RA = detail::Refinement<model::Axis, double, 3>;
+    const auto s0 = fit_of<double, 3, model::Axis>(h, field);
+    REQUIRE(s0.ok());
+    const auto theta = RA::Par::theta(s0.calibration.hard_iron(), s0.calibration.distortion());
+    for (bool jac : {false, true}) {
+      for (double cs : {0.0, 0.03 * field}) {
+        const Loss l = cs > 0 ? Loss::Cauchy : Loss::None;
+        const auto one = RA::evaluate(hn, theta, field, l, cs, jac, 1);
+        REQUIRE(one.valid);
+        for (int t : {2, 3, 4}) {
+          INFO("jac " << jac << ", cs " << cs << ", parts " << t);
+          const auto many = RA::evaluate(hn, theta, field, l, cs, jac, t);
+          CHECK(many.valid);
+          CHECK(many.used == one.used);
+          CHECK(many.outliers == one.outliers);
+          CHECK(near(many.cost, one.cost, 1e-12));
+          if (jac) {
+            CHECK((many.h - one.h).cwiseAbs().maxCoeff() <= 1e-12 * one.h.cwiseAbs().maxCoeff());
+            CHECK((many.g - one.g).cwiseAbs().maxCoeff() <= 1e-10 * one.g.cwiseAbs().maxCoeff());
+            CHECK(near(many.psi2, one.psi2, 1e-12));
+          }
+          const auto again = RA::evaluate(hn, theta, field, l, cs, jac, t);
+          CHECK(again.cost == many.cost);
+          CHECK(again.h == many.h);
+          CHECK(again.g == many.g);
+        }
+      }
+    }
+  }
+  RefineOptions<double> all;
+  all.threads = 0;  // the machine's
+  const auto start = fit_of<double, 3, model::Axis>(h2, field);
+  compare(refine<model::Axis>(h2, start, RefineOptions<double>{}), refine<model::Axis>(h2, start, all));
+  RefineOptions<double> bad;
+  bad.threads = -1;
+  const auto refused = refine<model::Axis>(h, start, bad);
+  CHECK(refused.status == Status::InvalidOption);
+  CHECK(std::string(refused.reason()).find("threads") != std::string::npos);
+}

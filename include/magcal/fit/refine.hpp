@@ -33,7 +33,7 @@
 // so the endgame costs no pass over the samples), on the relative decrease of the cost, when no
 // damped step lowers the cost (a minimum to working precision), or at the iteration limit
 // (Status::NotConverged, the best estimate kept). Fixed-size state; the samples are a view the
-// caller owns; nothing in refine() allocates.
+// caller owns; nothing in refine() allocates (with RefineOptions::threads 1, the default).
 //
 // Robust losses (refine_summary.hpp: Huber, Cauchy) are iteratively reweighted: each Gauss-Newton
 // system uses the weights w_k = psi(r_k) / r_k at the current estimate, and the cost that decides
@@ -86,6 +86,30 @@
 #include <cmath>
 #include <cstdint>
 #include <limits>
+
+// std::thread for RefineOptions::threads where the platform has it (MAGCAL_THREADS 0 turns it off:
+// every evaluation then runs on the calling thread, as it does for threads = 1). Not without
+// exceptions: a thread that cannot be started would then abort instead of being caught.
+// It follows each translation unit's flags: compile every unit that includes this header with
+// exceptions alike (or set MAGCAL_THREADS), or the same inline functions differ between them.
+#ifndef MAGCAL_THREADS
+#if !defined(__cpp_exceptions) && !defined(_CPPUNWIND)
+#define MAGCAL_THREADS 0
+#elif defined(__GLIBCXX__) && !defined(_GLIBCXX_HAS_GTHREADS)
+#define MAGCAL_THREADS 0
+#elif defined(_LIBCPP_HAS_NO_THREADS)
+#define MAGCAL_THREADS 0
+#elif defined(_LIBCPP_HAS_THREADS) && !_LIBCPP_HAS_THREADS
+#define MAGCAL_THREADS 0
+#elif __has_include(<thread>)
+#define MAGCAL_THREADS 1
+#else
+#define MAGCAL_THREADS 0
+#endif
+#endif
+#if MAGCAL_THREADS
+#include <thread>
+#endif
 
 namespace magcal {
 
@@ -143,6 +167,15 @@ struct RefineOptions {
   Scalar restart_sigma = Scalar(0.1);
   /// The prior of the maximum a posteriori refinement; off (maximum likelihood) by default.
   RefinePrior<Scalar> prior;
+  /// Threads for the sums over the samples (cost, J'J, J'r) at each evaluation (>= 0; 0: the
+  /// machine's hardware threads, std::thread::hardware_concurrency(), which does not see CPU
+  /// affinity or a container's limit; at most 32). Each gets a contiguous part of at least
+  /// 16,384 samples, so smaller sets run on the calling thread alone; the parts' sums are added
+  /// in order: the same bits for the same number of parts, and against one thread a difference
+  /// of rounding (which can still tip a decision made at a threshold, such as the iteration
+  /// that stops or a model choice between nearly equal costs). 1 (the default) starts no thread
+  /// and allocates nothing; without thread support (MAGCAL_THREADS 0) every value acts as 1.
+  int threads = 1;
 
   /// The defaults with the physical prior on (auto_fit()'s and the CLI's).
   static RefineOptions maximum_a_posteriori() noexcept {
@@ -179,6 +212,7 @@ InvalidOption<Scalar> invalid_option(const RefineOptions<Scalar>& options) noexc
        [](const O& o, Scalar& v) noexcept {
          return (v = Scalar(o.robust_start_iterations)) >= Scalar(0);
        }},
+      {"threads", [](const O& o, Scalar& v) noexcept { return (v = Scalar(o.threads)) >= Scalar(0); }},
       // NaN fails, infinity does not (it turns the second start off).
       {"restart_sigma",
        [](const O& o, Scalar& v) noexcept { return (v = o.restart_sigma) >= Scalar(0); }},
@@ -324,25 +358,70 @@ struct Refinement {
   /// (the same operations as residual(), so the same values to rounding: the sums run in
   /// another order, and FMA contraction may differ), the samples residual() would
   /// reject are marked, and J J' and J' r of the chunk are dot products of contiguous rows.
-  /// Faster per sample than residual() with a rank-one update each. Stack: about (2 P + Dim + 3) B scalars (6 kB for the full
-  /// model in double).
+  /// Faster per sample than residual() with a rank-one update each. Stack: about (2 P + Dim + 3) B
+  /// scalars per part (6 kB for the full model in double); with more than one part, also the
+  /// parts' sums on the caller's stack (32 Evals, about 45 kB for the full model in double).
   static Eval evaluate(const Eigen::Ref<const Samples>& samples, const Theta& theta, Scalar field,
-                       Loss loss, Scalar cs, bool jac) noexcept {
+                       Loss loss, Scalar cs, bool jac, int threads = 1) noexcept {
     Eval out;
     Matrix w;
     if (!correction(theta, w)) return out;
     const Vector b = theta.template head<Dim>();
     const bool robust = loss != Loss::None && cs > Scalar(0);
-    const Loss l = robust ? loss : Loss::None;
-    const Scalar outlier_at = robust ? Scalar(3) * cs / loss_constant<Scalar>(loss) : Scalar(0);
+    const Eigen::Index n = samples.cols();
+    const int parts = evaluation_parts(n, threads);
+    if (parts <= 1) {
+      accumulate(samples, 0, n, w, b, field, robust ? loss : Loss::None, cs, jac, out);
+    } else {
+      evaluate_parts(samples, parts, w, b, field, robust ? loss : Loss::None, cs, jac, out);
+    }
+    if (jac) {
+      // Exactly symmetric (the dot products round sum (w j_a) j_b and sum (w j_b) j_a apart).
+      out.h = out.h.template selfadjointView<Eigen::Lower>();
+      if (robust) out.h0 = out.h0.template selfadjointView<Eigen::Lower>();
+      else out.h0 = out.h;
+      if (!robust) out.dpsi = Scalar(out.used);
+    }
+    out.valid = std::isfinite(out.cost) && (!jac || (out.h.allFinite() && out.g.allFinite()));
+    return out;
+  }
 
+  /// The number of contiguous parts evaluate() splits N samples into for `threads` threads
+  /// (0: the machine's): one without thread support, and none smaller than kSamplesPerThread
+  /// (below it, starting a thread costs more than the part's evaluation saves).
+  static int evaluation_parts(Eigen::Index n, int threads) noexcept {
+#if MAGCAL_THREADS
+    const Eigen::Index most = n / kSamplesPerThread;
+    if (most < 2 || threads == 1) return 1;  // before asking the system for its thread count
+    if (threads == 0) {
+      static const int hardware = static_cast<int>(std::thread::hardware_concurrency());
+      threads = hardware;
+    }
+    return static_cast<int>(std::max<Eigen::Index>(1, std::min<Eigen::Index>(
+        std::min(threads, kMaxThreads), most)));
+#else
+    (void)n;
+    (void)threads;
+    return 1;
+#endif
+  }
+  static constexpr Eigen::Index kSamplesPerThread = 16384;
+  static constexpr int kMaxThreads = 32;
+
+ private:
+  /// Samples first .. last - 1 added to the sums of `out` (lower triangle of h and h0 only),
+  /// in chunks of B.
+  static void accumulate(const Eigen::Ref<const Samples>& samples, Eigen::Index first_sample,
+                         Eigen::Index last_sample, const Matrix& w, const Vector& b, Scalar field,
+                         Loss l, Scalar cs, bool jac, Eval& out) noexcept {
+    const bool robust = l != Loss::None;
+    const Scalar outlier_at = robust ? Scalar(3) * cs / loss_constant<Scalar>(l) : Scalar(0);
     Eigen::Array<Scalar, B, Dim> xt;                    // the chunk, centred, transposed
     Eigen::Matrix<Scalar, P, B, Eigen::RowMajor> jb;    // its Jacobians, a row per parameter
     Eigen::Matrix<Scalar, P, B, Eigen::RowMajor> wjb;   // weighted (robust only)
     Eigen::Array<Scalar, B, 1> rb, wr, ok;              // residuals, weight x residual, valid
-    const Eigen::Index n = samples.cols();
-    for (Eigen::Index first = 0; first < n; first += B) {
-      const int nb = static_cast<int>(std::min<Eigen::Index>(B, n - first));
+    for (Eigen::Index first = first_sample; first < last_sample; first += B) {
+      const int nb = static_cast<int>(std::min<Eigen::Index>(B, last_sample - first));
       const int ng = (nb + L - 1) / L * L;  // whole lane groups
       for (int k = 0; k < nb; ++k)
         for (int d = 0; d < Dim; ++d) xt(k, d) = samples(d, first + k) - b(d);
@@ -387,18 +466,59 @@ struct Refinement {
         }
       }
     }
-    if (jac) {
-      // Exactly symmetric (the dot products round sum (w j_a) j_b and sum (w j_b) j_a apart).
-      out.h = out.h.template selfadjointView<Eigen::Lower>();
-      if (robust) out.h0 = out.h0.template selfadjointView<Eigen::Lower>();
-      else out.h0 = out.h;
-      if (!robust) out.dpsi = Scalar(out.used);
-    }
-    out.valid = std::isfinite(out.cost) && (!jac || (out.h.allFinite() && out.g.allFinite()));
-    return out;
   }
 
- private:
+#if MAGCAL_THREADS
+  /// accumulate() over `parts` contiguous ranges (whole chunks of B), all but the first on
+  /// threads of their own, the sums added in range order: the same result for the same number
+  /// of parts. A thread that cannot be started leaves its range to this one.
+  static void evaluate_parts(const Eigen::Ref<const Samples>& samples, int parts, const Matrix& w,
+                             const Vector& b, Scalar field, Loss l, Scalar cs, bool jac,
+                             Eval& out) noexcept {
+    const Eigen::Index n = samples.cols();
+    const Eigen::Index chunks = (n + B - 1) / B;
+    auto begin = [&](int part) { return std::min<Eigen::Index>(n, chunks * part / parts * B); };
+    std::array<Eval, kMaxThreads> partial;
+    std::array<std::thread, kMaxThreads> pool;
+    std::array<bool, kMaxThreads> started{};
+    for (int part = 1; part < parts; ++part) {
+      try {
+        pool[std::size_t(part)] = std::thread([&, part] {
+          accumulate(samples, begin(part), begin(part + 1), w, b, field, l, cs, jac,
+                     partial[std::size_t(part)]);
+        });
+        started[std::size_t(part)] = true;
+      } catch (...) {
+        started[std::size_t(part)] = false;
+      }
+    }
+    accumulate(samples, begin(0), begin(1), w, b, field, l, cs, jac, partial[0]);
+    for (int part = 1; part < parts; ++part) {
+      if (started[std::size_t(part)]) pool[std::size_t(part)].join();
+      else accumulate(samples, begin(part), begin(part + 1), w, b, field, l, cs, jac,
+                      partial[std::size_t(part)]);
+    }
+    out = partial[0];
+    for (int part = 1; part < parts; ++part) {
+      const Eval& p = partial[std::size_t(part)];
+      out.cost += p.cost;
+      out.h += p.h;
+      out.g += p.g;
+      out.h0 += p.h0;
+      out.psi2 += p.psi2;
+      out.dpsi += p.dpsi;
+      out.used += p.used;
+      out.outliers += p.outliers;
+    }
+  }
+#else
+  static void evaluate_parts(const Eigen::Ref<const Samples>& samples, int, const Matrix& w,
+                             const Vector& b, Scalar field, Loss l, Scalar cs, bool jac,
+                             Eval& out) noexcept {
+    accumulate(samples, 0, samples.cols(), w, b, field, l, cs, jac, out);
+  }
+#endif
+
   /// residual() for the L samples in rows g .. g + L - 1 of the centred chunk `xt`: r into
   /// `rb`, 1 into `ok` where residual() would return true (else 0), and, when `jac`, the
   /// Jacobians into the columns of `jb`.
@@ -486,6 +606,7 @@ struct RefineProblem {
   Scalar field;  // R, data's unit
   Loss loss;
   Scalar cs;     // the loss's threshold c s (0: plain least squares)
+  int threads = 1;  // RefineOptions::threads
   // The prior's terms: lambda / sd_p^2 per parameter (zero: none) about x0 (header comment).
   State precision = State::Zero();
   State x0 = State::Zero();
@@ -494,7 +615,10 @@ struct RefineProblem {
   /// x0_p)^2 in the cost, precision on the diagonal of h, precision (theta - x0) in g. h0 stays
   /// the samples' own.
   Eval evaluate(const State& theta) const noexcept {
-    Eval ev = R::evaluate(samples, theta, field, loss, cs, true);
+    return with_prior(R::evaluate(samples, theta, field, loss, cs, true, threads), theta);
+  }
+  /// The prior's terms added to `ev`, the samples' own evaluation at theta.
+  Eval with_prior(Eval ev, const State& theta) const noexcept {
     const State d = theta - x0;
     ev.prior_cost = precision.dot(d.cwiseProduct(d));
     ev.cost += ev.prior_cost;
@@ -699,9 +823,11 @@ FitResult<Scalar, Dim, Model> refine_once(const typename SamplesView<Scalar, Dim
     cs = detail::loss_constant<Scalar>(options.loss) * out.refinement.scale;
   }
 
-  RefineProblem<Model, Scalar, Dim> problem{samples, field, options.loss, cs};
+  RefineProblem<Model, Scalar, Dim> problem{samples, field, options.loss, cs, options.threads};
   const auto prior = refine_prior_terms<Model, Scalar, Dim>(options.prior, theta, field);
-  auto ev = problem.evaluate(theta);
+  const auto samples_at_start =
+      R::evaluate(samples, theta, field, options.loss, cs, true, options.threads);
+  auto ev = problem.with_prior(samples_at_start, theta);  // no prior yet: the samples' alone
   if (!ev.valid || ev.used <= P) {
     out.set(Status::NumericalFailure,
             Reason<Scalar>::make(ReasonCode::RefineNoResiduals).counts(ev.used, P));
@@ -719,7 +845,7 @@ FitResult<Scalar, Dim, Model> refine_once(const typename SamplesView<Scalar, Dim
                                                      : ev.cost / dof;
     problem.precision = lambda * prior.information;
     problem.x0 = prior.x0;
-    ev = problem.evaluate(theta);
+    ev = problem.with_prior(samples_at_start, theta);
   }
   LmOptions<Scalar> lm;
   lm.max_iterations = options.max_iterations;
@@ -807,7 +933,7 @@ FitResult<Scalar, Dim, Model> refine_once(const typename SamplesView<Scalar, Dim
 /// `covariance_known`, its `refinement` summary, and the residual statistics of the refined
 /// calibration (calibrated unit, as the two-step reports them). A start that is not Ok is
 /// returned unchanged (refinement.refined false). Non-finite samples are skipped. Does not
-/// allocate.
+/// allocate with options.threads 1 (the default; std::thread allocates when it is more).
 template <typename Model, typename Scalar, int Dim>
 FitResult<Scalar, Dim, Model> refine(
     const typename detail::SamplesView<Scalar, Dim>::type& samples,
