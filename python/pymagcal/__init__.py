@@ -16,7 +16,9 @@ as a value: ``Calibration.status`` and ``Calibration.reason`` say why, and
 ``Calibration.ok`` is false. Where no result can be returned at all (a wrong shape, an unknown
 model name, a field model that cannot be evaluated there) a Python exception is raised:
 ``ValueError``, ``GeomagError`` (a ``ValueError``), or ``CalibrationError`` from
-``Calibration.raise_for_status()``. A contract violation inside the C++ library arrives as
+``Calibration.raise_for_status()``. ``export()`` follows the same rule: a calibration the
+firmware's parameters cannot carry is ``ExportResult.ok`` False with the reason, and
+``ExportResult.raise_for_status()`` raises ``ExportError``. A contract violation inside the C++ library arrives as
 ``ContractViolation`` (a ``RuntimeError``); it never aborts the interpreter.
 """
 
@@ -24,6 +26,7 @@ from __future__ import annotations
 
 import datetime as _dt
 import math as _math
+import operator as _operator
 import os as _os
 from typing import Any, Dict, Optional, Sequence, Tuple, Union
 
@@ -35,12 +38,18 @@ __all__ = [
     "Accumulator",
     "Calibration",
     "CalibrationError",
+    "CalibrationFileError",
     "ContractViolation",
+    "ExportError",
+    "ExportParameter",
+    "ExportResult",
+    "FIRMWARES",
     "GeomagError",
     "MODELS",
     "STATUSES",
     "calibration_window",
     "decimal_year",
+    "export",
     "field",
     "fit",
     "heading",
@@ -158,6 +167,9 @@ class Calibration:
         self.covariance: Optional[np.ndarray] = (
             np.asarray(result["covariance"], dtype=self.dtype) if result["covariance_known"] else None
         )
+        #: The data's unit ("nT", "uT", "mG", "G", "T") when the fit was told it (``fit(unit=...)``),
+        #: else None; ``export()`` needs one for ArduPilot, PX4, Betaflight and iNav.
+        self.unit: Optional[str] = result.get("unit")
 
     @property
     def ok(self) -> bool:
@@ -180,6 +192,10 @@ class Calibration:
             raise CalibrationError(self.status, self.reason_code, self.reason)
         return self
 
+    def export(self, to: str = "ardupilot", **options: Any) -> "ExportResult":
+        """``pymagcal.export(self, to, **options)``: this calibration as a firmware's parameters."""
+        return export(self, to, **options)
+
     def apply(self, samples: Any) -> np.ndarray:
         """Calibrated field W (h - b) for each row of ``samples`` ((N, dim) or (dim,)), in the
         unit of the field strength. Returns a new array of this calibration's dtype."""
@@ -198,6 +214,10 @@ class Calibration:
         b = np.array2string(self.hard_iron, precision=4)
         return (f"Calibration(model={self.model!r}, hard_iron={b}, field={self.field_strength:.6g}, "
                 f"residual_rms={self.residual_rms:.3g})")
+
+
+from ._export import (FIRMWARES, CalibrationFileError, ExportError, ExportParameter,  # noqa: E402
+                      ExportResult, export)
 
 
 def decimal_year(date: Union[str, _dt.date, float, int]) -> float:
@@ -285,14 +305,16 @@ def fit(samples: Any, field: Optional[float] = None, location: Optional[Sequence
         unit: Optional[str] = None,
         min_coverage: float = 0.05, alpha: float = 0.01, diagnostics: bool = True,
         refine: bool = True, robust: Optional[str] = "auto", robust_scale: float = 0.0,
-        max_iterations: int = 200, prior: Optional[str] = "physical") -> Calibration:
+        max_iterations: int = 200, prior: Optional[str] = "physical",
+        threads: int = 0) -> Calibration:
     """Fits a calibration to ``samples`` by the two-step estimator (batch Householder QR).
 
     ``samples``: (N, 3) or (N, 2) array, one reading per row (sensor frame, any unit).
     ``field``: reference field strength in the data's unit (3-D: total intensity; 2-D:
     horizontal intensity); or ``location`` (lat_deg, lon_deg, height_m) with ``date`` to take it
     from ``field_model`` ("igrf14" or "wmm2025"), the data being in ``unit`` (nT, uT, mG, G, T;
-    None: nT for the field model, and not known to the gates); or neither, and the field is
+    None: nT for the field model, and not known to the gates; kept as ``Calibration.unit`` for
+    ``export()``); or neither, and the field is
     estimated with det(W) = 1. ``Calibration.quality`` holds the acceptance gates, with their
     limits in mG when ``unit`` is given and as fractions of the field otherwise (as
     ``magcal fit`` without a unit).
@@ -325,6 +347,9 @@ def fit(samples: Any, field: Optional[float] = None, location: Optional[Sequence
     maximum a posteriori fit with scale factors about 1 (sigma 0.1), off-diagonals about 0
     (sigma 0.1) and the hard iron about 0 (sigma 2 field strengths); ``refinement["prior_share"]``
     says how much of the answer the prior gave) or None (maximum likelihood).
+    ``threads``: for the refinement's sums over the samples (``RefineOptions::threads``, as
+    ``magcal fit --threads``): 0 (the default) every hardware thread, 1 the calling one alone;
+    fewer than 16,384 samples a thread run on fewer; the result differs only in rounding.
 
     Returns a Calibration whose ``status`` says whether it is usable (data problems are values,
     not exceptions); raises ValueError for arguments that make no fit possible.
@@ -338,6 +363,8 @@ def fit(samples: Any, field: Optional[float] = None, location: Optional[Sequence
         raise ValueError(f"prior must be None or 'physical', got {prior!r}")
     if int(max_iterations) < 1:
         raise ValueError(f"max_iterations must be at least 1, got {max_iterations}")
+    if isinstance(threads, bool) or _operator.index(threads) < 0:
+        raise ValueError(f"threads must be an int of at least 0 (0: every hardware thread), got {threads!r}")
     if model not in MODELS:
         raise ValueError(f"model must be one of {MODELS}, got {model!r}")
     a = _samples(samples)
@@ -351,8 +378,9 @@ def fit(samples: Any, field: Optional[float] = None, location: Optional[Sequence
     work = a.astype(np.float64) if (refine and a.dtype != np.float64) else a
     r = _core.fit(work, model, strength, float(min_coverage), float(alpha), bool(diagnostics),
                   bool(refine), robust or "none", float(robust_scale), int(max_iterations),
-                  prior or "none", _NT_PER_UNIT[unit] / 100.0 if unit else 0.0)
+                  prior or "none", _NT_PER_UNIT[unit] / 100.0 if unit else 0.0, _operator.index(threads))
     r["field_source"] = source
+    r["unit"] = unit
     if ref is not None:
         r["reference_field"] = ref
     if not (diagnostics and r["status"] == "ok" and r["diagnostics"]["valid"]):

@@ -1,6 +1,7 @@
 # Type stubs of pymagcal (the docstrings are in __init__.py).
 import datetime as _dt
-from typing import Any, Dict, Iterable, Optional, Sequence, Tuple, Union
+import os
+from typing import Any, Dict, Iterable, List, NamedTuple, Optional, Sequence, Tuple, Union
 
 import numpy as np
 import numpy.typing as npt
@@ -10,6 +11,7 @@ from . import _core
 __version__: str
 MODELS: Tuple[str, ...]
 STATUSES: Tuple[str, ...]
+FIRMWARES: Tuple[str, ...]
 
 ArrayLike = npt.ArrayLike
 DateLike = Union[str, _dt.date, float]
@@ -22,6 +24,28 @@ class CalibrationError(ValueError):
     reason_code: str
     reason: str
     def __init__(self, status: str, reason_code: str, reason: str) -> None: ...
+
+class CalibrationFileError(ValueError): ...
+
+class ExportError(ValueError):
+    firmware: str
+    reason: str
+    def __init__(self, firmware: str, reason: str) -> None: ...
+
+class ExportParameter(NamedTuple):
+    name: str
+    value: float
+    integer: bool
+
+class ExportResult:
+    firmware: str
+    ok: bool
+    reason: str
+    params: List[ExportParameter]
+    warnings: List[str]
+    text: str
+    def raise_for_status(self) -> "ExportResult": ...
+    def as_dict(self) -> Dict[str, Any]: ...
 
 class Calibration:
     dtype: np.dtype
@@ -48,6 +72,7 @@ class Calibration:
     correction_sigma: Optional[np.ndarray]
     refinement: Optional[Dict[str, Any]]
     covariance: Optional[np.ndarray]
+    unit: Optional[str]
     @property
     def ok(self) -> bool: ...
     @property
@@ -55,6 +80,12 @@ class Calibration:
     @property
     def scale_factors(self) -> Optional[np.ndarray]: ...
     def raise_for_status(self) -> "Calibration": ...
+    def export(self, to: str = "ardupilot", *, unit: Optional[str] = None, index: Optional[int] = None,
+               device_id: Optional[int] = None, rotation: Optional[int] = None, sys_id: int = 1,
+               lsb_per_gauss: Optional[float] = None, offsets_only: bool = False,
+               ros_node: str = "/**", rotation_tolerance_deg: float = 0.1,
+               soft_iron_tolerance: float = 0.01,
+               ardupilot_offs_max: float = 1800.0) -> ExportResult: ...
     def apply(self, samples: ArrayLike) -> np.ndarray: ...
     def as_dict(self) -> Dict[str, Any]: ...
 
@@ -63,7 +94,15 @@ def fit(samples: ArrayLike, field: Optional[float] = None,
         model: str = "auto", *, field_model: str = "igrf14", unit: Optional[str] = None,
         min_coverage: float = 0.05, alpha: float = 0.01, diagnostics: bool = True,
         refine: bool = True, robust: Optional[str] = "auto", robust_scale: float = 0.0,
-        max_iterations: int = 200, prior: Optional[str] = "physical") -> Calibration: ...
+        max_iterations: int = 200, prior: Optional[str] = "physical",
+        threads: int = 0) -> Calibration: ...
+
+def export(calibration: Union[Calibration, Dict[str, Any], str, "os.PathLike[str]"],
+           to: str = "ardupilot", *, unit: Optional[str] = None, index: Optional[int] = None,
+           device_id: Optional[int] = None, rotation: Optional[int] = None, sys_id: int = 1,
+           lsb_per_gauss: Optional[float] = None, offsets_only: bool = False,
+           ros_node: str = "/**", rotation_tolerance_deg: float = 0.1,
+           soft_iron_tolerance: float = 0.01, ardupilot_offs_max: float = 1800.0) -> ExportResult: ...
 
 def calibration_window(samples: ArrayLike, times: ArrayLike, min_coverage: float = 0.05) -> Dict[str, Any]: ...
 

@@ -1,5 +1,5 @@
 # Type stubs of the nanobind module pymagcal._core (the engine; use the pymagcal package).
-from typing import Any, Dict, Optional, Tuple, overload
+from typing import Any, Dict, List, Optional, Tuple, overload
 
 import numpy as np
 import numpy.typing as npt
@@ -11,7 +11,8 @@ class GeomagError(ValueError): ...
 
 def fit(samples: npt.NDArray[np.floating[Any]], model: str, field: Optional[float],
         min_coverage: float, alpha: float, diagnostics: bool, refine: bool, loss: str,
-        loss_scale: float, max_iterations: int, prior: str, mg_per_unit: float) -> Dict[str, Any]: ...
+        loss_scale: float, max_iterations: int, prior: str, mg_per_unit: float,
+        threads: int) -> Dict[str, Any]: ...
 def magnetic_heading_deg(field: npt.NDArray[np.floating[Any]]) -> Tuple[np.ndarray, np.ndarray]: ...
 def tilt_compensated_heading_deg(field: npt.NDArray[np.floating[Any]],
                                  specific_force: npt.NDArray[np.floating[Any]],
@@ -21,6 +22,11 @@ def reference_field(latitude: float, longitude: float, height: float, year: floa
 def decimal_year(year: int, month: int, day: int) -> float: ...
 def calibration_window(samples: npt.NDArray[np.float64], times: npt.NDArray[np.float64],
                        min_coverage: float = ...) -> Dict[str, Any]: ...
+def export_calibration(hard_iron: List[float], correction: List[List[float]], unit: str, field: float,
+                       to: str, index: int, device_id: Optional[int], rotation: Optional[int],
+                       sys_id: int, lsb_per_gauss: float, offsets_only: bool, ros_node: str,
+                       rotation_tolerance_deg: float, soft_iron_tolerance: float,
+                       ardupilot_offs_max: float) -> Dict[str, Any]: ...
 def _contract_violation_for_test() -> None: ...
 
 class _AccumulatorBase:

@@ -1,9 +1,14 @@
 """``python -m pymagcal fit FILE``: the ``magcal fit`` command of the C++ CLI, on a CSV or a
 flight-controller / robot log, printing the same JSON (apps/cmd_fit.cpp) with, for a log, a
 ``log`` entry saying what was read. ``--plot FILE.png`` draws the locus before and after and the
-visited cells (matplotlib).
+visited cells (matplotlib). ``--export FIRMWARE`` writes the calibration as that firmware's
+parameters at the end, as ``magcal fit --export`` does.
 
-Exit codes as the C++ CLI: 0 a calibration, 3 none could be fitted, 2 a usage error.
+``python -m pymagcal export CALIB --to FIRMWARE``: ``magcal export`` (apps/cmd_export.cpp), the
+same options, messages and text (the conversion is the C++ one, pymagcal.export()).
+
+Exit codes as the C++ CLI: 0 a calibration, 3 none could be fitted (export: the firmware cannot
+carry it), 2 a usage error.
 """
 
 from __future__ import annotations
@@ -21,6 +26,7 @@ import numpy as np
 
 from . import Calibration, GeomagError, calibration_window, field as reference_field, fit as fit_samples
 from . import readers
+from ._export import FIRMWARES, UNITS, CalibrationFileError, ExportResult, convert, read_calibration_file
 
 EXIT_OK, EXIT_USAGE, EXIT_CANNOT_CALIBRATE = 0, 2, 3
 _NT_PER_UNIT = {"nT": 1.0, "uT": 1000.0, "mG": 100.0, "G": 1.0e5, "T": 1.0e9}
@@ -218,6 +224,13 @@ def quality_messages(q: Dict[str, Any]) -> List[str]:
     return out
 
 
+def _non_negative_int(text: str) -> int:
+    value = int(text)
+    if value < 0:
+        raise argparse.ArgumentTypeError(f"must be >= 0, got {value}")
+    return value
+
+
 def _parse_location(text: str) -> Sequence[float]:
     parts = text.split(",")
     try:
@@ -282,7 +295,84 @@ def _auto_window(args: argparse.Namespace, h: np.ndarray, loaded: Any, kind: str
                                     "samples": w["end"] - w["begin"], "segments": segments}
 
 
+def _write_export(r: ExportResult, path: str) -> bool:
+    try:
+        with open(path, "w", encoding="utf-8", newline="") as f:
+            f.write(r.text)
+    except OSError:
+        return False
+    return True
+
+
+def run_export(args: argparse.Namespace) -> int:
+    """apps/cmd_export.cpp, run_export()."""
+    if args.to not in FIRMWARES:
+        raise UsageError(f"--to must be ardupilot, px4, px4-shell, betaflight, inav or ros2, not '{args.to}'")
+    try:
+        b, w, unit, field = read_calibration_file(args.calibration)
+    except OSError as e:
+        raise UsageError(f"cannot open calibration '{args.calibration}'") from e
+    except CalibrationFileError as e:
+        raise UsageError(str(e)) from e
+    if args.units:
+        if args.units not in UNITS:
+            raise UsageError(f"unknown --units '{args.units}' (nT, uT, mG, G or T)")
+        if unit and unit != args.units:
+            print(f"magcal export: warning: --units {args.units} overrides the file's unit {unit}", file=sys.stderr)
+        unit = args.units
+    r = convert(b, w, unit, field, args.to, index=args.index, device_id=args.device_id,
+                rotation=args.rotation, sys_id=args.sys_id, lsb_per_gauss=args.lsb_per_gauss,
+                offsets_only=args.offsets_only, ros_node=args.node,
+                rotation_tolerance_deg=args.rotation_tolerance, soft_iron_tolerance=args.soft_iron_tolerance,
+                ardupilot_offs_max=args.offs_max)
+    if not r.ok:
+        print(f"magcal export: cannot export to {args.to}: {r.reason}", file=sys.stderr)
+        return EXIT_CANNOT_CALIBRATE
+    for warning in r.warnings:
+        print(f"magcal export: warning: {warning}", file=sys.stderr)
+    if not args.output:
+        sys.stdout.write(r.text)
+        return EXIT_OK
+    if not _write_export(r, args.output):
+        raise UsageError(f"cannot write '{args.output}'")
+    return EXIT_OK
+
+
+def export_fit(args: argparse.Namespace, j: Dict[str, Any], kind: str, meta: Dict[str, Any]) -> int:
+    """apps/cmd_export.cpp, export_fit(): the Ok fit ``j`` as ``--export``'s parameters, a flight
+    log's magnetometer in its own slot (ArduPilot compass I + 1, PX4 CAL_MAG<I> with the log's
+    device id)."""
+    index, device_id = None, None
+    px4 = args.export in ("px4", "px4-shell")
+    if args.export == "ardupilot" and kind == "dataflash" and args.instance < 3:
+        index = args.instance + 1
+    if px4 and kind == "ulog" and args.instance < 4:
+        index = args.instance
+    if px4 and kind == "ulog" and meta.get("device_id"):
+        device_id = int(meta["device_id"])
+    unit = j["unit"] if isinstance(j.get("unit"), str) else ""
+    field = j["field"] if isinstance(j.get("field"), (int, float)) else math.nan
+    r = convert(np.asarray(j["hard_iron"]), np.asarray(j["correction"]), unit, field, args.export,
+                index=index, device_id=device_id, lsb_per_gauss=args.lsb_per_gauss)
+    if not r.ok:
+        print(f"magcal fit: cannot export to {args.export}: {r.reason}", file=sys.stderr)
+        return EXIT_CANNOT_CALIBRATE
+    for warning in r.warnings:
+        print(f"magcal fit: export warning: {warning}", file=sys.stderr)
+    if not args.export_output:
+        sys.stdout.write(r.text)
+        return EXIT_OK
+    if not _write_export(r, args.export_output):
+        print(f"magcal fit: cannot write '{args.export_output}'", file=sys.stderr)
+        return EXIT_USAGE
+    print(f"magcal fit: {args.export} parameters written to {args.export_output}", file=sys.stderr)
+    return EXIT_OK
+
+
 def run_fit(args: argparse.Namespace) -> int:
+    if args.export is None and (args.export_output is not None or args.lsb_per_gauss is not None):
+        raise UsageError(("--export-output" if args.export_output is not None else "--lsb-per-gauss")
+                         + " needs --export")
     if args.field is not None and not (math.isfinite(args.field) and args.field > 0):
         raise UsageError(f"--field must be a positive, finite field strength (got {args.field:.6f})")
     if not (0 <= args.min_coverage < 1):
@@ -307,6 +397,7 @@ def run_fit(args: argparse.Namespace) -> int:
         raise UsageError(f"--columns must name {args.dim} columns for --dim {args.dim}")
 
     log_info: Optional[Dict[str, Any]] = None
+    log_meta: Dict[str, Any] = {}
     try:
         kind = readers.detect(args.file)
         if kind == "csv":
@@ -341,6 +432,7 @@ def run_fit(args: argparse.Namespace) -> int:
                 raise UsageError(f"{args.file}: non-finite value in the magnetometer samples (--strict)")
             h = h[finite]
             names = ["mx", "my", "mz"]
+            log_meta = loaded.meta
             log_info = {"format": kind, "source": loaded.source, "unit": loaded.unit,
                         "samples": len(loaded.mag)}
             log_info.update({k: v for k, v in loaded.meta.items()
@@ -366,7 +458,8 @@ def run_fit(args: argparse.Namespace) -> int:
                           refine=not args.no_refine,
                           robust=None if args.robust == "none" else args.robust,
                           prior=None if args.prior == "none" else args.prior,
-                          max_iterations=200)  # as magcal fit (refine.hpp's default)
+                          max_iterations=200,  # as magcal fit (refine.hpp's default)
+                          threads=args.threads)
     except GeomagError as e:
         raise UsageError(str(e)) from e
     j = result_to_cli_json(cal, unit)
@@ -391,23 +484,29 @@ def run_fit(args: argparse.Namespace) -> int:
                 f.write(text)
         except OSError as e:
             raise UsageError(f"cannot write '{args.output}'") from e
-    sys.stdout.write(text)
+    # --export without --export-output: the parameters on stdout, the JSON only in --output.
+    exporting = args.export is not None
+    if not exporting or args.export_output:
+        sys.stdout.write(text)
     if args.plot:
         _plot(args.plot, h, cal)
+    if not cal.ok and exporting:
+        print("magcal fit: the fit is not Ok: nothing exported", file=sys.stderr)
     if not cal.ok:
         return EXIT_CANNOT_CALIBRATE
     # The failed gates, with their numbers, on stderr; a failed hard gate is exit 3 when strict
     # (as magcal fit --accept).
     q = j.get("quality")
     if q is None:
-        return EXIT_OK
+        return export_fit(args, j, kind, log_meta) if exporting else EXIT_OK
     for line in quality_messages(q):
         print("magcal fit: " + line, file=sys.stderr)
     if q["verdict"] == "reject" and args.accept == "strict":
         print("magcal fit: rejected: a hard acceptance gate failed (--accept warn to accept it anyway; "
-              "the JSON's \"quality\" lists every gate)", file=sys.stderr)
+              "the JSON's \"quality\" lists every gate)" + ("; nothing exported" if exporting else ""),
+              file=sys.stderr)
         return EXIT_CANNOT_CALIBRATE
-    return EXIT_OK
+    return export_fit(args, j, kind, log_meta) if exporting else EXIT_OK
 
 
 def main(argv: Optional[Sequence[str]] = None) -> int:
@@ -444,9 +543,47 @@ def main(argv: Optional[Sequence[str]] = None) -> int:
     f.add_argument("--prior", choices=("physical", "none"), default="physical",
                    help="prior of the refinement: physical (the default; scale factors about 1, "
                         "sigma 0.1; hard iron sigma 2 field strengths) or none (maximum likelihood)")
+    f.add_argument("--threads", type=_non_negative_int, default=0,
+                   help="threads for the refinement's sums over the readings: 0 (the default) "
+                        "every hardware thread, 1 none besides the main one")
     f.add_argument("--min-coverage", type=float, default=0.05)
     f.add_argument("--plot", help="draw the locus before and after and the visited cells to this PNG")
+    f.add_argument("--export", choices=FIRMWARES, metavar="FIRMWARE",
+                   help="also write the calibration as ardupilot, px4, px4-shell, betaflight, inav or ros2 "
+                        "parameters (as the export command does), unless the fit is not Ok or the quality "
+                        "gates reject it (--accept warn exports it anyway)")
+    f.add_argument("--export-output", metavar="FILE",
+                   help="FILE for --export's parameters (default: standard output, the JSON then only in --output)")
+    f.add_argument("--lsb-per-gauss", type=float,
+                   help="betaflight, inav (with --export): the sensor's counts per gauss")
+
+    x = sub.add_parser("export", help="write a calibration (JSON from fit) as autopilot parameters")
+    x.add_argument("calibration", metavar="CALIB", help="JSON written by fit")
+    x.add_argument("--to", required=True, help="ardupilot (.parm), px4 (QGC .params), px4-shell (param set), "
+                   "betaflight, inav (CLI set lines) or ros2 (parameter YAML)")
+    x.add_argument("--index", type=int, default=-1,
+                   help="compass slot: ardupilot 1-3 (default 1), px4 0-3 (default 0)")
+    x.add_argument("--units", default="", help="the data's unit (nT, uT, mG, G, T); default: the file's 'unit'")
+    x.add_argument("-o", "--output", default="", help="write to FILE instead of stdout")
+    x.add_argument("--rotation-tolerance", type=float, default=0.1,
+                   help="ardupilot, px4: largest rotation in W = R S (degrees) dropped to export S (default 0.1)")
+    x.add_argument("--offs-max", type=float, default=1800.0, help="ardupilot: COMPASS_OFFS_MAX in mG (default 1800)")
+    x.add_argument("--device-id", type=int, help="px4: write CAL_MAGn_ID")
+    x.add_argument("--rotation", type=int, help="px4: write CAL_MAGn_ROT")
+    x.add_argument("--sys-id", type=int, default=1,
+                   help="px4: the vehicle's MAVLink system id in the .params file (default 1)")
+    x.add_argument("--lsb-per-gauss", type=float, help="betaflight, inav: the sensor's counts per gauss")
+    x.add_argument("--soft-iron-tolerance", type=float, default=0.01,
+                   help="betaflight, inav: soft iron that may be dropped (default 0.01)")
+    x.add_argument("--offsets-only", action="store_true", help="betaflight, inav: export the offsets, drop the matrix")
+    x.add_argument("--node", default="/**", help="ros2: the node the parameters are for (default /**)")
     args = p.parse_args(argv)
+    if args.command == "export":
+        try:
+            return run_export(args)
+        except UsageError as e:
+            print(f"magcal export: {e}", file=sys.stderr)
+            return EXIT_USAGE
     args.unit_given = args.unit is not None
     if args.unit is None:
         args.unit = "nT"

@@ -172,5 +172,7 @@ void register_d2(nb::module_& m);
 void register_d3(nb::module_& m);
 void register_f2(nb::module_& m);
 void register_f3(nb::module_& m);
+/// Register export_calibration(): magcal export's conversion (export.cpp, apps/export.cpp).
+void register_export(nb::module_& m);
 
 }  // namespace pymagcal

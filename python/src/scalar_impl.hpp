@@ -38,6 +38,7 @@ struct RefineArgs {
   double loss_scale = 0;
   int max_iterations = 200;
   std::string prior = "physical";  ///< "physical" (RefinePrior::physical(), maximum a posteriori) or "none"
+  int threads = 1;  ///< RefineOptions::threads (0: the machine's)
 };
 
 inline magcal::RefineOptions<double> refine_options(const RefineArgs& a) {
@@ -52,6 +53,7 @@ inline magcal::RefineOptions<double> refine_options(const RefineArgs& a) {
   else throw nb::value_error(("robust must be 'auto', None, 'huber' or 'cauchy', got '" + a.loss + "'").c_str());
   o.loss_scale = a.loss_scale;
   o.max_iterations = a.max_iterations;
+  o.threads = a.threads;
   return o;
 }
 
@@ -248,9 +250,10 @@ template <typename S, int D>
 nb::dict fit(const SamplesIn<S, D>& a, const std::string& model, std::optional<double> field,
              double min_coverage, double alpha, bool diagnostics, bool refine,
              const std::string& loss, double loss_scale, int max_iterations,
-             const std::string& prior, double mg_per_unit) {
+             const std::string& prior, double mg_per_unit, int threads) {
   const auto o = make_options<S>(field, min_coverage);
-  RefineArgs ra{refine, loss, loss_scale, max_iterations, prior};
+  RefineArgs ra{refine, loss, loss_scale, max_iterations, prior, threads};
+  if (threads < 0) throw nb::value_error("threads must be >= 0 (0: every hardware thread)");
   if (refine && !std::is_same_v<S, double>)
     throw nb::value_error("the refinement is bound in float64 only: pass float64 samples");
   if (refine) (void)refine_options(ra);  // an unknown loss is an error before any work
@@ -350,9 +353,9 @@ void register_fit(nb::module_& m) {
   m.def("fit", &fit<S, D>, nb::arg("samples"), nb::arg("model"), nb::arg("field").none(),
         nb::arg("min_coverage"), nb::arg("alpha"), nb::arg("diagnostics"), nb::arg("refine"),
         nb::arg("loss"), nb::arg("loss_scale"), nb::arg("max_iterations"), nb::arg("prior"),
-        nb::arg("mg_per_unit"),
+        nb::arg("mg_per_unit"), nb::arg("threads"),
         "fit(samples (N, D) C-contiguous, model, field, min_coverage, alpha, diagnostics, "
-        "refine, loss, loss_scale, max_iterations, prior, mg_per_unit) -> dict");
+        "refine, loss, loss_scale, max_iterations, prior, mg_per_unit, threads) -> dict");
   if constexpr (std::is_same_v<S, double>) {
     // segments.hpp's calibration window (double only: pymagcal converts float32 for it).
     m.def("calibration_window", [](const SamplesIn<S, D>& a, const WeightsIn<S>& t, double min_coverage) {

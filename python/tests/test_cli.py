@@ -232,3 +232,148 @@ def test_fit_window_auto_needs_time(tmp_path):
     assert code == 0 and json.loads(out)["window"] == {"source": "all"}
     code, _, err = run("fit", "--window", "auto", str(csv))
     assert code == 2 and "needs a time column" in err
+
+
+# ---- export, and fit --export: the same bytes as magcal's (the conversion is the C++ one) -----
+
+def run_here(*args):
+    """pymagcal.cli.main(ARGS) in this process (what python -m pymagcal runs, without the
+    interpreter's start-up per case): exit code, stdout, stderr."""
+    import contextlib
+    import io
+    from pymagcal import cli
+    out, err = io.StringIO(), io.StringIO()
+    with contextlib.redirect_stdout(out), contextlib.redirect_stderr(err):
+        code = cli.main(list(args))
+    return code, out.getvalue(), err.getvalue()
+
+
+def run_cli(cli, *args):
+    p = subprocess.run([cli, *args], capture_output=True, text=True)
+    return p.returncode, p.stdout, p.stderr
+
+
+def calibration_files(tmp_path):
+    """Calibrations as magcal fit writes them (uT): symmetric soft iron, diagonal, an offset of
+    1900 mG, a correction holding a 5-degree rotation, a failed fit."""
+    def write(name, b, w, **extra):
+        j = {"status": "ok", "model": "full", "dim": 3, "hard_iron": b, "correction": w, "unit": "uT",
+             "field": 50.0, "columns": ["mx", "my", "mz"]}
+        j.update(extra)
+        path = tmp_path / name
+        path.write_text(json.dumps(j, indent=2))
+        return str(path)
+    w = [[1.05, 0.02, -0.01], [0.02, 0.97, 0.015], [-0.01, 0.015, 1.01]]
+    c, s = math.cos(math.radians(5.0)), math.sin(math.radians(5.0))
+    rotated = (np.array([[c, -s, 0], [s, c, 0], [0, 0, 1]]) @ np.array(w)).tolist()
+    return {
+        "sym": write("sym.json", [12.5, -33.0, 41.2], w),
+        "diag": write("diag.json", [12.5, -33.0, 41.2], [[1.05, 0, 0], [0, 0.97, 0], [0, 0, 1.01]], model="axis"),
+        "far": write("far.json", [12.5, -190.0, 41.2], w),
+        "rotated": write("rotated.json", [12.5, -33.0, 41.2], rotated, model="aligned"),
+        "failed": write("failed.json", [0, 0, 0], [[1, 0, 0], [0, 1, 0], [0, 0, 1]], status="degenerate"),
+    }
+
+
+EXPORT_CASES = [
+    # (calibration, arguments, exit code)
+    ("sym", ["--to", "ardupilot"], 0),
+    ("sym", ["--to", "ardupilot", "--index", "2", "--units", "mG"], 0),  # two warnings
+    ("sym", ["--to", "px4", "--index", "1", "--device-id", "396809", "--rotation", "0", "--sys-id", "3"], 0),
+    ("sym", ["--to", "px4-shell"], 0),
+    ("sym", ["--to", "betaflight", "--lsb-per-gauss", "1090", "--offsets-only"], 0),
+    ("diag", ["--to", "inav", "--lsb-per-gauss", "1090"], 0),
+    ("sym", ["--to", "ros2", "--node", "/mag_corrector"], 0),
+    ("far", ["--to", "px4"], 0),  # a warning: beyond 1.3 G
+    ("rotated", ["--to", "ardupilot", "--rotation-tolerance", "6"], 0),  # dropped, with a warning
+    # Refused: the reason on stderr, exit 3.
+    ("far", ["--to", "ardupilot"], 3),
+    ("rotated", ["--to", "ardupilot"], 3),
+    ("rotated", ["--to", "px4"], 3),
+    ("sym", ["--to", "betaflight"], 3),
+    ("sym", ["--to", "inav", "--lsb-per-gauss", "1090"], 3),
+    # Usage errors, exit 2.
+    ("sym", ["--to", "apm"], 2),
+    ("sym", ["--to", "px4", "--units", "gauss"], 2),
+    ("failed", ["--to", "ardupilot"], 2),
+    ("missing", ["--to", "ardupilot"], 2),
+]
+
+
+@pytest.fixture
+def magcal_cli():
+    cli = os.environ.get("MAGCAL_CLI")
+    if not cli:
+        pytest.skip("MAGCAL_CLI (the C++ CLI to compare with) not set")
+    return cli
+
+
+def test_export_matches_magcal_export(tmp_path, magcal_cli):
+    """python -m pymagcal export against magcal export: stdout, stderr and exit code, byte for
+    byte, for every firmware, the warnings, the refusals and the usage errors."""
+    files = calibration_files(tmp_path)
+    files["missing"] = str(tmp_path / "missing.json")
+    for name, args, want in EXPORT_CASES:
+        argv = ["export", files[name], *args]
+        expected = run_cli(magcal_cli, *argv)
+        assert expected[0] == want, (argv, expected)
+        assert run_here(*argv) == expected, argv
+    # -o FILE: the same file, nothing on stdout.
+    out = tmp_path / "mag.params"
+    argv = ["export", files["sym"], "--to", "px4", "-o", str(out)]
+    assert run_cli(magcal_cli, *argv) == (0, "", "")
+    written = out.read_bytes()
+    out.unlink()
+    assert run_here(*argv) == (0, "", "")
+    assert out.read_bytes() == written and written.startswith(b"# Onboard parameters for Vehicle 1\n")
+    bad = ["export", files["sym"], "--to", "ardupilot", "-o", str(tmp_path / "no" / "such.parm")]
+    assert run_here(*bad) == run_cli(magcal_cli, *bad)
+    # And once through the interpreter's entry point.
+    argv = ["export", files["far"], "--to", "ardupilot"]
+    assert run("export", *argv[1:]) == run_cli(magcal_cli, *argv)
+
+
+def test_fit_export_matches_magcal_fit_export(rng, tmp_path, magcal_cli):
+    """fit --export against magcal fit --export: the parameters on stdout (the JSON then only
+    in --output), or in --export-output; the refusal; nothing exported when the gates reject."""
+    a, b = TRUTHS["full"]
+    csv = tmp_path / "log.csv"
+    h = simulate(rng, 800, a, b, FIELD, 0.05)
+    with open(csv, "w") as f:
+        f.write("mx_uT,my_uT,mz_uT\n")
+        for row in h:
+            f.write(",".join(repr(float(v)) for v in row) + "\n")
+    base = ["fit", "--accept", "warn", "--model", "full", "--field", str(FIELD), "--window", "all"]
+    argv = [*base, "--export", "ardupilot", str(csv)]
+    expected = run_cli(magcal_cli, *argv)
+    assert expected[0] == 0 and expected[1].startswith("# magcal export: ArduPilot compass 1"), expected
+    assert run_here(*argv) == expected
+
+    js, params = tmp_path / "fit.json", tmp_path / "mag.params"
+    argv = [*base, "--output", str(js), "--export", "px4", "--export-output", str(params), str(csv)]
+    code, out, err = run_cli(magcal_cli, *argv)
+    assert code == 0 and err.endswith(f"magcal fit: px4 parameters written to {params}\n"), err
+    cpp_params, cpp_json = params.read_bytes(), json.loads(js.read_text())
+    assert json.loads(out) == cpp_json
+    params.unlink()
+    code_py, out_py, err_py = run_here(*argv)
+    assert (code_py, err_py) == (code, err)
+    assert params.read_bytes() == cpp_params
+    assert_same_json(json.loads(out_py), cpp_json)
+    # The fitted JSON exported by the export command: the same text as fit --export wrote.
+    assert run_here("export", str(js), "--to", "px4")[1].encode() == cpp_params
+
+    argv = [*base, "--export", "betaflight", str(csv)]  # no --lsb-per-gauss: refused
+    expected = run_cli(magcal_cli, *argv)
+    assert expected[0] == 3 and "cannot export to betaflight" in expected[2]
+    assert run_here(*argv) == expected
+
+    short = tmp_path / "short.csv"
+    with open(short, "w") as f:
+        f.write("mx_uT,my_uT,mz_uT\n")
+        for row in h[:30]:
+            f.write(",".join(repr(float(v)) for v in row) + "\n")
+    argv = ["fit", "--model", "axis", "--field", str(FIELD), "--window", "all", "--export", "ardupilot", str(short)]
+    expected = run_cli(magcal_cli, *argv)
+    assert expected[0] == 3 and expected[1] == "" and expected[2].endswith("; nothing exported\n"), expected
+    assert run_here(*argv) == expected

@@ -211,6 +211,24 @@ def test_robust_refinement_resists_spikes(rng):
     assert ls.refinement["spikes"] is None and ls.refinement["loss"] == "none"
 
 
+def test_threads_agree_with_one_thread(rng):
+    # 40,000 readings: two parts of at least 16,384 each when two threads are asked for.
+    a, b = TRUTHS["full"]
+    h = simulate(rng, 40000, a, b, FIELD, 0.25)
+    one = pymagcal.fit(h, field=FIELD, threads=1)
+    two = pymagcal.fit(h, field=FIELD, threads=2)
+    assert one.ok and two.ok and one.model == two.model
+    assert one.refinement["iterations"] == two.refinement["iterations"]
+    assert np.abs(two.hard_iron - one.hard_iron).max() < 1e-9 * FIELD
+    assert np.abs(two.correction - one.correction).max() < 1e-11
+    assert np.allclose(two.sigma, one.sigma, rtol=1e-7, atol=0)
+    assert pymagcal.fit(h[:2000], field=FIELD).ok  # threads=0, the default: the machine's
+    with pytest.raises(ValueError, match="threads"):
+        pymagcal.fit(h, field=FIELD, threads=-1)
+    with pytest.raises((ValueError, TypeError)):
+        pymagcal.fit(h, field=FIELD, threads=2.5)
+
+
 def test_float32_refinement_runs_in_double_and_returns_float32(rng):
     a, b = TRUTHS["full"]
     h = simulate(rng, 2000, a, b, FIELD, 0.05)
