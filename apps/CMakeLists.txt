@@ -12,7 +12,7 @@ find_package(nlohmann_json 3 REQUIRED CONFIG)
 # log_*.cpp: the native ULog and DataFlash readers and the choice of reader by a file's first
 # bytes (magcal fit flight.ulg|flight.bin).
 add_library(magcal_cli_core STATIC csv.cpp calibration_file.cpp plot_svg.cpp export.cpp log_ulog.cpp
-                                   log_dataflash.cpp log_input.cpp)
+                                   log_dataflash.cpp log_format.cpp log_input.cpp)
 target_include_directories(magcal_cli_core PUBLIC ${CMAKE_CURRENT_SOURCE_DIR})
 target_link_libraries(magcal_cli_core PUBLIC magcal::magcal PRIVATE nlohmann_json::nlohmann_json magcal_warnings)
 

@@ -75,7 +75,7 @@ int small_int(double v, int fallback) {
   return v >= -2147483648.0 && v < 2147483648.0 ? static_cast<int>(v) : fallback;
 }
 
-enum class Role { Other, Mag, Att, Gps, Bat, Parm };
+enum class Role { Other, Mag, Att, Gps, Bat, Parm, Imu };
 
 /// What a message type is read for, and the columns read from it (-1: absent).
 struct Layout {
@@ -84,6 +84,7 @@ struct Layout {
   int time = -1;
   double time_scale = 1e-6;  ///< TimeUS; TimeMS 1e-3
   int inst = -1, v[3] = {-1, -1, -1}, ofs[3] = {-1, -1, -1}, mot[3] = {-1, -1, -1};
+  int gyr[3] = {-1, -1, -1};  ///< IMU: GyrX..Z (v: AccX..Z)
   int status = -1, week = -1, tow = -1, name = -1, value = -1;
   /// Watched fields (--when) in this message: column, index into the watch list, the instance
   /// wanted (-1 any), and the message's instance column (-1 none).
@@ -102,9 +103,9 @@ int find_column(const std::vector<std::string>& labels, std::initializer_list<co
 }
 
 /// The layout of message `name` with columns `labels`; the watched fields found are noted in
-/// `found` (one per `watch`).
+/// `found` (one per `watch`); `imu`: IMU messages read too.
 Layout layout_of(const std::string& name, const std::vector<std::string>& labels,
-                 const std::vector<FieldRef>& watch, std::vector<FieldFound>& found) {
+                 const std::vector<FieldRef>& watch, std::vector<FieldFound>& found, bool imu) {
   Layout l;
   for (std::size_t w = 0; w < watch.size(); ++w) {
     if (watch[w].message != name) continue;
@@ -160,6 +161,19 @@ Layout layout_of(const std::string& name, const std::vector<std::string>& labels
     l.inst = find_column(labels, {"Instance", "Inst", "I"});
     l.v[0] = find_column(labels, {"Curr"});
     if (l.v[0] < 0) l.role = Role::Other;
+  } else if (name == "IMU" && imu) {
+    // The first IMU: IMU with its instance column I 0 (or without one: older firmware logged
+    // IMU, IMU2, IMU3).
+    l.role = Role::Imu;
+    l.inst = find_column(labels, {"I", "Instance"});
+    const char* acc[3] = {"AccX", "AccY", "AccZ"};
+    const char* gyr[3] = {"GyrX", "GyrY", "GyrZ"};
+    for (int a = 0; a < 3; ++a) {
+      l.v[a] = find_column(labels, {acc[a]});
+      l.gyr[a] = find_column(labels, {gyr[a]});
+      if (l.v[a] < 0 || l.gyr[a] < 0) l.role = Role::Other;
+    }
+    if (l.time < 0) l.role = Role::Other;
   } else if (name == "PARM") {
     l.role = Role::Parm;
     l.name = find_column(labels, {"Name"});
@@ -244,6 +258,13 @@ class Sink {
         if (l.inst >= 0 && col(l.inst) != 0) break;
         gps(time, small_int(col(l.status), 0), col(l.v[0]), col(l.v[1]), col(l.v[2]), col(l.week), col(l.tow));
         break;
+      case Role::Imu:
+        if (l.inst >= 0 && col(l.inst) != 0) break;
+        if (out_.imu_source.empty()) out_.imu_source = l.inst >= 0 ? name + "[0]" : name;
+        out_.imu_t.push_back(time);
+        for (int a = 0; a < 3; ++a) out_.imu_accel.push_back(col(l.v[a]));
+        for (int a = 0; a < 3; ++a) out_.imu_gyro.push_back(col(l.gyr[a]));
+        break;
       case Role::Bat:
         if (l.inst >= 0 && col(l.inst) != 0) break;
         ++out_.battery;
@@ -319,8 +340,8 @@ struct BinType {
 
 class BinReader {
  public:
-  BinReader(const char* data, std::size_t size, LogData& out, const std::vector<FieldRef>& watch)
-      : d_(data), n_(size), out_(out), sink_(out, watch.size()), watch_(watch) {
+  BinReader(const char* data, std::size_t size, LogData& out, const std::vector<FieldRef>& watch, bool imu)
+      : d_(data), n_(size), out_(out), sink_(out, watch.size()), watch_(watch), imu_(imu) {
     types_[kFmtType].defined = true;
     types_[kFmtType].length = kFmtLength;
   }
@@ -407,7 +428,7 @@ class BinReader {
     t.decodable = t.decodable && offset + 3 == length;
     t.defined = length >= 3;
     t.length = length;
-    t.layout = layout_of(t.name, labels, watch_, out_.found);
+    t.layout = layout_of(t.name, labels, watch_, out_.found, imu_);
     if (!t.defined) {
       out_.warnings.push_back("FMT of type " + std::to_string(type) + " (" + t.name + ") has length " +
                               std::to_string(length) + "; its messages are treated as damage");
@@ -434,6 +455,7 @@ class BinReader {
   LogData& out_;
   Sink sink_;
   const std::vector<FieldRef>& watch_;
+  bool imu_;
   std::array<BinType, 256> types_;
 };
 
@@ -455,16 +477,16 @@ double number(std::string_view s) {
 }  // namespace
 
 bool read_dataflash(const char* data, std::size_t size, LogData& out, std::string& error,
-                    const std::vector<FieldRef>& watch) {
+                    const std::vector<FieldRef>& watch, bool imu) {
   out = LogData{};
   out.format = LogFormat::DataFlash;
   out.found.resize(watch.size());
   error.clear();
-  return BinReader(data, size, out, watch).run(error);
+  return BinReader(data, size, out, watch, imu).run(error);
 }
 
 bool read_dataflash_text(const char* data, std::size_t size, LogData& out, std::string& error,
-                         const std::vector<FieldRef>& watch) {
+                         const std::vector<FieldRef>& watch, bool imu) {
   out = LogData{};
   out.format = LogFormat::DataFlashText;
   out.found.resize(watch.size());
@@ -500,7 +522,7 @@ bool read_dataflash_text(const char* data, std::size_t size, LogData& out, std::
       TextType t;
       std::vector<std::string> labels;
       for (std::size_t i = 5; i < cells.size(); ++i) labels.emplace_back(cells[i]);
-      t.layout = layout_of(std::string(cells[3]), labels, watch, out.found);
+      t.layout = layout_of(std::string(cells[3]), labels, watch, out.found, imu);
       t.columns = labels.size();
       types[std::string(cells[3])] = std::move(t);
       ++fmts;

@@ -13,34 +13,6 @@
 namespace magcal_cli {
 namespace {
 
-bool ends_with(std::string_view s, std::string_view suffix) {
-  if (s.size() < suffix.size()) return false;
-  for (std::size_t i = 0; i < suffix.size(); ++i) {
-    const char c = s[s.size() - suffix.size() + i];
-    if ((c >= 'A' && c <= 'Z' ? static_cast<char>(c - 'A' + 'a') : c) != suffix[i]) return false;
-  }
-  return true;
-}
-
-bool starts(std::string_view s, std::string_view prefix) { return s.substr(0, prefix.size()) == prefix; }
-
-/// A text line "FMT, 128, ..." (or "FMT,128") in `head`: a text DataFlash log.
-bool has_text_fmt(std::string_view head) {
-  for (std::size_t b = 0; b < head.size();) {
-    auto e = head.find('\n', b);
-    if (e == std::string_view::npos) e = head.size();
-    std::string_view line = head.substr(b, e - b);
-    while (!line.empty() && (line.front() == ' ' || line.front() == '\t')) line.remove_prefix(1);
-    if (starts(line, "FMT,")) {
-      line.remove_prefix(4);
-      while (!line.empty() && line.front() == ' ') line.remove_prefix(1);
-      if (starts(line, "128")) return true;
-    }
-    b = e + 1;
-  }
-  return false;
-}
-
 constexpr const char* kKnown =
     "magcal fit reads CSV text, PX4 ULog (.ulg, starting with 'ULog' 01 12 35) and ArduPilot "
     "DataFlash (.bin starting with A3 95, or a text .log with 'FMT, ...' lines)";
@@ -58,8 +30,8 @@ std::string refusal(const std::string& label, LogFormat f, std::string_view path
     default: break;
   }
   std::string what = empty ? "the file is empty" : "not a log magcal reads";
-  if (ends_with(path, ".ulg")) what = empty ? "the file is empty, not a ULog" : "named .ulg but does not start with the ULog bytes 'ULog' 01 12 35";
-  else if (ends_with(path, ".bin")) what = empty ? "the file is empty, not a DataFlash log" : "named .bin but does not start with the DataFlash header A3 95";
+  if (has_suffix(path, ".ulg")) what = empty ? "the file is empty, not a ULog" : "named .ulg but does not start with the ULog bytes 'ULog' 01 12 35";
+  else if (has_suffix(path, ".bin")) what = empty ? "the file is empty, not a DataFlash log" : "named .bin but does not start with the DataFlash header A3 95";
   return label + ": " + what + " (" + kKnown + ")";
 }
 
@@ -372,50 +344,6 @@ bool RowCondition::eval(int node, const double* values) const {
     case 4: return x == n.value;
     default: return x != n.value;
   }
-}
-
-const char* to_string(LogFormat f) {
-  switch (f) {
-    case LogFormat::Csv: return "CSV";
-    case LogFormat::ULog: return "ULog";
-    case LogFormat::DataFlash: return "DataFlash";
-    case LogFormat::DataFlashText: return "DataFlash text";
-    case LogFormat::Ros1Bag: return "ROS 1 bag";
-    case LogFormat::Ros2Mcap: return "MCAP";
-    case LogFormat::Sqlite: return "SQLite";
-    case LogFormat::Unknown: break;
-  }
-  return "unknown";
-}
-
-LogFormat detect_log_format(std::string_view head, std::string_view path) {
-  if (head.empty()) {
-    if (ends_with(path, ".ulg")) return LogFormat::ULog;
-    if (ends_with(path, ".bin")) return LogFormat::DataFlash;
-    return LogFormat::Csv;
-  }
-  if (starts(head, std::string_view("ULog\x01\x12\x35", 7))) return LogFormat::ULog;
-  if (head.size() >= 2 && static_cast<unsigned char>(head[0]) == 0xA3 && static_cast<unsigned char>(head[1]) == 0x95)
-    return LogFormat::DataFlash;
-  if (starts(head, "#ROSBAG")) return LogFormat::Ros1Bag;
-  if (starts(head, "\x89MCAP")) return LogFormat::Ros2Mcap;
-  if (starts(head, std::string_view("SQLite format 3\0", 16))) return LogFormat::Sqlite;
-  // A binary: control bytes in the first line (a CSV header is text; a NUL in a later cell is
-  // the CSV reader's to report, with its line).
-  const std::string_view first = head.substr(0, head.find('\n'));
-  for (const char c : first)
-    if ((static_cast<unsigned char>(c) < 0x20 && c != '\t' && c != '\r') || c == '\x7f') return LogFormat::Unknown;
-  if (ends_with(path, ".ulg") || ends_with(path, ".bin") || ends_with(path, ".bag") || ends_with(path, ".mcap") ||
-      ends_with(path, ".db3"))
-    return LogFormat::Unknown;  // text under a binary format's name
-  if (has_text_fmt(head)) return LogFormat::DataFlashText;
-  return LogFormat::Csv;
-}
-
-const MagSeries* find_instance(const LogData& log, int instance) {
-  for (const auto& m : log.mags)
-    if (m.instance == instance) return &m;
-  return nullptr;
 }
 
 std::string utc_date(double seconds) {

@@ -7,12 +7,14 @@
 // instance of `sensor_mag` (x, y, z in gauss, the driver's reading before PX4's calibration;
 // device_id; timestamp), `sensor_combined.magnetometer_ga` (logs from before `sensor_mag` was
 // logged, about 2019), `vehicle_attitude` (q), `vehicle_gps_position` or `sensor_gps` (lat, lon,
-// alt, fix_type, time_utc_usec) and `battery_status` (current_a).
+// alt, fix_type, time_utc_usec) and `battery_status` (current_a); when asked (`imu`), the
+// first IMU's specific force and rate from `sensor_combined` (accelerometer_m_s2, gyro_rad).
 //
 // ArduPilot DataFlash (log_dataflash.cpp), binary `.bin` and text `.log`, decoded by the log's
 // own FMT messages (format characters of libraries/AP_Logger/LogStructure.h, ArduPilot commit
 // 001064f4): `MAG` (with an instance field `I`) or `MAG`/`MAG2`/`MAG3` (older firmware: one
-// message per compass), `ATT`, `GPS`, `BAT` (or `CURR`), `PARM`. The vehicle's own calibration,
+// message per compass), `ATT`, `GPS`, `BAT` (or `CURR`), `PARM`, and when asked (`imu`) `IMU`
+// of the first IMU (AccX..Z, GyrX..Z). The vehicle's own calibration,
 // applied before MAG is logged (AP_Compass_Backend::correct_field(): offsets added, the scale
 // factor, the soft-iron matrix, the motor term added last), is undone with the parameters in
 // force at each message, as pymagcal's reader does (python/pymagcal/readers.py).
@@ -43,6 +45,9 @@ LogFormat detect_log_format(std::string_view head, std::string_view path);
 
 /// "ULog", "DataFlash", ...: the format's name in messages.
 const char* to_string(LogFormat f);
+
+/// Whether `s` ends with `suffix` (lower case), the case of `s` ignored: ".BIN" is ".bin".
+bool has_suffix(std::string_view s, std::string_view suffix);
 
 /// A field of a log's messages that a row condition (--when) reads: `message.field` (ULog:
 /// topic and flattened field, "vehicle_gps_position.vel_m_s"; DataFlash: "GPS.Spd"), of one
@@ -94,6 +99,11 @@ struct LogData {
   std::int64_t battery = 0;     ///< battery_status / BAT (CURR) messages read
   std::vector<double> attitude_t, attitude_q;  ///< ULog: q (w, x, y, z) per message; DataFlash: roll, pitch, yaw (deg) and 0
   std::vector<double> battery_t, battery_current;  ///< A
+  /// The first IMU, read only when the reader is asked (`imu`): its time stamps (s, the log's
+  /// clock), specific force (m/s^2) and angular rate (rad/s), 3 per reading, sensor (ULog) or
+  /// body (DataFlash) frame; `imu_source` names the message ("sensor_combined", "IMU[0]", "IMU").
+  std::string imu_source;
+  std::vector<double> imu_t, imu_accel, imu_gyro;
   std::map<std::string, double> params;  ///< the last value of each parameter
   std::int64_t messages = 0;    ///< messages read
   std::int64_t damaged = 0;     ///< messages (or runs of bytes) skipped as damaged
@@ -105,17 +115,19 @@ struct LogData {
 
 /// Reads a ULog held in `data` (`size` bytes). False, with `error`, when it is not a ULog or
 /// holds no message at all; damage and truncation are reported in `out` instead. `watch`: the
-/// fields whose values are kept beside each reading (MagSeries::watched, LogData::found).
+/// fields whose values are kept beside each reading (MagSeries::watched, LogData::found);
+/// `imu`: the first IMU's readings too (LogData::imu_t; an IMU logs many times the magnetometer's
+/// rate, so a reader that does not need them leaves them out).
 bool read_ulog(const char* data, std::size_t size, LogData& out, std::string& error,
-               const std::vector<FieldRef>& watch = {});
+               const std::vector<FieldRef>& watch = {}, bool imu = false);
 
 /// Reads a binary DataFlash log. As read_ulog().
 bool read_dataflash(const char* data, std::size_t size, LogData& out, std::string& error,
-                    const std::vector<FieldRef>& watch = {});
+                    const std::vector<FieldRef>& watch = {}, bool imu = false);
 
 /// Reads a text DataFlash log (lines "NAME, v1, v2, ..." described by "FMT, ..." lines).
 bool read_dataflash_text(const char* data, std::size_t size, LogData& out, std::string& error,
-                         const std::vector<FieldRef>& watch = {});
+                         const std::vector<FieldRef>& watch = {}, bool imu = false);
 
 /// The magnetometer of `log` with index `instance`, or nullptr.
 const MagSeries* find_instance(const LogData& log, int instance);

@@ -182,6 +182,8 @@ struct Sub {
   int multi_id = 0;
   int need = 0;  ///< the bytes a 'D' payload needs (after its msg_id) for the fields read
   Field ts, f[4], dev, rel, fix, utc;
+  Field acc[3], gyr[3];  ///< sensor_combined's IMU (read when asked)
+  bool imu = false;      ///< acc and gyr are read from this subscription
   bool gps_double = false;
   int series = -1;  ///< index into the reader's magnetometer series
   std::vector<std::pair<Field, std::size_t>> watched;  ///< fields for --when, index into the watch list
@@ -194,8 +196,9 @@ Field field(const Format& f, const std::string& name) {
 
 class UlogReader {
  public:
-  UlogReader(const char* data, std::size_t size, LogData& out, const std::vector<FieldRef>& watch)
-      : d_(data), n_(size), out_(out), watch_(watch), current_(watch.size(), std::numeric_limits<double>::quiet_NaN()) {}
+  UlogReader(const char* data, std::size_t size, LogData& out, const std::vector<FieldRef>& watch, bool imu)
+      : d_(data), n_(size), out_(out), watch_(watch), current_(watch.size(), std::numeric_limits<double>::quiet_NaN()),
+        imu_(imu) {}
 
   bool run(std::string& error) {
     if (n_ < 16 || std::memcmp(d_, kMagic, sizeof kMagic) != 0) {
@@ -364,14 +367,28 @@ class UlogReader {
       }
       for (const Field* o : {&s.dev, &s.rel, &s.fix, &s.utc})
         if (o->ok()) need = std::max(need, o->end());
+      if (s.topic == Topic::Combined && imu_ && multi_id == 0 && s.ts.ok()) {
+        static const char* const acc[3] = {"accelerometer_m_s2[0]", "accelerometer_m_s2[1]", "accelerometer_m_s2[2]"};
+        static const char* const gyr[3] = {"gyro_rad[0]", "gyro_rad[1]", "gyro_rad[2]"};
+        s.imu = true;
+        for (int i = 0; i < 3; ++i) {
+          s.acc[i] = field(f, acc[i]);
+          s.gyr[i] = field(f, gyr[i]);
+          s.imu = s.imu && s.acc[i].ok() && s.gyr[i].ok();
+        }
+        if (s.imu) {
+          for (int i = 0; i < 3; ++i) need = std::max({need, s.acc[i].end(), s.gyr[i].end()});
+          out_.imu_source = name;
+        }
+      }
       s.need = need;
       if (!complete) {
         // sensor_combined without magnetometer_ga: a log that has sensor_mag instead.
         if (s.topic != Topic::Combined)
           out_.warnings.push_back("topic " + name + " lacks the fields read from it; not read");
-        s.topic = Topic::Other;
+        if (!s.imu) s.topic = Topic::Other;
       }
-      if (s.topic == Topic::Mag || (s.topic == Topic::Combined && multi_id == 0)) {
+      if (complete && (s.topic == Topic::Mag || (s.topic == Topic::Combined && multi_id == 0))) {
         const std::string source = s.topic == Topic::Mag ? "sensor_mag[" + std::to_string(multi_id) + "]"
                                                          : std::string("sensor_combined.magnetometer_ga");
         s.series = -1;
@@ -387,7 +404,7 @@ class UlogReader {
           combined_.push_back(s.topic == Topic::Combined);
           last_t_.push_back(-1);
         }
-      } else if (s.topic == Topic::Combined) {
+      } else if (s.topic == Topic::Combined && !s.imu) {
         s.topic = Topic::Other;
       }
     }
@@ -437,6 +454,12 @@ class UlogReader {
     switch (s.topic) {
       case Topic::Mag:
       case Topic::Combined: {
+        if (s.imu) {
+          out_.imu_t.push_back(t_us * 1e-6);
+          for (int i = 0; i < 3; ++i) out_.imu_accel.push_back(value_at(q + s.acc[i].offset, s.acc[i].type));
+          for (int i = 0; i < 3; ++i) out_.imu_gyro.push_back(value_at(q + s.gyr[i].offset, s.gyr[i].type));
+        }
+        if (s.series < 0) break;  // sensor_combined read for its IMU alone
         MagSeries& m = out_.mags[static_cast<std::size_t>(s.series)];
         double t = t_us;
         if (s.topic == Topic::Combined) {
@@ -520,17 +543,18 @@ class UlogReader {
   std::vector<double> last_t_;
   std::vector<GpsFix> gps_, sensor_gps_;
   std::int64_t unsubscribed_ = 0, short_ = 0, dropout_ms_ = 0;
+  bool imu_ = false;
 };
 
 }  // namespace
 
 bool read_ulog(const char* data, std::size_t size, LogData& out, std::string& error,
-               const std::vector<FieldRef>& watch) {
+               const std::vector<FieldRef>& watch, bool imu) {
   out = LogData{};
   out.format = LogFormat::ULog;
   out.found.resize(watch.size());
   error.clear();
-  return UlogReader(data, size, out, watch).run(error);
+  return UlogReader(data, size, out, watch, imu).run(error);
 }
 
 }  // namespace magcal_cli

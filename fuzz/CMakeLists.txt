@@ -37,7 +37,8 @@ target_include_directories(fuzz_csv PRIVATE "${MAGCAL_ROOT}/apps" "${MAGCAL_ROOT
 # apply and heading read flight logs, the log input and readers to link).
 add_executable(fuzz_calibration fuzz_calibration.cpp "${MAGCAL_ROOT}/apps/calibration_file.cpp"
                                 "${MAGCAL_ROOT}/apps/csv.cpp" "${MAGCAL_ROOT}/apps/log_input.cpp"
-                                "${MAGCAL_ROOT}/apps/log_ulog.cpp" "${MAGCAL_ROOT}/apps/log_dataflash.cpp")
+                                "${MAGCAL_ROOT}/apps/log_format.cpp" "${MAGCAL_ROOT}/apps/log_ulog.cpp"
+                                "${MAGCAL_ROOT}/apps/log_dataflash.cpp")
 target_include_directories(fuzz_calibration PRIVATE "${MAGCAL_ROOT}/apps")
 target_link_libraries(fuzz_calibration PRIVATE nlohmann_json::nlohmann_json)
 # The native log readers (apps/log_*.cpp); seeds: tests/log_writer.hpp's synthetic logs of 30

@@ -13,9 +13,10 @@ extern "C" int LLVMFuzzerTestOneInput(const std::uint8_t* data, std::size_t size
   // The fields a --when condition reads: of messages in the seeds, one of an instance.
   static const std::vector<magcal_cli::FieldRef> watch = {
       {"GPS", -1, "Spd"}, {"GPS", 0, "Spd"}, {"ATT", -1, "Roll"}, {"MAG", -1, "TimeUS"}};
-  bool ok = magcal_cli::read_dataflash(bytes.data(), bytes.size(), log, error, watch);
+  // The IMU read as well (pymagcal's readers ask for it; the CLI does not).
+  bool ok = magcal_cli::read_dataflash(bytes.data(), bytes.size(), log, error, watch, true);
   magcal_fuzz::check(ok, log, error, size, watch.size());
-  ok = magcal_cli::read_dataflash_text(bytes.data(), bytes.size(), log, error, watch);
+  ok = magcal_cli::read_dataflash_text(bytes.data(), bytes.size(), log, error, watch, true);
   magcal_fuzz::check(ok, log, error, size, watch.size());
   return 0;
 }

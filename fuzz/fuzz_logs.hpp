@@ -33,6 +33,9 @@ inline void check(bool ok, const magcal_cli::LogData& log, const std::string& er
     fail("damage outside the file");
   if (log.attitude_q.size() != 4 * log.attitude_t.size()) fail("attitude sizes differ");
   if (log.battery_current.size() != log.battery_t.size()) fail("battery sizes differ");
+  if (log.imu_accel.size() != 3 * log.imu_t.size() || log.imu_gyro.size() != 3 * log.imu_t.size())
+    fail("IMU sizes differ");
+  if (!log.imu_t.empty() && log.imu_source.empty()) fail("IMU readings without their source");
 }
 
 }  // namespace magcal_fuzz

@@ -14,7 +14,8 @@ extern "C" int LLVMFuzzerTestOneInput(const std::uint8_t* data, std::size_t size
   static const std::vector<magcal_cli::FieldRef> watch = {
       {"sensor_gps", -1, "lat"}, {"vehicle_attitude", -1, "q[0]"}, {"sensor_mag", 1, "x"},
       {"sensor_gps", -1, "extra[1].a"}};
-  const bool ok = magcal_cli::read_ulog(bytes.data(), bytes.size(), log, error, watch);
+  // The IMU read as well (pymagcal's readers ask for it; the CLI does not).
+  const bool ok = magcal_cli::read_ulog(bytes.data(), bytes.size(), log, error, watch, true);
   magcal_fuzz::check(ok, log, error, size, watch.size());
   return 0;
 }
