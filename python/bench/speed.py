@@ -6,8 +6,9 @@
    same samples, both without diagnostics; the C++ side is python/bench/cpp_fit_time.cpp,
    compiled here with the flags the module is built with (-O3, the system compiler).
 2. The streaming accumulator fed in blocks of 10^4 from Python against the C++ loop.
-3. What each log reader costs per million samples, measured on ``--readers`` samples written
-   by the readers' tests' writers and scaled linearly.
+3. What each log reader costs per million samples and its MB/s, measured on ``--readers``
+   samples written by the readers' tests' writers and scaled linearly, with the targets of
+   issue 34 (PASS/MISS); pyulog and pymavlink beside the native readers when installed.
 Best of ``--repeats`` runs each.
 """
 
@@ -53,30 +54,41 @@ def cpp_times(h, repeats, work, exe=None):
 
 
 def reader_costs(n, work):
+    """{reader: (seconds per 10^6 samples, MB/s)} on ``n`` samples of each format."""
     import test_readers as tr
+    from pathlib import Path
     rng = np.random.default_rng(1)
     a, b = TRUTHS["full"]
     h = simulate(rng, n, a, b, 50.0, 0.05)
-    out = {}
-    csv = os.path.join(work, "log.csv")
+    cases = {}
+    csv = Path(work) / "log.csv"
     with open(csv, "w") as f:
         f.write("t,mx,my,mz\n")
         for i, r in enumerate(h):
             f.write(f"{i * 0.01},{r[0]},{r[1]},{r[2]}\n")
-    out["csv"] = best(1, lambda: pymagcal.readers.read_csv(csv))
-    from pathlib import Path
-    try:
-        import pyulog  # noqa: F401
-        p = Path(work) / "log.ulg"
-        tr.write_ulog(p, h * 0.01)
-        out["ulog (pyulog)"] = best(1, lambda: pymagcal.readers.read_ulog(str(p)))
+    cases["csv"] = (csv, lambda: pymagcal.readers.read_csv(str(csv)))
+    ulg = Path(work) / "log.ulg"
+    tr.write_ulog(ulg, h * 0.01)
+    cases["ulog (native)"] = (ulg, lambda: pymagcal.readers.read_ulog(str(ulg)))
+    dfb = Path(work) / "log.bin"
+    tr.write_dataflash(dfb, np.round(h * 10), (0, 0, 0), (0, 0, 0), {})
+    cases["dataflash (native)"] = (dfb, lambda: pymagcal.readers.read_dataflash(str(dfb)))
+    dft = Path(work) / "log.log"
+    dft.write_text(tr.df_text([np.round(h * 10)], names=("MAG",)))
+    cases["dataflash text (native)"] = (dft, lambda: pymagcal.readers.read_dataflash(str(dft)))
+    try:  # the libraries the native readers replaced, for comparison
+        import pyulog
+        cases["ulog (pyulog)"] = (ulg, lambda: pyulog.ULog(str(ulg), ["sensor_mag"]))
     except ImportError:
         pass
     try:
-        import pymavlink  # noqa: F401
-        p = Path(work) / "log.bin"
-        tr.write_dataflash(p, np.round(h * 10), (0, 0, 0), (0, 0, 0), {})
-        out["dataflash (pymavlink)"] = best(1, lambda: pymagcal.readers.read_dataflash(str(p)))
+        from pymavlink import DFReader
+
+        def mavlink():
+            log = DFReader.DFReader_binary(str(dfb), zero_time_base=True)
+            while log.recv_match(type=["MAG", "PARM"]) is not None:
+                pass
+        cases["dataflash (pymavlink, decode only)"] = (dfb, mavlink)
     except ImportError:
         pass
     try:
@@ -84,10 +96,16 @@ def reader_costs(n, work):
         for storage in ("sqlite3", "mcap"):
             p = Path(work) / f"bag_{storage}"
             tr.write_ros2(p, h * 1e-6, storage)
-            out[f"ros2 {storage} (rosbags)"] = best(1, lambda: pymagcal.readers.read_ros2(str(p)))
+            size = sum(f.stat().st_size for f in p.rglob("*") if f.is_file())
+            cases[f"ros2 {storage} (rosbags)"] = (size, (lambda q: lambda: pymagcal.readers.read_ros2(str(q)))(p))
     except ImportError:
         pass
-    return {k: v * 1e6 / n for k, v in out.items()}
+    out = {}
+    for name, (path, f) in cases.items():
+        size = path if isinstance(path, int) else path.stat().st_size
+        t = best(1, f)
+        out[name] = (t * 1e6 / n, size / t / 1e6)
+    return out
 
 
 def main():
@@ -123,9 +141,20 @@ def main():
             print(f"{k:28s} {py[k]:10.4f} {cpp[k]:10.4f} {py[k] / cpp[k]:7.3f}")
         print(f"{'auto_with_diagnostics_double':28s} {py['auto_with_diagnostics_double']:10.4f}")
         if args.readers:
-            print(f"reader cost, seconds per 10^6 samples (measured on {args.readers}):")
-            for k, v in reader_costs(args.readers, work).items():
-                print(f"  {k:28s} {v:8.2f}")
+            costs = reader_costs(args.readers, work)
+            print(f"readers, measured on {args.readers} samples: seconds per 10^6 samples, MB/s of the file")
+            for k, (per_million, mbs) in costs.items():
+                print(f"  {k:36s} {per_million:8.2f} s {mbs:9.1f} MB/s")
+            # Issue 34's targets: the binary logs and ROS 2 at >= 50 MB/s, CSV at >= 200 MB/s, a
+            # 10^6-sample DataFlash log read in <= 10 s.
+            print("targets:")
+            for k, limit in (("ulog (native)", 50.0), ("dataflash (native)", 50.0), ("csv", 200.0),
+                             ("ros2 sqlite3 (rosbags)", 50.0), ("ros2 mcap (rosbags)", 50.0)):
+                if k in costs:
+                    print(f"  {k:36s} >= {limit:5.0f} MB/s  {'PASS' if costs[k][1] >= limit else 'MISS'} "
+                          f"({costs[k][1]:.1f})")
+            t = costs["dataflash (native)"][0]
+            print(f"  {'dataflash, 10^6 samples':36s} <= 10 s      {'PASS' if t <= 10 else 'MISS'} ({t:.2f} s)")
 
 
 if __name__ == "__main__":

@@ -20,12 +20,13 @@ import os
 import shutil
 import sys
 import tempfile
+import warnings
 from typing import Any, Dict, List, Optional, Sequence, Tuple
 
 import numpy as np
 
 from . import Calibration, GeomagError, calibration_window, field as reference_field, fit as fit_samples
-from . import readers
+from . import _core, readers
 from ._export import FIRMWARES, UNITS, CalibrationFileError, ExportResult, convert, read_calibration_file
 
 EXIT_OK, EXIT_USAGE, EXIT_CANNOT_CALIBRATE = 0, 2, 3
@@ -369,6 +370,59 @@ def export_fit(args: argparse.Namespace, j: Dict[str, Any], kind: str, meta: Dic
     return EXIT_OK
 
 
+_NATIVE = ("ulog", "dataflash", "dataflash_text")
+
+
+def _utc_date(seconds: float) -> str:
+    """YYYY-MM-DD (UTC) of seconds since 1970."""
+    import datetime
+    return (datetime.date(1970, 1, 1) + datetime.timedelta(days=math.floor(seconds / 86400.0))).isoformat()
+
+
+def _describe_log(loaded: Any, unit: str) -> Tuple[Dict[str, Any], Optional[str], Optional[str], List[str]]:
+    """magcal fit's ``log`` object for a ULog or DataFlash log (apps/log_input.cpp, describe()),
+    the position (LAT,LON,ALT) and date its GPS gives, and the warnings it prints."""
+    m = loaded.meta
+    instances = []
+    for i in m["instances"]:
+        d = {"instance": i["instance"], "source": i["source"], "samples": i["samples"]}
+        if i.get("device_id"):
+            d["device_id"] = i["device_id"]
+        instances.append(d)
+    lat, lon, alt, utc = [], [], [], 0.0
+    for t, la, lo, al, fix, u in m["gps"]:
+        if (fix < 3 or not (math.isfinite(la) and math.isfinite(lo) and math.isfinite(al))
+                or abs(la) > 90 or abs(lo) > 360 or (la == 0 and lo == 0)):
+            continue
+        lat.append(la)
+        lon.append(lo)
+        alt.append(al)
+        if utc == 0 and u > 946684800.0 and math.isfinite(u):  # after 2000-01-01
+            utc = u
+    position: Optional[Dict[str, Any]] = None
+    location = date = None
+    if lat:
+        la, lo, al = (float(np.median(v)) for v in (lat, lon, alt))
+        position = {"latitude": la, "longitude": lo, "altitude_msl_m": al, "fixes": len(lat)}
+        location = "%.7f,%.7f,%.1f" % (la, lo, al)
+        if utc > 0:
+            date = _utc_date(utc)
+            position["date"] = date
+    info: Dict[str, Any] = {
+        "format": m["format"], "source": loaded.source, "instance": m["instance"], "unit": loaded.unit,
+        "samples": len(loaded.mag), "instances": instances, "attitude": len(m["attitude_t"]),
+        "gps": len(m["gps"]), "battery": len(m["battery_t"]), "position": position,
+        "messages": m["messages"], "damaged": m["damaged"], "damaged_bytes": m["damaged_bytes"],
+        "truncated": m["truncated"]}
+    if unit != loaded.unit:
+        info["converted_to"] = unit
+    if m.get("device_id"):
+        info["device_id"] = m["device_id"]
+    if "calibration_undone" in m:
+        info["calibration_undone"] = m["calibration_undone"]
+    return info, location, date, list(m["warnings"])
+
+
 def run_fit(args: argparse.Namespace) -> int:
     if args.export is None and (args.export_output is not None or args.lsb_per_gauss is not None):
         raise UsageError(("--export-output" if args.export_output is not None else "--lsb-per-gauss")
@@ -398,6 +452,8 @@ def run_fit(args: argparse.Namespace) -> int:
 
     log_info: Optional[Dict[str, Any]] = None
     log_meta: Dict[str, Any] = {}
+    log_location: Optional[str] = None
+    log_date: Optional[str] = None
     try:
         kind = readers.detect(args.file)
         if kind == "csv":
@@ -413,7 +469,10 @@ def run_fit(args: argparse.Namespace) -> int:
                 print(f"magcal fit: warning: skipped {skipped} row(s) with NaN or Inf in the field "
                       f"columns (first at line {loaded.meta['first_skipped_line']})", file=sys.stderr)
         else:
-            loaded = readers.read(args.file, instance=args.instance)
+            with warnings.catch_warnings():
+                # Printed below as magcal fit prints them, from the log's meta.
+                warnings.simplefilter("ignore", readers.LogWarning)
+                loaded = readers.read(args.file, instance=args.instance)
             if args.dim != 3:
                 raise UsageError("a log gives a 3-axis magnetometer: use --dim 3")
             # The fit works in the unit asked for (--unit, default the log's own).
@@ -431,14 +490,43 @@ def run_fit(args: argparse.Namespace) -> int:
             if skipped and args.strict:
                 raise UsageError(f"{args.file}: non-finite value in the magnetometer samples (--strict)")
             h = h[finite]
-            names = ["mx", "my", "mz"]
+            names = [f"m{a}_{unit}" for a in "xyz"]  # the columns of magcal fit's log table
             log_meta = loaded.meta
-            log_info = {"format": kind, "source": loaded.source, "unit": loaded.unit,
-                        "samples": len(loaded.mag)}
-            log_info.update({k: v for k, v in loaded.meta.items()
-                             if v is None or isinstance(v, (str, int, float, bool))})
+            if kind in _NATIVE:
+                log_info, log_location, log_date, notes = _describe_log(loaded, unit)
+                for note in notes:
+                    print(f"magcal fit: warning: {args.label}: {note}", file=sys.stderr)
+            else:
+                log_info = {"format": kind, "source": loaded.source, "unit": loaded.unit,
+                            "samples": len(loaded.mag)}
+                log_info.update({k: v for k, v in loaded.meta.items()
+                                 if v is None or isinstance(v, (str, int, float, bool))})
     except readers.ReaderError as e:
         raise UsageError(str(e)) from e
+
+    # A log's GPS position and date stand in for --location and --date (as magcal fit); its
+    # failures are warnings and the field is estimated.
+    location = _parse_location(args.location) if args.location else None
+    date = args.date or None
+    from_log = args.field is None and location is None and log_location is not None
+    if from_log and not _core.HAVE_GEOMAG:
+        if log_date is not None:
+            print("magcal fit: warning: built without GeographicLib: the field at the log's GPS "
+                  "position is not computed (it is estimated; --field gives it)", file=sys.stderr)
+        from_log = False
+    if from_log and log_date is None:
+        print("magcal fit: warning: the log's GPS has a position but no UTC date: the field is "
+              "estimated (give --location and --date for the model's)", file=sys.stderr)
+        from_log = False
+    if from_log:
+        location, date = _parse_location(log_location), log_date
+        try:
+            reference_field(location[0], location[1], location[2], date, model=args.field_model)
+        except (GeomagError, ValueError) as e:
+            print(f"magcal fit: warning: the field at the log's GPS position ({log_location}, {log_date}): "
+                  f"{e}; the field is estimated", file=sys.stderr)
+            location = date = None
+            from_log = False
 
     # The calibration window: given, every row, or (the default with a time column) found.
     if window is not None:
@@ -451,8 +539,7 @@ def run_fit(args: argparse.Namespace) -> int:
 
     try:
         cal = fit_samples(h, field=args.field,
-                          location=_parse_location(args.location) if args.location else None,
-                          date=args.date or None, model=args.model, field_model=args.field_model,
+                          location=location, date=date, model=args.model, field_model=args.field_model,
                           unit=unit if (unit_known and unit in _NT_PER_UNIT) else None,
                           min_coverage=args.min_coverage,
                           refine=not args.no_refine,
@@ -469,7 +556,9 @@ def run_fit(args: argparse.Namespace) -> int:
         j["reason_code"] = "empty_window"
     j["field_source"] = cal.field_source
     if cal.reference_field is not None:
-        j["reference_field"] = cal.reference_field
+        j["reference_field"] = dict(cal.reference_field)
+        if from_log:
+            j["reference_field"]["from_log"] = True
     j["unit"] = unit
     j["columns"] = names
     j["window"] = window_json
@@ -509,13 +598,37 @@ def run_fit(args: argparse.Namespace) -> int:
     return export_fit(args, j, kind, log_meta) if exporting else EXIT_OK
 
 
+# Options whose value may start with '-' (a southern latitude, a western longitude, a window
+# before zero), which argparse would otherwise take for an option.
+_SIGNED_VALUES = ("--location", "--window")
+
+
+def _join_signed_values(argv: Sequence[str]) -> List[str]:
+    """``--location -35.3,149.1,588`` as ``--location=-35.3,149.1,588`` (magcal fit takes both)."""
+    out: List[str] = []
+    i = 0
+    while i < len(argv):
+        a = argv[i]
+        if (a in _SIGNED_VALUES and i + 1 < len(argv) and len(argv[i + 1]) > 1
+                and argv[i + 1][0] == "-" and (argv[i + 1][1].isdigit() or argv[i + 1][1] == ".")):
+            out.append(f"{a}={argv[i + 1]}")
+            i += 2
+            continue
+        out.append(a)
+        if a == "--":
+            out.extend(argv[i + 1:])
+            break
+        i += 1
+    return out
+
+
 def main(argv: Optional[Sequence[str]] = None) -> int:
     p = argparse.ArgumentParser(prog="python -m pymagcal",
                                 description="Magnetometer calibration (magcal) from Python")
     sub = p.add_subparsers(dest="command", required=True)
-    f = sub.add_parser("fit", help="fit a calibration to a CSV or a PX4 ULog, ArduPilot .bin, ROS 2 bag / MCAP")
-    f.add_argument("file", help="CSV with a header line, .ulg, .bin, a rosbag2 directory, .db3 or "
-                   ".mcap; '-': standard input")
+    f = sub.add_parser("fit", help="fit a calibration to a CSV or a PX4 ULog, ArduPilot .bin/.log, ROS 2 or ROS 1 bag")
+    f.add_argument("file", help="CSV with a header line, .ulg, .bin, a text DataFlash .log, a rosbag2 "
+                   "directory, .db3, .mcap or a ROS 1 .bag; '-': standard input (not a ROS bag)")
     f.add_argument("--dim", type=int, choices=(2, 3), default=3)
     f.add_argument("--model", choices=("sphere", "axis", "full", "auto"), default="auto")
     f.add_argument("--field", type=float, help="reference field strength in the data's unit")
@@ -577,7 +690,7 @@ def main(argv: Optional[Sequence[str]] = None) -> int:
                    help="betaflight, inav: soft iron that may be dropped (default 0.01)")
     x.add_argument("--offsets-only", action="store_true", help="betaflight, inav: export the offsets, drop the matrix")
     x.add_argument("--node", default="/**", help="ros2: the node the parameters are for (default /**)")
-    args = p.parse_args(argv)
+    args = p.parse_args(_join_signed_values(sys.argv[1:] if argv is None else list(argv)))
     if args.command == "export":
         try:
             return run_export(args)
@@ -588,6 +701,7 @@ def main(argv: Optional[Sequence[str]] = None) -> int:
     if args.unit is None:
         args.unit = "nT"
     stdin_copy = None
+    args.label = "<stdin>" if args.file == "-" else args.file
     if args.file == "-":
         # Standard input, as magcal fit reads it: copied to a file the readers can seek in (a
         # log's format is told by its first bytes), and named <stdin> in the messages.

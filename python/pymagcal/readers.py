@@ -1,56 +1,77 @@
 """Magnetometer samples from logs, with time stamps and units made explicit.
 
 Each reader returns a ``LogSamples``: ``mag`` (N, 3) float64 in ``unit``, ``t`` (N,) seconds,
-and, where the log has them, ``accel`` / ``gyro`` with their own times and units. The parsing is
-done by each format's maintained library, installed as an optional extra:
+and, where the log has them, ``accel`` / ``gyro`` with their own times and units.
 
-- PX4 ULog (``pymagcal[px4]``, pyulog): topic ``sensor_mag``, the driver's reading in gauss,
-  in the board (FRD) frame, before PX4's calibration; ``vehicle_magnetometer`` is already
-  calibrated and is not what a calibration should be fitted to. Accelerometer and gyro from
-  ``sensor_combined`` (m/s^2, rad/s) when logged.
-- ArduPilot DataFlash ``.bin`` (``pymavlink[ardupilot]``, DFReader): ``MAG`` messages carry the
-  field *after* the vehicle's calibration, in milligauss. ArduPilot (checked against
-  libraries/AP_Compass/AP_Compass_Backend.cpp, accumulate_sample() and correct_field(), and
-  AP_Compass_Logging.cpp, ArduPilot master of 2025) first rotates the sensor's reading into the
-  body frame (board orientation, the driver's rotation, COMPASS_ORIENT*), then corrects it:
-  m = M (s (r + o)) + c,  with o the offsets added (COMPASS_OFS*, logged per message as
-  OfsX..Z, as int16), s the scale (COMPASS_SCALE*, applied only inside [1/1.5, 1.5], else 1:
-  Compass::have_scale_factor), M the symmetric matrix [[DIA_X, ODI_X, ODI_Y], [ODI_X, DIA_Y,
-  ODI_Z], [ODI_Y, ODI_Z, DIA_Z]] of COMPASS_DIA*/ODI* (an all-zero diagonal meaning identity),
-  c the motor compensation added last (logged as MOX..Z). The reader undoes it:
-  r = M^-1 (m - c) / s - o, with the parameters in force at each message (PARM messages).
-  r is the raw field in the *body* frame (the rotation is not undone: a fixed rotation leaves the
-  fit's locus an ellipsoid, and the body frame is where ArduPilot's own offsets live). Exact up
-  to the log's int16 truncation; firmware older than the scale factor (about 2019) added the
-  motor term before the matrix, which the reader does not model.
-- ROS 2 bags and MCAP (``pymagcal[ros]``, rosbags): ``sensor_msgs/msg/MagneticField`` in tesla
-  (REP 145 / the message definition), time from the message header; IMU from
-  ``sensor_msgs/msg/Imu`` (m/s^2, rad/s).
+PX4 ULog and ArduPilot DataFlash (binary ``.bin`` and text ``.log``) are read by the native
+readers of the C++ tool (apps/log_ulog.cpp, apps/log_dataflash.cpp, compiled into the module:
+``magcal fit flight.ulg`` and ``pymagcal.readers`` read a log alike); their tests compare them
+with pyulog and pymavlink, which they no longer need:
+
+- PX4 ULog: every instance of ``sensor_mag``, the driver's reading in gauss, in the board (FRD)
+  frame, before PX4's calibration (``vehicle_magnetometer`` is already calibrated and is not what
+  a calibration should be fitted to); logs from before ``sensor_mag`` was logged (about 2019)
+  give ``sensor_combined.magnetometer_ga``. Accelerometer and gyro from ``sensor_combined``
+  (m/s^2, rad/s).
+- ArduPilot DataFlash: ``MAG`` (with its instance field ``I``) or ``MAG``/``MAG2``/``MAG3``
+  (older firmware), which carry the field *after* the vehicle's calibration, in milligauss.
+  ArduPilot (libraries/AP_Compass/AP_Compass_Backend.cpp, correct_field(); AP_Compass_Logging.cpp)
+  first rotates the sensor's reading into the body frame (board orientation, the driver's
+  rotation, COMPASS_ORIENT*), then corrects it: m = M (s (r + o)) + c, with o the offsets
+  (COMPASS_OFS*, logged per message as OfsX..Z), s the scale (COMPASS_SCALE*, applied only inside
+  [1/1.5, 1.5], else 1: Compass::have_scale_factor), M the symmetric matrix [[DIA_X, ODI_X,
+  ODI_Y], [ODI_X, DIA_Y, ODI_Z], [ODI_Y, ODI_Z, DIA_Z]] of COMPASS_DIA*/ODI* (an all-zero
+  diagonal meaning identity), c the motor compensation added last (MOX..Z; MOfsX..Z in older
+  messages). The reader undoes it, r = M^-1 (m - c) / s - o, with the parameters in force at
+  each message (PARM messages): the raw field in the *body* frame (the rotation is not undone:
+  a fixed rotation leaves the fit's locus an ellipsoid, and the body frame is where ArduPilot's
+  own offsets live). Exact up to the log's int16 truncation. Accelerometer and gyro from the
+  first IMU's ``IMU`` messages (m/s^2, rad/s).
+- Damage is reported, not hidden: ``meta["truncated"]`` (the file ends inside a message),
+  ``meta["damaged"]`` / ``meta["damaged_bytes"]`` (messages skipped and resynchronised after) and
+  ``meta["warnings"]`` (each also issued as a ``LogWarning``).
+- ROS 2 bags (sqlite3 or MCAP) and ROS 1 bags (``pymagcal[ros]``, rosbags):
+  ``sensor_msgs/(msg/)MagneticField`` in tesla (REP 145 / the message definition), time from the
+  message header; IMU from ``sensor_msgs/Imu`` (m/s^2, rad/s). A ROS 2 bag that carries no
+  message definitions (sqlite3 bags written before ROS 2 Iron) is decoded with the Humble
+  definitions of the standard messages.
 - CSV: the C++ CLI's rules (a header line, named columns, rows with NaN/Inf skipped).
+
+A path of ``-`` reads standard input (ULog, DataFlash binary or text: the format from the
+bytes; a ROS bag is a directory or a database and cannot come from a pipe).
 """
 
 from __future__ import annotations
 
+import contextlib
 import dataclasses
 import math
 import os
-from typing import Any, Dict, List, Optional, Sequence, Tuple
+import sys
+import warnings
+from typing import Any, Dict, List, Optional, Sequence, Tuple, Union
 
 import numpy as np
 
-_TESLA = {"T": 1.0, "mT": 1e-3, "uT": 1e-6, "nT": 1e-9, "G": 1e-4, "mG": 1e-7}
+# Nanotesla per unit: exact in double, so that a conversion is the C++ tool's to the bit
+# (apps/log_input.cpp divides the same factors).
+_NANOTESLA = {"T": 1e9, "mT": 1e6, "uT": 1e3, "nT": 1.0, "G": 1e5, "mG": 1e2}
 
 
 class ReaderError(ValueError):
     """A log that cannot be read (missing extra, no magnetometer, malformed file)."""
 
 
+class LogWarning(UserWarning):
+    """Damage or an oddity in a log that was read anyway (``LogSamples.meta["warnings"]``)."""
+
+
 def unit_factor(from_unit: str, to_unit: str) -> float:
     """Multiplier taking values in ``from_unit`` to ``to_unit`` (T, mT, uT, nT, G, mG)."""
     try:
-        return _TESLA[from_unit] / _TESLA[to_unit]
+        return _NANOTESLA[from_unit] / _NANOTESLA[to_unit]
     except KeyError as e:
-        raise ReaderError(f"unknown unit {e.args[0]!r}; known: {sorted(_TESLA)}") from None
+        raise ReaderError(f"unknown unit {e.args[0]!r}; known: {sorted(_NANOTESLA)}") from None
 
 
 @dataclasses.dataclass
@@ -72,37 +93,69 @@ class LogSamples:
         return self.mag * unit_factor(self.unit, unit)
 
 
-def detect(path: str) -> str:
-    """'csv', 'ulog', 'dataflash' or 'ros2' from the file's name and first bytes."""
-    if os.path.isdir(path):
-        return "ros2"
-    low = path.lower()
-    if low.endswith((".mcap", ".db3")):
-        return "ros2"
+_FORMATS = ("csv", "ulog", "dataflash", "dataflash_text", "ros1", "ros2", "unknown")
+_KNOWN = ("pymagcal reads CSV text, PX4 ULog (.ulg, starting with 'ULog' 01 12 35), ArduPilot "
+          "DataFlash (.bin starting with A3 95, or a text .log with 'FMT, ...' lines), ROS 2 bags "
+          "(a directory, .db3 or .mcap) and ROS 1 bags (.bag)")
+
+
+def _head(path: str, size: int = 4096) -> bytes:
     try:
         with open(path, "rb") as f:
-            head = f.read(8)
+            return f.read(size)
     except OSError as e:
         raise ReaderError(f"cannot open '{path}'") from e
-    if head.startswith(b"ULog\x01\x12\x35"):
-        return "ulog"
-    if head[:2] == b"\xa3\x95":
-        return "dataflash"
-    if head.startswith(b"\x89MCAP"):
+
+
+def detect_bytes(head: bytes, name: str = "") -> str:
+    """The format of a log from its first bytes (and, where they do not settle it, its
+    ``name``), by the C++ tool's rules (apps/log_format.cpp): one of 'csv', 'ulog', 'dataflash',
+    'dataflash_text', 'ros1', 'ros2' (MCAP or SQLite) and 'unknown' (a binary none of these, or
+    text under a binary format's name)."""
+    from . import _core
+    kind = _core.detect_log_format(bytes(head[:4096]), name)
+    return "ros2" if kind in ("mcap", "sqlite") else kind
+
+
+def detect(path: str) -> str:
+    """The format of the log at ``path`` (see detect_bytes; a directory is a ROS 2 bag)."""
+    if os.path.isdir(path):
         return "ros2"
-    return "csv"
+    return detect_bytes(_head(path), path)
+
+
+def _data(source: Union[str, bytes, bytearray, memoryview]) -> Tuple[bytes, str]:
+    """(the bytes, a label for messages) of a path, '-' (standard input) or bytes."""
+    if isinstance(source, (bytes, bytearray, memoryview)):
+        return bytes(source), "<bytes>"
+    if source == "-":
+        return sys.stdin.buffer.read(), "<stdin>"
+    try:
+        with open(source, "rb") as f:
+            return f.read(), source
+    except OSError as e:
+        raise ReaderError(f"cannot open '{source}'") from e
 
 
 def read(path: str, instance: int = 0) -> LogSamples:
-    """Reads any supported log (not CSV: see read_csv) by its detected format."""
-    kind = detect(path)
-    if kind == "ulog":
-        return read_ulog(path, instance)
-    if kind == "dataflash":
-        return read_dataflash(path, instance)
-    if kind == "ros2":
+    """Reads any supported log (not CSV: see read_csv) by its detected format; ``-`` is
+    standard input."""
+    if path == "-":
+        data, label = _data(path)
+        kind = detect_bytes(data, "")
+    else:
+        data, label, kind = b"", path, detect(path)
+    if kind in ("ulog", "dataflash", "dataflash_text"):
+        if path != "-":
+            data, label = _data(path)
+        return _read_native(data, label, kind, instance)
+    if kind in ("ros1", "ros2"):
+        if path == "-":
+            raise ReaderError(f"{label}: a ROS bag cannot be read from standard input; give its path")
         return read_ros2(path, instance=instance)
-    raise ReaderError(f"'{path}' is not a ULog, DataFlash or ROS 2 log (CSV: use read_csv)")
+    if kind == "csv":
+        raise ReaderError(f"'{label}' is CSV text: read it with read_csv")
+    raise ReaderError(f"{label}: not a log pymagcal reads: {_KNOWN}")
 
 
 # ---- CSV ---------------------------------------------------------------------------------------
@@ -254,125 +307,112 @@ def read_csv(path: str, columns: Optional[Sequence[str]] = None, unit: str = "nT
                             "time_column": header[tcol] if tcol is not None else None})
 
 
-# ---- PX4 ULog ----------------------------------------------------------------------------------
+# ---- PX4 ULog and ArduPilot DataFlash: the C++ tool's readers --------------------------------
 
-def read_ulog(path: str, instance: int = 0) -> LogSamples:
-    """``sensor_mag`` (multi-instance ``instance``) of a PX4 ULog: gauss, board frame, raw."""
-    try:
-        from pyulog import ULog
-    except ImportError as e:
-        raise ReaderError("reading PX4 ULog needs pyulog: pip install 'pymagcal[px4]'") from e
-    try:
-        log = ULog(path, ["sensor_mag", "sensor_combined"])
-    except Exception as e:  # pyulog raises its own and struct errors on a malformed file
-        raise ReaderError(f"{path}: not a readable ULog ({e})") from e
-    mags = [d for d in log.data_list if d.name == "sensor_mag" and d.multi_id == instance]
-    if not mags:
-        have = sorted({(d.name, d.multi_id) for d in log.data_list})
-        raise ReaderError(f"{path}: no sensor_mag instance {instance} (topics: {have})")
-    d = mags[0].data
-    mag = np.column_stack([d["x"], d["y"], d["z"]]).astype(np.float64)
-    out = LogSamples(mag=mag, t=np.asarray(d["timestamp"], dtype=np.float64) * 1e-6, unit="G",
-                     source=f"sensor_mag[{instance}]",
-                     meta={"device_id": int(d["device_id"][0]) if "device_id" in d else None})
-    comb = [x for x in log.data_list if x.name == "sensor_combined"]
-    if comb:
-        c = comb[0].data
-        t = np.asarray(c["timestamp"], dtype=np.float64) * 1e-6
-        out.accel = np.column_stack([c[f"accelerometer_m_s2[{i}]"] for i in range(3)]).astype(np.float64)
-        out.accel_t, out.accel_unit = t, "m/s^2"
-        out.gyro = np.column_stack([c[f"gyro_rad[{i}]"] for i in range(3)]).astype(np.float64)
-        out.gyro_t, out.gyro_unit = t, "rad/s"
+def _read_native(data: bytes, label: str, kind: str, instance: int) -> LogSamples:
+    from . import _core
+    r = _core.read_log(data, kind, True)
+    if r["error"] is not None:
+        raise ReaderError(f"{label}: {r['error']}")
+    # The reader's warnings and the damage, in the C++ tool's words (apps/log_input.cpp).
+    notes = list(r["warnings"])
+    if r["damaged"] > 0:
+        notes.append(f"{r['damaged']} damaged message(s) skipped ({r['damaged_bytes']} bytes): "
+                     "the readings in them are lost")
+    if r["truncated"]:
+        notes.append("the log ends inside a message (a truncated file): the readings before it are used")
+    for w in notes:
+        warnings.warn(f"{label}: {w}", LogWarning, stacklevel=3)
+    mags = r["mags"]
+    found = [m for m in mags if m["instance"] == instance and len(m["t"])]
+    if not found:
+        # The C++ tool's message (apps/log_input.cpp).
+        have = ", ".join(f"{m['instance']} ({m['source']}, {len(m['t'])} readings)" for m in mags) or "none"
+        where = ("ULog (instances: " + have + "; read from sensor_mag, or sensor_combined.magnetometer_ga"
+                 if kind == "ulog" else f"{r['format']} log (instances: {have}; read from MAG, MAG2, MAG3")
+        damage = "; the log is truncated or damaged" if r["truncated"] or r["damaged"] else ""
+        raise ReaderError(f"{label}: no magnetometer instance {instance} in this {where}{damage})")
+    m = found[0]
+    meta: Dict[str, Any] = {
+        "format": r["format"], "instance": m["instance"],
+        "device_id": int(m["device_id"]) if kind == "ulog" else None,
+        "instances": [{"instance": x["instance"], "source": x["source"], "samples": len(x["t"]),
+                       "device_id": int(x["device_id"])} for x in mags],
+        "messages": r["messages"], "damaged": r["damaged"], "damaged_bytes": r["damaged_bytes"],
+        "truncated": r["truncated"], "warnings": notes, "params": r["params"],
+        "gps": r["gps"], "attitude_t": r["attitude_t"], "attitude": r["attitude"],
+        "battery_t": r["battery_t"], "battery_current": r["battery_current"]}
+    if kind != "ulog":
+        meta["calibration_undone"] = int(m["undone"])  # readings whose logged calibration was undone
+        meta["not_undone"] = int(m["not_undone"])
+    out = LogSamples(mag=m["xyz"], t=m["t"], unit=m["unit"], source=m["source"], meta=meta)
+    if len(r["imu_t"]):
+        out.accel, out.accel_t, out.accel_unit = r["accel"], r["imu_t"], "m/s^2"
+        out.gyro, out.gyro_t, out.gyro_unit = r["gyro"], r["imu_t"], "rad/s"
+        meta["imu_source"] = r["imu_source"]
     return out
 
 
-# ---- ArduPilot DataFlash -----------------------------------------------------------------------
-
-# Compass::have_scale_factor(): COMPASS_SCALE applies only within COMPASS_MIN_SCALE_FACTOR ..
-# COMPASS_MAX_SCALE_FACTOR (AP_Compass.h: 1/1.5 .. 1.5); 0, the default, means no scaling.
-_AP_MAX_SCALE = 1.5
-_AP_MIN_SCALE = 1.0 / _AP_MAX_SCALE
-
-
-def _param_name(base: str, instance: int, axis: str = "") -> str:
-    suffix = "" if instance == 0 else str(instance + 1)
-    return f"COMPASS_{base}{suffix}" + (f"_{axis}" if axis else "")
+def read_ulog(path: Union[str, bytes], instance: int = 0) -> LogSamples:
+    """``sensor_mag`` (multi-instance ``instance``) of a PX4 ULog: gauss, board frame, raw;
+    ``sensor_combined.magnetometer_ga`` for a log without it. ``path``: a file, ``-``
+    (standard input) or the log's bytes."""
+    data, label = _data(path)
+    if detect_bytes(data, "" if label.startswith("<") else label) != "ulog":
+        raise ReaderError(f"{label}: not a ULog (a ULog starts with the bytes 'ULog' 01 12 35)")
+    return _read_native(data, label, "ulog", instance)
 
 
-def read_dataflash(path: str, instance: int = 0) -> LogSamples:
-    """``MAG`` (instance ``I``) of an ArduPilot DataFlash log, with the vehicle's calibration
-    undone (see the module comment): raw readings in milligauss, body frame."""
-    try:
-        from pymavlink import DFReader
-    except ImportError as e:
-        raise ReaderError("reading ArduPilot logs needs pymavlink: pip install 'pymagcal[ardupilot]'") from e
-    try:
-        log = DFReader.DFReader_binary(path, zero_time_base=True)
-    except Exception as e:
-        raise ReaderError(f"{path}: not a readable DataFlash log ({e})") from e
-    params: Dict[str, float] = {}
-    mags, ts, raw_logged = [], [], []
-    acc, acc_t = [], []
-    undone = 0
-    while True:
-        m = log.recv_match(type=["MAG", "PARM", "IMU"])
-        if m is None:
-            break
-        kind = m.get_type()
-        if kind == "PARM":
-            params[m.Name] = float(m.Value)
-            continue
-        if kind == "IMU":
-            if getattr(m, "I", 0) == instance:
-                acc.append((m.AccX, m.AccY, m.AccZ))
-                acc_t.append(m.TimeUS * 1e-6)
-            continue
-        if getattr(m, "I", 0) != instance:
-            continue
-        field = np.array([m.MagX, m.MagY, m.MagZ], dtype=np.float64)
-        ofs = np.array([m.OfsX, m.OfsY, m.OfsZ], dtype=np.float64)
-        mot = np.array([getattr(m, "MOX", 0.0), getattr(m, "MOY", 0.0), getattr(m, "MOZ", 0.0)])
-        dia = np.array([params.get(_param_name("DIA", instance, a), 0.0) for a in "XYZ"])
-        odi = np.array([params.get(_param_name("ODI", instance, a), 0.0) for a in "XYZ"])
-        scale = params.get(_param_name("SCALE", instance), 0.0)
-        if not np.any(dia):  # ArduPilot: an unset diagonal means no soft-iron correction
-            dia = np.ones(3)
-        mat = np.array([[dia[0], odi[0], odi[1]], [odi[0], dia[1], odi[2]], [odi[1], odi[2], dia[2]]])
-        s = scale if _AP_MIN_SCALE <= scale <= _AP_MAX_SCALE else 1.0
-        raw = np.linalg.solve(mat, field - mot) / s - ofs
-        undone += int(np.any(ofs) or np.any(mot) or s != 1.0 or not np.allclose(mat, np.eye(3)))
-        mags.append(raw)
-        raw_logged.append(field)
-        ts.append(m.TimeUS * 1e-6)
-    if not mags:
-        raise ReaderError(f"{path}: no MAG messages for instance {instance}")
-    out = LogSamples(mag=np.asarray(mags), t=np.asarray(ts), unit="mG", source=f"MAG[{instance}]",
-                     meta={"calibration_undone": undone > 0,
-                           "logged_calibrated": np.asarray(raw_logged)})
-    if acc:
-        out.accel, out.accel_t, out.accel_unit = np.asarray(acc, dtype=np.float64), np.asarray(acc_t), "m/s^2"
-    return out
+def read_dataflash(path: Union[str, bytes], instance: int = 0) -> LogSamples:
+    """``MAG`` (instance ``I``, or ``MAG2``/``MAG3``) of an ArduPilot DataFlash log, binary or
+    text, with the vehicle's calibration undone (see the module comment): raw readings in
+    milligauss, body frame. ``path``: a file, ``-`` (standard input) or the log's bytes."""
+    data, label = _data(path)
+    kind = detect_bytes(data, "" if label.startswith("<") else label)
+    if kind not in ("dataflash", "dataflash_text"):
+        raise ReaderError(f"{label}: not a DataFlash log (binary: it starts with the bytes A3 95; "
+                          "text: lines 'FMT, ...' describe its messages)")
+    return _read_native(data, label, kind, instance)
 
 
 # ---- ROS 2 -------------------------------------------------------------------------------------
 
 def read_ros2(path: str, topic: Optional[str] = None, instance: int = 0) -> LogSamples:
-    """``sensor_msgs/msg/MagneticField`` from a rosbag2 directory, .db3 or .mcap: tesla, the
-    message's frame_id, time from header.stamp. ``topic`` picks one; else the ``instance``-th
-    MagneticField topic in name order."""
+    """``sensor_msgs/msg/MagneticField`` from a rosbag2 directory, .db3 or .mcap, or a ROS 1
+    .bag: tesla, the message's frame_id, time from header.stamp. ``topic`` picks one; else the
+    ``instance``-th MagneticField topic in name order. A ROS 2 bag without message definitions
+    (before Iron) is decoded with ROS 2 Humble's standard messages."""
     try:
+        import tempfile
         from pathlib import Path
         from rosbags.highlevel import AnyReader
+        from rosbags.typesys import Stores, get_typestore
     except ImportError as e:
-        raise ReaderError("reading ROS 2 bags needs rosbags: pip install 'pymagcal[ros]'") from e
+        raise ReaderError("reading ROS bags needs rosbags: pip install 'pymagcal[ros]'") from e
     p = Path(path)
+    if not p.exists():
+        raise ReaderError(f"cannot open '{path}'")
     if p.is_file() and p.suffix in (".db3", ".mcap") and (p.parent / "metadata.yaml").exists():
         p = p.parent
+    with contextlib.ExitStack() as stack:
+        if p.is_file() and p.suffix != ".bag" and detect(str(p)) == "ros1":
+            # rosbags takes a ROS 1 bag by its suffix: a link under the name it expects.
+            link = Path(stack.enter_context(tempfile.TemporaryDirectory())) / "log.bag"
+            link.symlink_to(p.resolve())
+            p = link
+        # The libraries' own chatter goes to stderr, never into a JSON on stdout.
+        stack.enter_context(contextlib.redirect_stdout(sys.stderr))
+        return _read_rosbag(p, path, topic, instance,
+                            lambda paths: AnyReader(paths, default_typestore=get_typestore(Stores.ROS2_HUMBLE)))
+
+
+def _read_rosbag(p: Any, path: str, topic: Optional[str], instance: int, open_reader: Any) -> LogSamples:
     try:
-        reader = AnyReader([p])
+        reader = open_reader([p])
         reader.open()
     except Exception as e:
-        raise ReaderError(f"{path}: not a readable ROS 2 bag ({e})") from e
+        kind = "ROS 1" if p.suffix == ".bag" else "ROS 2"
+        raise ReaderError(f"{path}: not a readable {kind} bag ({e})") from e
     try:
         mag_conns = [c for c in reader.connections if c.msgtype == "sensor_msgs/msg/MagneticField"]
         topics = sorted({c.topic for c in mag_conns})

@@ -174,5 +174,7 @@ void register_f2(nb::module_& m);
 void register_f3(nb::module_& m);
 /// Register export_calibration(): magcal export's conversion (export.cpp, apps/export.cpp).
 void register_export(nb::module_& m);
+/// Register read_log() and detect_log_format(): the CLI's native log readers (logs.cpp).
+void register_logs(nb::module_& m);
 
 }  // namespace pymagcal

@@ -67,6 +67,7 @@ NB_MODULE(_core, m) {
   register_f3(m);
   register_f2(m);
   register_export(m);
+  register_logs(m);
 
   m.def("_contract_violation_for_test", []() {
     // Calls the library with an argument that breaks its contract, bypassing the Python

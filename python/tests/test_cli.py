@@ -377,3 +377,80 @@ def test_fit_export_matches_magcal_fit_export(rng, tmp_path, magcal_cli):
     expected = run_cli(magcal_cli, *argv)
     assert expected[0] == 3 and expected[1] == "" and expected[2].endswith("; nothing exported\n"), expected
     assert run_here(*argv) == expected
+
+
+def test_fit_logs_print_the_cli_json(rng, tmp_path):
+    # A ULog with a GPS fix south of the equator (the field then comes from the log's position
+    # and date, as in magcal fit) and a DataFlash log with the vehicle's calibration to undo:
+    # the same JSON from both tools, the same warnings.
+    from test_readers import SENSOR_MAG, ulog_bytes, write_dataflash
+    import struct
+    lat, lon, alt = -35.3632621, 149.1652374, 584.0
+    strength_g = pymagcal.field(lat, lon, alt, "2026-07-01")["total"] * 1e-5
+    a, b = TRUTHS["axis"]
+    h = simulate(rng, 900, a, b * 0.01 * strength_g / 0.5, strength_g, 0.0005 * strength_g / 0.5)
+    gps = (b"vehicle_gps_position:uint64_t timestamp;uint64_t time_utc_usec;int32_t lat;int32_t lon;"
+           b"int32_t alt;uint8_t fix_type;")
+    utc_us = 1782864000 * 10**6  # 2026-07-01T00:00:00Z
+    rows = [(1, struct.pack("<QQiiiB", 500_000 + 200_000 * k, utc_us + 200_000 * k, round(lat * 1e7),
+                            round(lon * 1e7), round(alt * 1e3), 3)) for k in range(10)]
+    rows += [(0, struct.pack("<QI3f", 1_000_000 + 20_000 * k, 7, *map(float, v))) for k, v in enumerate(h)]
+    ulg = tmp_path / "south.ulg"
+    ulg.write_bytes(ulog_bytes([SENSOR_MAG, gps], {0: (0, b"sensor_mag"), 1: (0, b"vehicle_gps_position")}, rows))
+    raw = simulate(rng, 700, a, b * 10, 500.0, 0.5)
+    bin_path = tmp_path / "vehicle.BIN"
+    write_dataflash(bin_path, np.round(raw + (10, -20, 30)), (10, -20, 30), (0, 0, 0), {"COMPASS_SCALE": 1.0})
+    cases = [(["fit", "--model", "axis", "--window", "all", str(ulg)], "igrf14"),
+             (["fit", "--unit", "uT", "--model", "axis", str(ulg)], "igrf14"),
+             (["fit", "--field", "500", "--model", "full", str(bin_path)], "given")]
+    cli = os.environ.get("MAGCAL_CLI")
+    for args, source in cases:
+        code, out, err = run(*args)
+        assert code == 0, err
+        j = json.loads(out)
+        assert j["status"] == "ok" and j["field_source"] == source, j
+        if source == "igrf14":
+            assert j["reference_field"]["from_log"] is True
+            assert j["log"]["position"]["date"] == "2026-07-01" and j["log"]["position"]["fixes"] == 10
+            np.testing.assert_allclose(j["log"]["position"]["latitude"], lat, atol=1e-7)
+        else:
+            assert j["log"]["calibration_undone"] == 700 and j["log"]["format"] == "DataFlash"
+        if cli:
+            p = subprocess.run([cli, *cli_args(args)], capture_output=True, text=True)
+            assert p.returncode == code, p.stderr
+            assert_same_json(json.loads(p.stdout), j)
+            assert [x for x in p.stderr.splitlines() if "warning" in x] == \
+                   [x for x in err.splitlines() if "warning" in x]
+
+
+def test_fit_takes_southern_and_western_coordinates(rng, tmp_path):
+    # argparse alone would take "-35.36,..." for an option; magcal fit takes it as the value.
+    a, b = TRUTHS["axis"]
+    csv = tmp_path / "log.csv"
+    write_csv(csv, simulate(rng, 600, a, b, FIELD, 0.05))
+    for args in (["fit", "--location", "-35.36,149.17,588", "--date", "2026-07-01", "--unit", "uT", str(csv)],
+                 ["fit", "--location=-35.36,-49.17,588", "--date", "2026-07-01", "--unit", "uT", str(csv)]):
+        code, out, err = run(*args)
+        assert code == 0, err
+        j = json.loads(out)
+        assert j["field_source"] == "igrf14" and j["reference_field"]["latitude"] == -35.36
+        cli = os.environ.get("MAGCAL_CLI")
+        if cli:
+            p = subprocess.run([cli, *cli_args(args)], capture_output=True, text=True)
+            assert p.returncode == 0, p.stderr
+            assert_same_json(json.loads(p.stdout), j)
+    code, _, err = run("fit", "--window", "-5,20", "--field", str(FIELD), str(csv))
+    assert code == 0, err
+
+
+def test_fit_log_from_standard_input(rng, tmp_path):
+    # Any log the readers take comes through a pipe: a text DataFlash log here.
+    from test_readers import df_text
+    m0 = np.round(simulate(rng, 400, *TRUTHS["axis"], 500.0, 0.5))
+    text = df_text([m0, m0], names=("MAG", "MAG2"))
+    p = subprocess.run([sys.executable, "-m", "pymagcal", "fit", "--accept", "warn", "--field", "500",
+                        "--model", "axis", "--window", "all", "-"], input=text.encode(),
+                       capture_output=True, env=dict(os.environ))
+    assert p.returncode == 0, p.stderr
+    j = json.loads(p.stdout)
+    assert j["log"]["format"] == "DataFlash text" and j["log"]["samples"] == 400
