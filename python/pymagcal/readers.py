@@ -45,7 +45,6 @@ from __future__ import annotations
 
 import contextlib
 import dataclasses
-import math
 import os
 import sys
 import warnings
@@ -160,151 +159,45 @@ def read(path: str, instance: int = 0) -> LogSamples:
 
 # ---- CSV ---------------------------------------------------------------------------------------
 
-_NAME_UNITS = {"ut": "uT", "nt": "nT", "mg": "mG", "g": "G", "t": "T", "gauss": "G",
-               "mgauss": "mG", "milligauss": "mG", "tesla": "T", "microtesla": "uT",
-               "nanotesla": "nT"}
-_NAME_FAMILIES = ("m%", "mag%", "mag_%", "mag.%", "m_%", "magnetometer_%", "magnetometer.%",
-                  "magnetic_field_%", "magnetic_field.%", "field_%", "field.%", "%")
-
-
-def _split_unit(name: str) -> Tuple[str, str]:
-    """(stem, unit) of a lower-cased column name, as apps/csv.cpp's split_unit."""
-    body = name
-    if body.endswith("]") or body.endswith(")"):
-        at = body.rfind("[" if body.endswith("]") else "(")
-        if at >= 0 and body[at + 1:-1] in _NAME_UNITS:
-            return body[:at].rstrip(" _"), _NAME_UNITS[body[at + 1:-1]]
-        return body, ""
-    sep = max(body.rfind("_"), body.rfind(" "), body.rfind("-"))
-    if sep > 0 and body[sep + 1:] in _NAME_UNITS:
-        return body[:sep], _NAME_UNITS[body[sep + 1:]]
-    return body, ""
-
-
 def find_field_columns(header: Sequence[str], dim: int = 3) -> Tuple[List[str], str]:
     """The ``dim`` magnetometer columns of a CSV header found by their common names, as
-    ``magcal fit`` finds them without --columns (apps/csv.hpp): per axis a of x, y, z, case
-    ignored and a space read as '_', m<a>, mag<a>, mag_<a>, mag.<a>, m_<a>, magnetometer_<a>,
-    magnetometer.<a>, magnetic_field_<a>, magnetic_field.<a>, field_<a>, field.<a>, then plain
-    x, y, z; each with an optional unit suffix (_uT, _nT, _mG, _G, _T, [uT], (uT)) the same on
-    every axis. Returns (names, unit or ""); raises ReaderError listing the header otherwise."""
-    split = [_split_unit(h.lower()) for h in header]
-    stems = [st.replace(" ", "_") for st, _ in split]
-    for family in _NAME_FAMILIES:
-        found: List[str] = []
-        unit = ""
-        for a in "xyz"[:dim]:
-            want = family.replace("%", a)
-            hits = [i for i, st in enumerate(stems) if st == want]
-            if len(hits) != 1 or (found and split[hits[0]][1] != unit):
-                break
-            if not found:
-                unit = split[hits[0]][1]
-            found.append(header[hits[0]])
-        if len(found) == dim:
-            return found, unit
-    listed = ", ".join(header[:40]) + (", ..." if len(header) > 40 else "")
-    raise ReaderError(f"no magnetometer columns found by name (mx, mag_x, MagX, mx_uT, ...) among "
-                      f"the header's {len(header)} columns: {listed}; name them with --columns")
+    ``magcal fit`` finds them without --columns (apps/csv.hpp, the same code): per axis a of x,
+    y, z, case ignored and a space read as '_', m<a>, mag<a>, mag_<a>, mag.<a>, m_<a>,
+    magnetometer_<a>, magnetometer.<a>, magnetic_field_<a>, magnetic_field.<a>, field_<a>,
+    field.<a>, then plain x, y, z; each with an optional unit suffix (_uT, _nT, _mG, _G, _T,
+    [uT], (uT)) the same on every axis. Returns (names, unit or ""); raises ReaderError listing
+    the header otherwise."""
+    from . import _core
+    r = _core.find_field_columns([str(h) for h in header], int(dim))
+    if r["error"] is not None:
+        raise ReaderError(r["error"])
+    return list(r["names"]), r["unit"]
 
 
 def read_csv(path: str, columns: Optional[Sequence[str]] = None, unit: str = "nT",
              window: Optional[Tuple[float, float]] = None, strict: bool = False,
              dim: int = 3) -> LogSamples:
-    """A CSV of readings by the C++ CLI's rules (apps/csv.cpp): a header line of unique names,
-    comma-separated cells, blank lines ignored; rows with a non-finite field cell skipped (or,
-    ``strict``, refused); ``window`` keeps rows whose ``t`` (or ``t_s``) lies in [t0, t1].
-    ``columns`` None: the ``dim`` field columns found by name (find_field_columns()); the unit
-    their names carry, if any, is the result's ``unit`` (else ``unit``) and
-    ``meta["named_unit"]``; ``meta["columns"]`` names the columns read."""
-    try:
-        with open(path, "rb") as f:
-            raw = f.read()
-    except OSError as e:
-        raise ReaderError(f"cannot open '{path}'") from e
-    text = raw.decode("utf-8", errors="replace")
-    header: Optional[List[str]] = None
-    rows: List[List[str]] = []
-    lines: List[int] = []
-    for no, line in enumerate(text.split("\n"), start=1):
-        if line.strip(" \t\r") == "":
-            continue
-        cells = [c.strip(" \t").rstrip("\r").strip(" \t") for c in line.split(",")]
-        if header is None:
-            if cells and cells[0].startswith("\ufeff"):
-                cells[0] = cells[0][1:]
-            if any(c == "" for c in cells):
-                raise ReaderError(f"{path}:{no}: empty column name in the header")
-            if len(set(cells)) != len(cells):
-                dup = next(c for c in cells if cells.count(c) > 1)
-                raise ReaderError(f"{path}:{no}: duplicate column name '{dup}' in the header")
-            header = cells
-            continue
-        if len(cells) != len(header):
-            raise ReaderError(f"{path}:{no}: row has {len(cells)} cells, the header has {len(header)}")
-        rows.append(cells)
-        lines.append(no)
-    if header is None:
-        raise ReaderError(f"{path}: the file is empty: a header line of column names is needed")
-    named_unit = ""
-    if columns is None:
-        try:
-            columns, named_unit = find_field_columns(header, dim)
-        except ReaderError as e:
-            raise ReaderError(f"{path}: {e}") from None
-        unit = named_unit or unit
-    idx = []
-    for name in columns:
-        if name not in header:
-            raise ReaderError(f"{path}: no column named '{name}' in the header")
-        idx.append(header.index(name))
-    tcol = None
-    if "t" in header:
-        tcol = header.index("t")
-    elif "t_s" in header:
-        tcol = header.index("t_s")
-    if window is not None and tcol is None:
-        raise ReaderError(f"{path}: --window needs a time column named 't' or 't_s'")
-
-    def number(cell: str, where: str, what: str) -> float:
-        try:
-            return float(cell)
-        except ValueError:
-            raise ReaderError(f"{where}: {what}") from None
-
-    mag, ts = [], []
-    skipped, first_skipped, in_window = 0, 0, 0
-    for cells, no in zip(rows, lines):
-        where = f"{path}:{no}"
-        t = math.nan
-        if tcol is not None:
-            try:
-                t = float(cells[tcol])
-            except ValueError:
-                t = math.nan
-        if window is not None:
-            if not math.isfinite(t):
-                raise ReaderError(f"{where}: time cell '{cells[tcol]}' is not a finite number")
-            if t < window[0] or t > window[1]:
-                continue
-        in_window += 1
-        v = [number(cells[i], where, f"cell '{cells[i][:40]}' in column '{name}' is not a number")
-             for i, name in zip(idx, columns)]
-        if not all(math.isfinite(x) for x in v):
-            if strict:
-                raise ReaderError(f"{where}: non-finite value in the field columns (--strict)")
-            if skipped == 0:
-                first_skipped = no
-            skipped += 1
-            continue
-        mag.append(v)
-        ts.append(t)
-    m = np.asarray(mag, dtype=np.float64).reshape(-1, len(columns))
-    return LogSamples(mag=m, t=np.asarray(ts, dtype=np.float64), unit=unit, source=path,
-                      meta={"rows": len(rows), "skipped_rows": skipped,
-                            "first_skipped_line": first_skipped, "in_window": in_window,
-                            "columns": list(columns), "named_unit": named_unit,
-                            "time_column": header[tcol] if tcol is not None else None})
+    """A CSV of readings by ``magcal fit``'s reader (apps/csv.cpp, compiled into the module: the
+    same rules and messages): a header line of unique names, comma-separated cells, blank lines
+    ignored; rows with a non-finite field cell skipped (or, ``strict``, refused); ``window``
+    keeps rows whose ``t`` (or ``t_s``) lies in [t0, t1]. ``columns`` None: the ``dim`` field
+    columns found by name (find_field_columns()); the unit their names carry, if any, is the
+    result's ``unit`` (else ``unit``) and ``meta["named_unit"]``; ``meta["columns"]`` names the
+    columns read. ``-`` reads standard input."""
+    from . import _core
+    if path != "-" and not os.path.isfile(path):
+        raise ReaderError(f"cannot open '{path}'")
+    t0, t1 = (None, None) if window is None else (float(window[0]), float(window[1]))
+    r = _core.load_csv(path, [] if columns is None else [str(c) for c in columns], int(dim), t0, t1,
+                       bool(strict))
+    if r["error"] is not None:
+        raise ReaderError(r["error"])
+    named_unit = r["unit"]
+    return LogSamples(mag=r["values"], t=r["t"], unit=named_unit or unit, source=path,
+                      meta={"rows": r["rows"], "skipped_rows": r["skipped"],
+                            "first_skipped_line": r["first_skipped_line"], "in_window": r["in_window"],
+                            "columns": list(r["names"]), "named_unit": named_unit,
+                            "time_column": r["time_column"]})
 
 
 # ---- PX4 ULog and ArduPilot DataFlash: the C++ tool's readers --------------------------------

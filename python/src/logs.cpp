@@ -1,12 +1,20 @@
 // pymagcal: the CLI's native log readers (apps/log_ulog.cpp, apps/log_dataflash.cpp and the
-// format detection of apps/log_format.cpp, compiled into the module) as _core.read_log and
-// _core.detect_log_format, so that pymagcal.readers and `magcal fit flight.ulg|.bin` read a log
-// with one implementation. pymagcal/readers.py turns the result into a LogSamples.
+// format detection of apps/log_format.cpp) and its CSV reader (apps/csv.cpp), compiled into the
+// module, as _core.read_log, _core.detect_log_format and _core.load_csv, so that pymagcal.readers
+// and `magcal fit` read a file with one implementation and the same messages.
+// pymagcal/readers.py turns the results into a LogSamples.
 #include "bindings.hpp"
 
+#include "csv.hpp"
 #include "log_reader.hpp"
 
+#include <nanobind/stl/optional.h>
 #include <nanobind/stl/string.h>
+#include <nanobind/stl/vector.h>
+
+#include <cmath>
+#include <limits>
+#include <optional>
 
 #include <string>
 #include <utility>
@@ -107,11 +115,88 @@ nb::dict read_log(const nb::bytes& data, const std::string& format, bool imu) {
   return d;
 }
 
+/// `magcal fit`'s CSV input (load_samples(): the strict reader, the field columns given or found
+/// by name, the window on t or t_s, non-finite rows skipped or refused): the kept rows' values
+/// (N, dim) and times (NaN without a time column), or the CLI's error text.
+nb::dict load_csv(const std::string& path, const std::vector<std::string>& columns, int find_dim,
+                  std::optional<double> t0, std::optional<double> t1, bool strict) {
+  magcal_cli::SampleSelection selection;
+  selection.columns = columns;
+  selection.find_dim = columns.empty() ? find_dim : 0;
+  selection.t0 = t0;
+  selection.t1 = t1;
+  selection.strict = strict;
+  magcal_cli::LoadedSamples out;
+  std::string error;
+  std::vector<double> times;
+  std::optional<std::size_t> tcol;
+  bool ok = false;
+  {
+    nb::gil_scoped_release release;
+    ok = magcal_cli::load_samples(path, selection, out, error);
+    if (ok) {
+      tcol = magcal_cli::time_column(out.table);
+      times.assign(out.rows.size(), std::numeric_limits<double>::quiet_NaN());
+      if (tcol)
+        for (std::size_t i = 0; i < out.rows.size(); ++i) {
+          double v;
+          if (magcal_cli::parse_number(out.table.cell(out.rows[i], *tcol), v)) times[i] = v;
+        }
+    }
+  }
+  nb::dict d;
+  d["error"] = ok ? nb::none() : nb::cast(error);
+  if (!ok) return d;
+  const std::size_t n = out.rows.size(), dim = out.columns.size();
+  d["values"] = owned_array(std::move(out.values), {n, dim});
+  d["t"] = column(std::move(times));
+  d["names"] = out.names;
+  d["unit"] = out.unit;
+  d["rows"] = out.table.row_count();
+  d["in_window"] = out.in_window;
+  d["skipped"] = out.skipped;
+  d["first_skipped_line"] = out.first_skipped_line;
+  d["time_column"] = tcol ? nb::cast(out.table.header[*tcol]) : nb::none();
+  return d;
+}
+
+/// find_field_columns() on a header alone (the names as a CSV's first line).
+nb::dict find_columns(const std::vector<std::string>& header, int dim) {
+  nb::dict d;
+  std::string text;
+  for (std::size_t i = 0; i < header.size(); ++i) {
+    if (header[i].find_first_of(",\n") != std::string::npos) {
+      d["error"] = "a column name cannot hold a comma or a line end: '" + header[i] + "'";
+      return d;
+    }
+    text += (i ? "," : "") + header[i];
+  }
+  magcal_cli::CsvTable table;
+  magcal_cli::CsvError csv_error;
+  if (!magcal_cli::read_csv(text + "\n", table, csv_error)) {
+    d["error"] = csv_error.message;
+    return d;
+  }
+  std::vector<std::string> names;
+  std::string unit, error;
+  if (!magcal_cli::find_field_columns(table, dim, names, unit, error)) {
+    d["error"] = error;
+    return d;
+  }
+  d["error"] = nb::none();
+  d["names"] = names;
+  d["unit"] = unit;
+  return d;
+}
+
 }  // namespace
 
 void register_logs(nb::module_& m) {
   m.def("detect_log_format", &detect_log_format, nb::arg("head"), nb::arg("path"));
   m.def("read_log", &read_log, nb::arg("data"), nb::arg("format"), nb::arg("imu"));
+  m.def("find_field_columns", &find_columns, nb::arg("header"), nb::arg("dim"));
+  m.def("load_csv", &load_csv, nb::arg("path"), nb::arg("columns"), nb::arg("find_dim"), nb::arg("t0").none(),
+        nb::arg("t1").none(), nb::arg("strict"));
 }
 
 }  // namespace pymagcal
