@@ -27,6 +27,11 @@ with pyulog and pymavlink, which they no longer need:
   a fixed rotation leaves the fit's locus an ellipsoid, and the body frame is where ArduPilot's
   own offsets live). Exact up to the log's int16 truncation. Accelerometer and gyro from the
   first IMU's ``IMU`` messages (m/s^2, rad/s).
+- ``meta`` also holds ``instances`` (every magnetometer in the log), ``gps`` ((K, 6): time,
+  latitude, longitude, altitude above mean sea level, fix type, UTC seconds or 0),
+  ``attitude_t`` and ``attitude`` (ULog: the quaternion w, x, y, z of ``vehicle_attitude``;
+  DataFlash: ``ATT`` roll, pitch, yaw in degrees; ``attitude_form`` says which),
+  ``battery_t`` / ``battery_current`` (A) and ``params`` (the last value of each parameter).
 - Damage is reported, not hidden: ``meta["truncated"]`` (the file ends inside a message),
   ``meta["damaged"]`` / ``meta["damaged_bytes"]`` (messages skipped and resynchronised after) and
   ``meta["warnings"]`` (each also issued as a ``LogWarning``).
@@ -233,7 +238,9 @@ def _read_native(data: bytes, label: str, kind: str, instance: int) -> LogSample
                        "device_id": int(x["device_id"])} for x in mags],
         "messages": r["messages"], "damaged": r["damaged"], "damaged_bytes": r["damaged_bytes"],
         "truncated": r["truncated"], "warnings": notes, "params": r["params"],
-        "gps": r["gps"], "attitude_t": r["attitude_t"], "attitude": r["attitude"],
+        "gps": r["gps"], "attitude_t": r["attitude_t"],
+        "attitude": r["attitude"] if kind == "ulog" else r["attitude"][:, :3],
+        "attitude_form": "quaternion_wxyz" if kind == "ulog" else "roll_pitch_yaw_deg",
         "battery_t": r["battery_t"], "battery_current": r["battery_current"]}
     if kind != "ulog":
         meta["calibration_undone"] = int(m["undone"])  # readings whose logged calibration was undone

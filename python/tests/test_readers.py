@@ -232,9 +232,12 @@ def test_ulog_two_magnetometers_and_the_imu(rng, tmp_path):
         if k % 2 == 0:
             rows.append((0, struct.pack("<QI3f", t, 0x11, *h0[k // 2])))
             rows.append((1, struct.pack("<QI3f", t + 100, 0x22, *h1[k // 2])))
+    q = rng.normal(size=(10, 4)).astype(np.float32)
+    rows += [(3, struct.pack("<Q4f", 1_000_000 + 100_000 * k, *q[k])) for k in range(10)]
     p = tmp_path / "two.ulg"
-    p.write_bytes(ulog_bytes([SENSOR_MAG, SENSOR_COMBINED],
-                             {0: (0, b"sensor_mag"), 1: (1, b"sensor_mag"), 2: (0, b"sensor_combined")}, rows))
+    p.write_bytes(ulog_bytes([SENSOR_MAG, SENSOR_COMBINED, b"vehicle_attitude:uint64_t timestamp;float[4] q;"],
+                             {0: (0, b"sensor_mag"), 1: (1, b"sensor_mag"), 2: (0, b"sensor_combined"),
+                              3: (0, b"vehicle_attitude")}, rows))
     log0, log1 = readers.read(str(p)), readers.read(str(p), instance=1)
     np.testing.assert_array_equal(log0.mag, h0)
     np.testing.assert_array_equal(log1.mag, h1)
@@ -243,6 +246,10 @@ def test_ulog_two_magnetometers_and_the_imu(rng, tmp_path):
     np.testing.assert_array_equal(log0.accel, acc)
     np.testing.assert_array_equal(log0.gyro, gyr)
     assert log0.accel_unit == "m/s^2" and log0.gyro_unit == "rad/s" and len(log0.accel_t) == 400
+    assert log0.meta["attitude_form"] == "quaternion_wxyz"
+    np.testing.assert_array_equal(log0.meta["attitude"], q)
+    np.testing.assert_allclose(log0.meta["attitude_t"], 1.0 + 0.1 * np.arange(10))
+    assert log0.meta["gps"].shape == (0, 6)
     pyulog = pytest.importorskip("pyulog", reason="pyulog not installed")
     u = pyulog.ULog(str(p))
     by = {(d.name, d.multi_id): d.data for d in u.data_list}
