@@ -16,11 +16,7 @@ from __future__ import annotations
 import argparse
 import json
 import math
-import os
-import shutil
 import sys
-import tempfile
-import warnings
 from typing import Any, Dict, List, Optional, Sequence, Tuple
 
 import numpy as np
@@ -256,19 +252,17 @@ def _plot(path: str, h: np.ndarray, cal: Calibration) -> None:
     plt.close(fig)
 
 
-def _auto_window(args: argparse.Namespace, h: np.ndarray, loaded: Any, kind: str) -> Tuple[np.ndarray, Dict[str, Any]]:
+def _auto_window(args: argparse.Namespace, h: np.ndarray, t: Optional[np.ndarray],
+                 time_column: Optional[str]) -> Tuple[np.ndarray, Dict[str, Any]]:
     """``--window auto`` (the default with a time column), as magcal fit does it: the rows of
-    the window segments.hpp finds, and the JSON's ``window`` object."""
+    the window segments.hpp finds, and the JSON's ``window`` object. ``t``: the times of the
+    rows of ``h`` (None: no time column; a CSV's ``time_column`` names it in messages)."""
     asked = args.window == "auto"
-    has_time = kind != "csv" or loaded.meta.get("time_column") is not None
     window_json: Dict[str, Any] = {"source": "all"}
-    if not has_time:
+    if t is None:
         if asked:
             raise UsageError("--window auto needs a time column (seconds): t or t_s")
         return h, window_json
-    t = loaded.t
-    if kind != "csv":  # the log's rows kept by run_fit: in no window, finite
-        t = t[np.all(np.isfinite(loaded.mag), axis=1)]
 
     def fallback(why: str) -> Tuple[np.ndarray, Dict[str, Any]]:
         if asked and "increase" in why:
@@ -282,8 +276,8 @@ def _auto_window(args: argparse.Namespace, h: np.ndarray, loaded: Any, kind: str
     w = calibration_window(h, t, args.min_coverage)
     if w["status"] != "ok":
         why = w["reason"]
-        if "increase" in why and kind == "csv":
-            why += f" (column '{loaded.meta['time_column']}')"
+        if "increase" in why and time_column is not None:
+            why += f" (column '{time_column}')"
         return fallback(why)
     if w["end"] - w["begin"] < len(h):
         print(f"magcal fit: --window auto: fitting the {w['end'] - w['begin']} of {len(h)} rows with t in "
@@ -345,7 +339,7 @@ def export_fit(args: argparse.Namespace, j: Dict[str, Any], kind: str, meta: Dic
     device id)."""
     index, device_id = None, None
     px4 = args.export in ("px4", "px4-shell")
-    if args.export == "ardupilot" and kind == "dataflash" and args.instance < 3:
+    if args.export == "ardupilot" and kind in ("dataflash", "dataflash_text") and args.instance < 3:
         index = args.instance + 1
     if px4 and kind == "ulog" and args.instance < 4:
         index = args.instance
@@ -370,57 +364,32 @@ def export_fit(args: argparse.Namespace, j: Dict[str, Any], kind: str, meta: Dic
     return EXIT_OK
 
 
-_NATIVE = ("ulog", "dataflash", "dataflash_text")
-
-
-def _utc_date(seconds: float) -> str:
-    """YYYY-MM-DD (UTC) of seconds since 1970."""
-    import datetime
-    return (datetime.date(1970, 1, 1) + datetime.timedelta(days=math.floor(seconds / 86400.0))).isoformat()
-
-
-def _describe_log(loaded: Any, unit: str) -> Tuple[Dict[str, Any], Optional[str], Optional[str], List[str]]:
-    """magcal fit's ``log`` object for a ULog or DataFlash log (apps/log_input.cpp, describe()),
-    the position (LAT,LON,ALT) and date its GPS gives, and the warnings it prints."""
-    m = loaded.meta
-    instances = []
-    for i in m["instances"]:
-        d = {"instance": i["instance"], "source": i["source"], "samples": i["samples"]}
-        if i.get("device_id"):
-            d["device_id"] = i["device_id"]
-        instances.append(d)
-    lat, lon, alt, utc = [], [], [], 0.0
-    for t, la, lo, al, fix, u in m["gps"]:
-        if (fix < 3 or not (math.isfinite(la) and math.isfinite(lo) and math.isfinite(al))
-                or abs(la) > 90 or abs(lo) > 360 or (la == 0 and lo == 0)):
-            continue
-        lat.append(la)
-        lon.append(lo)
-        alt.append(al)
-        if utc == 0 and u > 946684800.0 and math.isfinite(u):  # after 2000-01-01
-            utc = u
-    position: Optional[Dict[str, Any]] = None
-    location = date = None
-    if lat:
-        la, lo, al = (float(np.median(v)) for v in (lat, lon, alt))
-        position = {"latitude": la, "longitude": lo, "altitude_msl_m": al, "fixes": len(lat)}
-        location = "%.7f,%.7f,%.1f" % (la, lo, al)
-        if utc > 0:
-            date = _utc_date(utc)
-            position["date"] = date
-    info: Dict[str, Any] = {
-        "format": m["format"], "source": loaded.source, "instance": m["instance"], "unit": loaded.unit,
-        "samples": len(loaded.mag), "instances": instances, "attitude": len(m["attitude_t"]),
-        "gps": len(m["gps"]), "battery": len(m["battery_t"]), "position": position,
-        "messages": m["messages"], "damaged": m["damaged"], "damaged_bytes": m["damaged_bytes"],
-        "truncated": m["truncated"]}
+def _read_ros(args: argparse.Namespace, window: Optional[Tuple[float, float]]) -> Tuple[Any, ...]:
+    """A ROS 1 or 2 bag (rosbags, pymagcal.readers; magcal fit does not read them): the rows in
+    the window with finite readings, in the unit asked for, and the JSON's log object."""
+    if args.when:
+        raise UsageError("--when reads CSV columns and ULog or DataFlash fields, not ROS bags")
+    if args.dim != 3:
+        raise UsageError("a log gives a 3-axis magnetometer: use --dim 3")
+    loaded = readers.read(args.file, instance=args.instance)
+    unit = args.unit if args.unit_given else loaded.unit  # the log's own unit unless --unit
+    h, t = loaded.mag * readers.unit_factor(loaded.unit, unit), loaded.t
+    keep = np.ones(len(h), dtype=bool)
+    if window is not None:
+        keep &= (t >= window[0]) & (t <= window[1])
+    in_window = int(keep.sum())
+    finite = np.all(np.isfinite(h), axis=1)
+    if args.strict and not np.all(finite[keep]):
+        raise UsageError(f"{args.file}: non-finite value in the magnetometer samples (--strict)")
+    skipped = int((keep & ~finite).sum())
+    keep &= finite
+    log_info = {"format": "ROS 2 bag" if readers.detect(args.file) == "ros2" else "ROS 1 bag",
+                "source": loaded.source, "unit": loaded.unit, "samples": len(loaded.mag),
+                "frame_id": loaded.meta.get("frame_id")}
     if unit != loaded.unit:
-        info["converted_to"] = unit
-    if m.get("device_id"):
-        info["device_id"] = m["device_id"]
-    if "calibration_undone" in m:
-        info["calibration_undone"] = m["calibration_undone"]
-    return info, location, date, list(m["warnings"])
+        log_info["converted_to"] = unit
+    names = [f"m{a}_{unit}" for a in "xyz"]
+    return h[keep], unit, t[keep], names, skipped, len(loaded.mag), in_window, log_info
 
 
 def run_fit(args: argparse.Namespace) -> int:
@@ -451,56 +420,37 @@ def run_fit(args: argparse.Namespace) -> int:
         raise UsageError(f"--columns must name {args.dim} columns for --dim {args.dim}")
 
     log_info: Optional[Dict[str, Any]] = None
-    log_meta: Dict[str, Any] = {}
     log_location: Optional[str] = None
     log_date: Optional[str] = None
+    times: Optional[np.ndarray] = None
+    time_column: Optional[str] = None
     try:
-        kind = readers.detect(args.file)
-        if kind == "csv":
-            loaded = readers.read_csv(args.file, names, window=window, strict=args.strict, dim=args.dim)
-            names = loaded.meta["columns"]
-            named = loaded.meta["named_unit"]
+        kind = "csv" if args.file == "-" else readers.detect(args.file)
+        if kind in ("ros1", "ros2"):
+            h, unit, times, names, skipped, rows, in_window, log_info = _read_ros(args, window)
+            unit_known = True
+        else:
+            # CSV, ULog and DataFlash: magcal fit's own input (apps/log_input.cpp), its
+            # messages and its warnings on stderr.
+            d = _core.load_input(args.file, names or [], args.dim, window[0] if window else None,
+                                 window[1] if window else None, args.strict, args.instance,
+                                 args.unit if args.unit_given else "", args.when or "")
+            if d["error"] is not None:
+                raise UsageError(d["error"])
+            kind = d["format"]
+            h, names, named = d["values"], list(d["names"]), d["unit"]
             if named and args.unit_given and args.unit != named:
                 raise UsageError(f"--unit {args.unit} but the columns' names say {named} ({names[0]})")
-            h, unit = loaded.mag, (named or args.unit)
+            unit = named or args.unit
             unit_known = bool(named) or args.unit_given
-            skipped, rows, in_window = loaded.meta["skipped_rows"], loaded.meta["rows"], loaded.meta["in_window"]
+            skipped, rows, in_window = d["skipped"], d["rows"], d["in_window"]
+            time_column = d["time_column"]
+            times = d["t"] if time_column is not None else None
+            log_info = json.loads(d["log"]) if d["log"] is not None else None
+            log_location, log_date = d["location"], d["date"]
             if skipped:
                 print(f"magcal fit: warning: skipped {skipped} row(s) with NaN or Inf in the field "
-                      f"columns (first at line {loaded.meta['first_skipped_line']})", file=sys.stderr)
-        else:
-            with warnings.catch_warnings():
-                # Printed below as magcal fit prints them, from the log's meta.
-                warnings.simplefilter("ignore", readers.LogWarning)
-                loaded = readers.read(args.file, instance=args.instance)
-            if args.dim != 3:
-                raise UsageError("a log gives a 3-axis magnetometer: use --dim 3")
-            # The fit works in the unit asked for (--unit, default the log's own).
-            unit = args.unit if args.unit_given else loaded.unit
-            unit_known = True
-            h = loaded.mag * readers.unit_factor(loaded.unit, unit)
-            if window is not None:
-                keep = (loaded.t >= window[0]) & (loaded.t <= window[1])
-                h = h[keep]
-                in_window = int(keep.sum())
-            else:
-                in_window = len(h)
-            finite = np.all(np.isfinite(h), axis=1)
-            skipped, rows = int((~finite).sum()), len(loaded.mag)
-            if skipped and args.strict:
-                raise UsageError(f"{args.file}: non-finite value in the magnetometer samples (--strict)")
-            h = h[finite]
-            names = [f"m{a}_{unit}" for a in "xyz"]  # the columns of magcal fit's log table
-            log_meta = loaded.meta
-            if kind in _NATIVE:
-                log_info, log_location, log_date, notes = _describe_log(loaded, unit)
-                for note in notes:
-                    print(f"magcal fit: warning: {args.label}: {note}", file=sys.stderr)
-            else:
-                log_info = {"format": kind, "source": loaded.source, "unit": loaded.unit,
-                            "samples": len(loaded.mag)}
-                log_info.update({k: v for k, v in loaded.meta.items()
-                                 if v is None or isinstance(v, (str, int, float, bool))})
+                      f"columns (first at line {d['first_skipped_line']})", file=sys.stderr)
     except readers.ReaderError as e:
         raise UsageError(str(e)) from e
 
@@ -535,7 +485,7 @@ def run_fit(args: argparse.Namespace) -> int:
     elif args.window == "all":
         window_json = {"source": "all"}
     else:
-        h, window_json = _auto_window(args, h, loaded, kind)
+        h, window_json = _auto_window(args, h, times, time_column)
 
     try:
         cal = fit_samples(h, field=args.field,
@@ -587,7 +537,7 @@ def run_fit(args: argparse.Namespace) -> int:
     # (as magcal fit --accept).
     q = j.get("quality")
     if q is None:
-        return export_fit(args, j, kind, log_meta) if exporting else EXIT_OK
+        return export_fit(args, j, kind, log_info or {}) if exporting else EXIT_OK
     for line in quality_messages(q):
         print("magcal fit: " + line, file=sys.stderr)
     if q["verdict"] == "reject" and args.accept == "strict":
@@ -595,7 +545,7 @@ def run_fit(args: argparse.Namespace) -> int:
               "the JSON's \"quality\" lists every gate)" + ("; nothing exported" if exporting else ""),
               file=sys.stderr)
         return EXIT_CANNOT_CALIBRATE
-    return export_fit(args, j, kind, log_meta) if exporting else EXIT_OK
+    return export_fit(args, j, kind, log_info or {}) if exporting else EXIT_OK
 
 
 # Options whose value may start with '-' (a southern latitude, a western longitude, a window
@@ -643,6 +593,10 @@ def main(argv: Optional[Sequence[str]] = None) -> int:
                    "auto (the default with a time column): the longest stretch of motion over which the "
                    "distortion is constant (the JSON lists the segments); all: every row")
     f.add_argument("--instance", type=int, default=0, help="magnetometer instance in a log (default 0)")
+    f.add_argument("--when", metavar="CONDITION",
+                   help="fit only the rows where it holds, MSG.Field OP NUMBER joined by and / or, e.g. "
+                        "'GPS.Spd > 3 and ATT.Roll < 30' (DataFlash), 'vehicle_gps_position.vel_m_s > 3' "
+                        "(ULog) or a CSV column's name; before the window (as magcal fit --when)")
     f.add_argument("--output", help="also write the JSON result to this file")
     f.add_argument("--strict", action="store_true", help="refuse non-finite rows instead of skipping them")
     f.add_argument("--no-refine", action="store_true",
@@ -700,24 +654,13 @@ def main(argv: Optional[Sequence[str]] = None) -> int:
     args.unit_given = args.unit is not None
     if args.unit is None:
         args.unit = "nT"
-    stdin_copy = None
-    args.label = "<stdin>" if args.file == "-" else args.file
-    if args.file == "-":
-        # Standard input, as magcal fit reads it: copied to a file the readers can seek in (a
-        # log's format is told by its first bytes), and named <stdin> in the messages.
-        stdin_copy = tempfile.NamedTemporaryFile(prefix="pymagcal-stdin-", delete=False)
-        with stdin_copy:
-            shutil.copyfileobj(sys.stdin.buffer, stdin_copy)
-        args.file = stdin_copy.name
+    # Standard input ('-') is read by magcal fit's input code itself (the format from its first
+    # bytes; named <stdin> in the messages).
     try:
         return run_fit(args)
     except UsageError as e:
-        text = str(e) if stdin_copy is None else str(e).replace(stdin_copy.name, "<stdin>")
-        print(f"magcal fit: {text}", file=sys.stderr)
+        print(f"magcal fit: {e}", file=sys.stderr)
         return EXIT_USAGE
-    finally:
-        if stdin_copy is not None:
-            os.unlink(stdin_copy.name)
 
 
 if __name__ == "__main__":

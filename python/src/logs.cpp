@@ -1,11 +1,14 @@
 // pymagcal: the CLI's native log readers (apps/log_ulog.cpp, apps/log_dataflash.cpp and the
-// format detection of apps/log_format.cpp) and its CSV reader (apps/csv.cpp), compiled into the
-// module, as _core.read_log, _core.detect_log_format and _core.load_csv, so that pymagcal.readers
-// and `magcal fit` read a file with one implementation and the same messages.
-// pymagcal/readers.py turns the results into a LogSamples.
+// format detection of apps/log_format.cpp), its CSV reader (apps/csv.cpp) and its input
+// (apps/log_input.cpp: CSV or log, --instance, --unit, --when), compiled into the module, as
+// _core.read_log, _core.detect_log_format, _core.load_csv and _core.load_input, so that
+// pymagcal.readers, `python -m pymagcal fit` and `magcal fit` read a file with one
+// implementation and the same messages. pymagcal/readers.py turns the readers' results into a
+// LogSamples; pymagcal/cli.py takes load_input's as magcal fit does.
 #include "bindings.hpp"
 
 #include "csv.hpp"
+#include "log_input.hpp"
 #include "log_reader.hpp"
 
 #include <nanobind/stl/optional.h>
@@ -160,6 +163,67 @@ nb::dict load_csv(const std::string& path, const std::vector<std::string>& colum
   return d;
 }
 
+/// magcal fit's input (load_input(), as apps/cmd_fit.cpp read_input() calls it): the kept rows'
+/// values (N, dim) and times (NaN without a time column), the table's facts, and the
+/// description of a log (its "log" object as JSON text, the GPS position and date). Warnings,
+/// and --when's count of kept rows, go to standard error as magcal fit prints them.
+nb::dict load_input(const std::string& path, const std::vector<std::string>& columns, int dim,
+                    std::optional<double> t0, std::optional<double> t1, bool strict, int instance,
+                    const std::string& unit, const std::string& when) {
+  magcal_cli::SampleSelection selection;
+  selection.columns = columns;
+  selection.find_dim = dim;
+  selection.t0 = t0;
+  selection.t1 = t1;
+  selection.strict = strict;
+  magcal_cli::LogOptions options;
+  options.instance = instance;
+  options.unit = unit;
+  magcal_cli::RowCondition condition;
+  nb::dict d;
+  std::string error;
+  if (!when.empty() && !condition.parse(when, error)) {
+    d["error"] = error;
+    return d;
+  }
+  if (!when.empty()) options.when = &condition;
+  magcal_cli::LoadedSamples out;
+  magcal_cli::InputDescription description;
+  std::vector<double> times;
+  std::optional<std::size_t> tcol;
+  bool ok = false;
+  {
+    nb::gil_scoped_release release;
+    ok = magcal_cli::load_input(path, selection, options, out, description, error);
+    if (ok) {
+      tcol = magcal_cli::time_column(out.table);
+      times.assign(out.rows.size(), std::numeric_limits<double>::quiet_NaN());
+      if (tcol)
+        for (std::size_t i = 0; i < out.rows.size(); ++i) {
+          double v;
+          if (magcal_cli::parse_number(out.table.cell(out.rows[i], *tcol), v)) times[i] = v;
+        }
+    }
+  }
+  d["error"] = ok ? nb::none() : nb::cast(error);
+  if (!ok) return d;
+  const std::size_t n = out.rows.size(), cols = out.columns.size();
+  d["values"] = owned_array(std::move(out.values), {n, cols});
+  d["t"] = column(std::move(times));
+  d["names"] = out.names;
+  d["unit"] = out.unit;
+  d["rows"] = out.table.row_count();
+  d["in_window"] = out.in_window;
+  d["skipped"] = out.skipped;
+  d["first_skipped_line"] = out.first_skipped_line;
+  d["time_column"] = tcol ? nb::cast(out.table.header[*tcol]) : nb::none();
+  d["format"] = format_name(description.format);
+  d["log"] = description.log.is_null() ? nb::none() : nb::cast(description.log.dump());
+  d["location"] = description.location ? nb::cast(*description.location) : nb::none();
+  d["date"] = description.date ? nb::cast(*description.date) : nb::none();
+  return d;
+}
+
 /// find_field_columns() on a header alone (the names as a CSV's first line).
 nb::dict find_columns(const std::vector<std::string>& header, int dim) {
   nb::dict d;
@@ -195,6 +259,8 @@ void register_logs(nb::module_& m) {
   m.def("detect_log_format", &detect_log_format, nb::arg("head"), nb::arg("path"));
   m.def("read_log", &read_log, nb::arg("data"), nb::arg("format"), nb::arg("imu"));
   m.def("find_field_columns", &find_columns, nb::arg("header"), nb::arg("dim"));
+  m.def("load_input", &load_input, nb::arg("path"), nb::arg("columns"), nb::arg("dim"), nb::arg("t0").none(),
+        nb::arg("t1").none(), nb::arg("strict"), nb::arg("instance"), nb::arg("unit"), nb::arg("when"));
   m.def("load_csv", &load_csv, nb::arg("path"), nb::arg("columns"), nb::arg("find_dim"), nb::arg("t0").none(),
         nb::arg("t1").none(), nb::arg("strict"));
 }

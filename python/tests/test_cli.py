@@ -454,3 +454,46 @@ def test_fit_log_from_standard_input(rng, tmp_path):
     assert p.returncode == 0, p.stderr
     j = json.loads(p.stdout)
     assert j["log"]["format"] == "DataFlash text" and j["log"]["samples"] == 400
+
+
+def test_fit_when_matches_the_cli(rng, tmp_path):
+    # --when: the same rows kept (a CSV column, a DataFlash field, a ULog field), the same count
+    # on stderr, the same refusals, from both tools.
+    from test_readers import SENSOR_MAG, ulog_bytes, write_dataflash
+    import struct
+    a, b = TRUTHS["axis"]
+    csv = tmp_path / "log.csv"
+    write_csv(csv, simulate(rng, 900, a, b, FIELD, 0.05))
+    bin_path = tmp_path / "v.BIN"
+    raw = simulate(rng, 800, a, b * 10, 500.0, 0.5)
+    write_dataflash(bin_path, np.round(raw), (0, 0, 0), (0, 0, 0), {})
+    h = simulate(rng, 700, a, b * 0.01, 0.5, 0.0005)
+    ulg = tmp_path / "f.ulg"
+    ulg.write_bytes(ulog_bytes([SENSOR_MAG], {0: (0, b"sensor_mag")},
+                               [(0, struct.pack("<QI3f", 1_000_000 + 20_000 * k, 0, *map(float, v)))
+                                for k, v in enumerate(h)]))
+    ok_cases = [["fit", "--field", str(FIELD), "--when", "t < 6 or t >= 7.5", str(csv)],
+                ["fit", "--field", "500", "--model", "axis", "--when", "MAG.TimeUS >= 2e6", str(bin_path)],
+                ["fit", "--field", "0.5", "--when", "(sensor_mag.x > -1) and sensor_mag.timestamp < 1.2e7",
+                 str(ulg)]]
+    bad_cases = [["fit", "--field", str(FIELD), "--when", "t > 1e9", str(csv)],
+                 ["fit", "--field", "500", "--when", "GPS.Spd > 3", str(bin_path)],
+                 ["fit", "--field", "0.5", "--when", "sensor_mag.nope > 3", str(ulg)],
+                 ["fit", "--field", "0.5", "--when", "x >> 3", str(csv)]]
+    cli = os.environ.get("MAGCAL_CLI")
+    for args in ok_cases + bad_cases:
+        code, out, err = run(*args)
+        if args in ok_cases:
+            assert code == 0, err
+            j = json.loads(out)
+            assert 0 < j["log"]["when"]["kept"] < j["log"]["when"]["of"], j["log"]
+            assert f"keeps {j['log']['when']['kept']} of" in err
+        else:
+            assert code == 2 and "--when" in err, (args, code, err)
+        if cli:
+            p = subprocess.run([cli, *cli_args(args)], capture_output=True, text=True)
+            assert p.returncode == code, p.stderr
+            if code == 0:
+                assert_same_json(json.loads(p.stdout), json.loads(out))
+            else:
+                assert p.stderr == err
