@@ -306,6 +306,47 @@ def read_ros2(path: str, topic: Optional[str] = None, instance: int = 0) -> LogS
                             lambda paths: AnyReader(paths, default_typestore=get_typestore(Stores.ROS2_HUMBLE)))
 
 
+def _cdr_stamped_vectors(raws: Sequence[bytes], offsets: Sequence[int]) -> Optional[Tuple[Any, ...]]:
+    """The header stamps (s), frame_id and the float64 3-vectors at ``offsets`` (bytes after the
+    header, aligned) of ROS 2 messages that begin with a std_msgs/Header, decoded from their
+    little-endian CDR bytes at once (numpy) instead of one message at a time. CDR (OMG XCDR1, as
+    rosbag2 stores ROS 2 messages): a 4-byte encapsulation header (00 01: little endian), then
+    stamp.sec int32, stamp.nanosec uint32, frame_id as a uint32 length (with its NUL) and its
+    bytes, then float64s aligned to 8 bytes from the end of the encapsulation header. None when a
+    message is not such (the caller deserialises them one by one)."""
+    n = len(raws)
+    if n == 0:
+        return None
+    stamps = np.empty(n)
+    vectors = [np.empty((n, 3)) for _ in offsets]
+    frame = None
+    by_length: Dict[int, List[int]] = {}
+    for i, raw in enumerate(raws):
+        by_length.setdefault(len(raw), []).append(i)
+    for length, rows in by_length.items():
+        if length < 16:
+            return None
+        a = np.frombuffer(b"".join(bytes(raws[i]) for i in rows), dtype=np.uint8).reshape(len(rows), length)
+        if not (np.all(a[:, 0] == 0) and np.all(a[:, 1] == 1)):
+            return None
+        sec = a[:, 4:8].copy().view("<i4").ravel()
+        nsec = a[:, 8:12].copy().view("<u4").ravel()
+        name = a[:, 12:16].copy().view("<u4").ravel().astype(np.int64)
+        start = 4 + (name + 12 + 7) // 8 * 8  # 16 + name bytes, aligned to 8 after the encapsulation
+        idx = np.asarray(rows)
+        stamps[idx] = sec + 1e-9 * nsec
+        for k in np.unique(start):
+            sel = start == k
+            if k + max(offsets) + 24 > length:
+                return None
+            for v, off in zip(vectors, offsets):
+                v[idx[sel]] = a[sel, k + off:k + off + 24].copy().view("<f8")
+        if frame is None:
+            raw0 = bytes(raws[rows[0]])
+            frame = raw0[16:16 + max(0, int(name[0]) - 1)].decode("utf-8", errors="replace")
+    return stamps, frame, vectors
+
+
 def _read_rosbag(p: Any, path: str, topic: Optional[str], instance: int, open_reader: Any) -> LogSamples:
     try:
         reader = open_reader([p])
@@ -323,23 +364,35 @@ def _read_rosbag(p: Any, path: str, topic: Optional[str], instance: int, open_re
         conns = [c for c in mag_conns if c.topic == topic]
         if not conns:
             raise ReaderError(f"{path}: no MagneticField topic '{topic}' (found {topics})")
-        mag, ts, frame = [], [], None
-        for conn, _, raw in reader.messages(connections=conns):
-            msg = reader.deserialize(raw, conn.msgtype)
-            mag.append((msg.magnetic_field.x, msg.magnetic_field.y, msg.magnetic_field.z))
-            ts.append(msg.header.stamp.sec + 1e-9 * msg.header.stamp.nanosec)
-            frame = msg.header.frame_id
-        out = LogSamples(mag=np.asarray(mag, dtype=np.float64).reshape(-1, 3), t=np.asarray(ts),
+        raws = [(conn, raw) for conn, _, raw in reader.messages(connections=conns)]
+        fast = _cdr_stamped_vectors([r for _, r in raws], [0]) if reader.is2 else None
+        if fast is not None:
+            ts, frame, (mag,) = fast
+        else:
+            mag, ts, frame = [], [], None
+            for conn, raw in raws:
+                msg = reader.deserialize(raw, conn.msgtype)
+                mag.append((msg.magnetic_field.x, msg.magnetic_field.y, msg.magnetic_field.z))
+                ts.append(msg.header.stamp.sec + 1e-9 * msg.header.stamp.nanosec)
+                frame = msg.header.frame_id
+        out = LogSamples(mag=np.asarray(mag, dtype=np.float64).reshape(-1, 3), t=np.asarray(ts, dtype=np.float64),
                          unit="T", source=topic, meta={"frame_id": frame})
         imu = [c for c in reader.connections if c.msgtype == "sensor_msgs/msg/Imu"]
         if imu:
-            acc, gyr, t_imu = [], [], []
-            for conn, _, raw in reader.messages(connections=imu[:1]):
-                msg = reader.deserialize(raw, conn.msgtype)
-                a, g = msg.linear_acceleration, msg.angular_velocity
-                acc.append((a.x, a.y, a.z))
-                gyr.append((g.x, g.y, g.z))
-                t_imu.append(msg.header.stamp.sec + 1e-9 * msg.header.stamp.nanosec)
+            raws = [(conn, raw) for conn, _, raw in reader.messages(connections=imu[:1])]
+            # sensor_msgs/msg/Imu after its header: orientation (4), its covariance (9),
+            # angular_velocity (3) at byte 104, its covariance (9), linear_acceleration at 200.
+            fast = _cdr_stamped_vectors([r for _, r in raws], [104, 200]) if reader.is2 else None
+            if fast is not None:
+                t_imu, _, (gyr, acc) = fast
+            else:
+                acc, gyr, t_imu = [], [], []
+                for conn, raw in raws:
+                    msg = reader.deserialize(raw, conn.msgtype)
+                    a, g = msg.linear_acceleration, msg.angular_velocity
+                    acc.append((a.x, a.y, a.z))
+                    gyr.append((g.x, g.y, g.z))
+                    t_imu.append(msg.header.stamp.sec + 1e-9 * msg.header.stamp.nanosec)
             out.accel, out.accel_t, out.accel_unit = np.asarray(acc), np.asarray(t_imu), "m/s^2"
             out.gyro, out.gyro_t, out.gyro_unit = np.asarray(gyr), np.asarray(t_imu), "rad/s"
         return out

@@ -372,6 +372,48 @@ def test_unknown_and_empty_files_are_named_as_such(tmp_path):
     assert readers.detect(str(text)) == "unknown"
 
 
+def test_ros2_vectorised_decoding_equals_rosbags(rng, tmp_path):
+    # The readers decode MagneticField and Imu CDR bytes with numpy; rosbags' own deserialise
+    # must give the same numbers, whatever the frame_id's length (the alignment moves with it).
+    pytest.importorskip("rosbags", reason="rosbags not installed (pymagcal[ros])")
+    from rosbags.highlevel import AnyReader
+    from rosbags.rosbag2 import Writer
+    from rosbags.typesys import Stores, get_typestore
+    ts = get_typestore(Stores.ROS2_HUMBLE)
+    T = ts.types
+    Header, Time, Vector3 = T["std_msgs/msg/Header"], T["builtin_interfaces/msg/Time"], T["geometry_msgs/msg/Vector3"]
+    h = rng.normal(size=(60, 3)) * 5e-5
+    imu = rng.normal(size=(60, 10))
+    bag = tmp_path / "bag"
+    with Writer(bag, version=9) as w:
+        cm = w.add_connection("/mag", "sensor_msgs/msg/MagneticField", typestore=ts)
+        ci = w.add_connection("/imu", "sensor_msgs/msg/Imu", typestore=ts)
+        for i in range(60):
+            stamp = Time(sec=1000 + i, nanosec=123456789 * (i % 7))
+            frame = ["a", "imu_link", "a_much_longer_frame_name"][i % 3]
+            m = T["sensor_msgs/msg/MagneticField"](
+                header=Header(stamp=stamp, frame_id=frame), magnetic_field=Vector3(*map(float, h[i])),
+                magnetic_field_covariance=np.zeros(9))
+            w.write(cm, i, ts.serialize_cdr(m, "sensor_msgs/msg/MagneticField"))
+            q = T["geometry_msgs/msg/Quaternion"](*map(float, imu[i, :4]))
+            u = T["sensor_msgs/msg/Imu"](
+                header=Header(stamp=stamp, frame_id=frame), orientation=q, orientation_covariance=np.ones(9),
+                angular_velocity=Vector3(*map(float, imu[i, 4:7])), angular_velocity_covariance=np.ones(9) * 2,
+                linear_acceleration=Vector3(*map(float, imu[i, 7:10])), linear_acceleration_covariance=np.ones(9) * 3)
+            w.write(ci, i, ts.serialize_cdr(u, "sensor_msgs/msg/Imu"))
+    log = readers.read(str(bag))
+    with AnyReader([bag]) as r:
+        ref = [r.deserialize(raw, c.msgtype) for c, _, raw in r.messages() if c.topic == "/mag"]
+        ref_imu = [r.deserialize(raw, c.msgtype) for c, _, raw in r.messages() if c.topic == "/imu"]
+    np.testing.assert_array_equal(log.mag, [[m.magnetic_field.x, m.magnetic_field.y, m.magnetic_field.z] for m in ref])
+    np.testing.assert_array_equal(log.t, [m.header.stamp.sec + 1e-9 * m.header.stamp.nanosec for m in ref])
+    np.testing.assert_array_equal(log.gyro, [[m.angular_velocity.x, m.angular_velocity.y, m.angular_velocity.z]
+                                             for m in ref_imu])
+    np.testing.assert_array_equal(log.accel, [[m.linear_acceleration.x, m.linear_acceleration.y,
+                                               m.linear_acceleration.z] for m in ref_imu])
+    assert log.meta["frame_id"] == "a"
+
+
 def test_ros1_bag_and_ros2_bag_without_definitions(rng, tmp_path):
     pytest.importorskip("rosbags", reason="rosbags not installed (pymagcal[ros])")
     import shutil
