@@ -320,20 +320,21 @@ def _cdr_stamped_vectors(raws: Sequence[bytes], offsets: Sequence[int]) -> Optio
     stamps = np.empty(n)
     vectors = [np.empty((n, 3)) for _ in offsets]
     frame = None
-    by_length: Dict[int, List[int]] = {}
-    for i, raw in enumerate(raws):
-        by_length.setdefault(len(raw), []).append(i)
-    for length, rows in by_length.items():
+    lengths = np.fromiter(map(len, raws), dtype=np.int64, count=n)
+    for length in np.unique(lengths):
+        length = int(length)
         if length < 16:
             return None
-        a = np.frombuffer(b"".join(bytes(raws[i]) for i in rows), dtype=np.uint8).reshape(len(rows), length)
+        rows = np.flatnonzero(lengths == length)
+        joined = b"".join(raws) if len(rows) == n else b"".join([raws[i] for i in rows])
+        a = np.frombuffer(joined, dtype=np.uint8).reshape(len(rows), length)
         if not (np.all(a[:, 0] == 0) and np.all(a[:, 1] == 1)):
             return None
         sec = a[:, 4:8].copy().view("<i4").ravel()
         nsec = a[:, 8:12].copy().view("<u4").ravel()
         name = a[:, 12:16].copy().view("<u4").ravel().astype(np.int64)
         start = 4 + (name + 12 + 7) // 8 * 8  # 16 + name bytes, aligned to 8 after the encapsulation
-        idx = np.asarray(rows)
+        idx = rows
         stamps[idx] = sec + 1e-9 * nsec
         for k in np.unique(start):
             sel = start == k
@@ -345,6 +346,36 @@ def _cdr_stamped_vectors(raws: Sequence[bytes], offsets: Sequence[int]) -> Optio
             raw0 = bytes(raws[rows[0]])
             frame = raw0[16:16 + max(0, int(name[0]) - 1)].decode("utf-8", errors="replace")
     return stamps, frame, vectors
+
+
+def _raw_messages(reader: Any, conns: Sequence[Any]) -> List[Any]:
+    """The raw bytes of the messages of ``conns`` in time order. An uncompressed sqlite3 ROS 2
+    bag is queried with Python's sqlite3 directly (rosbags yields its rows one by one in Python,
+    most of a read's time); anything else, or a count that differs from the bag's own, through
+    rosbags."""
+    import sqlite3
+    from pathlib import Path
+    if reader.is2 and len(reader.readers) == 1 and not reader.readers[0].compression_mode:
+        bag = Path(reader.readers[0].path)
+        files = sorted(bag.glob("*.db3")) if bag.is_dir() else []
+        want = sum(int(c.msgcount) for c in conns)
+        topics = sorted({c.topic for c in conns})
+        rows: List[Any] = []
+        try:
+            for f in files:
+                with contextlib.closing(sqlite3.connect(f"file:{f}?mode=ro", uri=True)) as db:
+                    rows += db.execute(
+                        "SELECT messages.timestamp, messages.data FROM messages JOIN topics ON "
+                        "messages.topic_id = topics.id WHERE topics.name IN (%s) ORDER BY messages.timestamp"
+                        % ",".join("?" * len(topics)), topics).fetchall()
+        except sqlite3.Error:
+            rows = []
+        if files and len(rows) == want:
+            if len(files) > 1:
+                order = np.argsort(np.fromiter((r[0] for r in rows), dtype=np.int64, count=len(rows)), kind="stable")
+                rows = [rows[i] for i in order]
+            return [r[1] for r in rows]
+    return [raw for _, _, raw in reader.messages(connections=conns)]
 
 
 def _read_rosbag(p: Any, path: str, topic: Optional[str], instance: int, open_reader: Any) -> LogSamples:
@@ -364,14 +395,14 @@ def _read_rosbag(p: Any, path: str, topic: Optional[str], instance: int, open_re
         conns = [c for c in mag_conns if c.topic == topic]
         if not conns:
             raise ReaderError(f"{path}: no MagneticField topic '{topic}' (found {topics})")
-        raws = [(conn, raw) for conn, _, raw in reader.messages(connections=conns)]
-        fast = _cdr_stamped_vectors([r for _, r in raws], [0]) if reader.is2 else None
+        raws = _raw_messages(reader, conns)
+        fast = _cdr_stamped_vectors(raws, [0]) if reader.is2 else None
         if fast is not None:
             ts, frame, (mag,) = fast
         else:
             mag, ts, frame = [], [], None
-            for conn, raw in raws:
-                msg = reader.deserialize(raw, conn.msgtype)
+            for raw in raws:
+                msg = reader.deserialize(raw, conns[0].msgtype)
                 mag.append((msg.magnetic_field.x, msg.magnetic_field.y, msg.magnetic_field.z))
                 ts.append(msg.header.stamp.sec + 1e-9 * msg.header.stamp.nanosec)
                 frame = msg.header.frame_id
@@ -379,16 +410,16 @@ def _read_rosbag(p: Any, path: str, topic: Optional[str], instance: int, open_re
                          unit="T", source=topic, meta={"frame_id": frame})
         imu = [c for c in reader.connections if c.msgtype == "sensor_msgs/msg/Imu"]
         if imu:
-            raws = [(conn, raw) for conn, _, raw in reader.messages(connections=imu[:1])]
+            raws = _raw_messages(reader, imu[:1])
             # sensor_msgs/msg/Imu after its header: orientation (4), its covariance (9),
             # angular_velocity (3) at byte 104, its covariance (9), linear_acceleration at 200.
-            fast = _cdr_stamped_vectors([r for _, r in raws], [104, 200]) if reader.is2 else None
+            fast = _cdr_stamped_vectors(raws, [104, 200]) if reader.is2 else None
             if fast is not None:
                 t_imu, _, (gyr, acc) = fast
             else:
                 acc, gyr, t_imu = [], [], []
-                for conn, raw in raws:
-                    msg = reader.deserialize(raw, conn.msgtype)
+                for raw in raws:
+                    msg = reader.deserialize(raw, imu[0].msgtype)
                     a, g = msg.linear_acceleration, msg.angular_velocity
                     acc.append((a.x, a.y, a.z))
                     gyr.append((g.x, g.y, g.z))
