@@ -348,11 +348,69 @@ def _cdr_stamped_vectors(raws: Sequence[bytes], offsets: Sequence[int]) -> Optio
     return stamps, frame, vectors
 
 
+_MCAP_MAGIC = b"\x89MCAP0\r\n"
+
+
+def _mcap_messages(path: Any, topics: Sequence[str]) -> Optional[List[Tuple[int, bytes]]]:
+    """(log_time, data) of the messages on ``topics`` in an MCAP file, read after the MCAP
+    specification (mcap.dev/spec, version 0: records of an opcode byte, a uint64 length and the
+    content; Channel 0x04, Message 0x05, Chunk 0x06, Footer 0x02), or None where this reader does
+    not go (a compressed chunk, a malformed record, another message encoding than CDR)."""
+    import struct
+    data = path.read_bytes()
+    if not data.startswith(_MCAP_MAGIC):
+        return None
+    u16, u32, u64 = struct.Struct("<H"), struct.Struct("<I"), struct.Struct("<Q")
+    wanted = set(topics)
+    channels: Dict[int, bool] = {}  # id -> one of the topics
+    out: List[Tuple[int, bytes]] = []
+
+    def text(at: int) -> Tuple[str, int]:
+        n = u32.unpack_from(data, at)[0]
+        return data[at + 4:at + 4 + n].decode("utf-8", errors="replace"), at + 4 + n
+
+    def scan(pos: int, end: int) -> bool:
+        while pos + 9 <= end:
+            op = data[pos]
+            length = u64.unpack_from(data, pos + 1)[0]
+            c = pos + 9
+            if c + length > end:
+                return False
+            if op == 0x04:  # Channel: id, schema id, topic, message encoding, metadata
+                cid = u16.unpack_from(data, c)[0]
+                topic, at = text(c + 4)
+                encoding, _ = text(at)
+                if topic in wanted and encoding != "cdr":
+                    return False
+                channels[cid] = topic in wanted
+            elif op == 0x05:  # Message: channel id, sequence, log time, publish time, data
+                if channels.get(u16.unpack_from(data, c)[0], False):
+                    out.append((u64.unpack_from(data, c + 6)[0], data[c + 22:c + length]))
+            elif op == 0x06:  # Chunk: start, end, uncompressed size and crc, compression, records
+                compression, at = text(c + 28)
+                if compression:
+                    return False
+                records = u64.unpack_from(data, at)[0]
+                if not scan(at + 8, at + 8 + records):
+                    return False
+            elif op == 0x02:  # Footer
+                return True
+            pos = c + length
+        return True
+
+    try:
+        if not scan(len(_MCAP_MAGIC), len(data)):
+            return None
+    except (struct.error, IndexError):
+        return None
+    return out
+
+
 def _raw_messages(reader: Any, conns: Sequence[Any]) -> List[Any]:
     """The raw bytes of the messages of ``conns`` in time order. An uncompressed sqlite3 ROS 2
-    bag is queried with Python's sqlite3 directly (rosbags yields its rows one by one in Python,
-    most of a read's time); anything else, or a count that differs from the bag's own, through
-    rosbags."""
+    bag is queried with Python's sqlite3 directly, and an MCAP one with uncompressed chunks read
+    by _mcap_messages() (rosbags yields messages one by one in Python, most of a read's time);
+    anything else, or a count that differs from the bag's own, through rosbags."""
     import sqlite3
     from pathlib import Path
     if reader.is2 and len(reader.readers) == 1 and not reader.readers[0].compression_mode:
@@ -360,6 +418,19 @@ def _raw_messages(reader: Any, conns: Sequence[Any]) -> List[Any]:
         files = sorted(bag.glob("*.db3")) if bag.is_dir() else []
         want = sum(int(c.msgcount) for c in conns)
         topics = sorted({c.topic for c in conns})
+        mcaps = sorted(bag.glob("*.mcap")) if bag.is_dir() else []
+        if mcaps and not files:
+            found: List[Tuple[int, bytes]] = []
+            for f in mcaps:
+                part = _mcap_messages(f, topics)
+                if part is None:
+                    found = []
+                    break
+                found += part
+            if found and len(found) == want:
+                order = np.argsort(np.fromiter((m[0] for m in found), dtype=np.uint64, count=len(found)),
+                                   kind="stable")
+                return [found[i][1] for i in order]
         rows: List[Any] = []
         try:
             for f in files:

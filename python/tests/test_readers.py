@@ -372,12 +372,14 @@ def test_unknown_and_empty_files_are_named_as_such(tmp_path):
     assert readers.detect(str(text)) == "unknown"
 
 
-def test_ros2_vectorised_decoding_equals_rosbags(rng, tmp_path):
-    # The readers decode MagneticField and Imu CDR bytes with numpy; rosbags' own deserialise
-    # must give the same numbers, whatever the frame_id's length (the alignment moves with it).
+@pytest.mark.parametrize("storage", ["sqlite3", "mcap"])
+def test_ros2_vectorised_decoding_equals_rosbags(rng, tmp_path, storage):
+    # The readers fetch the messages themselves (sqlite3, MCAP) and decode MagneticField and Imu
+    # CDR bytes with numpy; rosbags' own reading and deserialisation must give the same numbers
+    # in the same order, whatever the frame_id's length (the alignment moves with it).
     pytest.importorskip("rosbags", reason="rosbags not installed (pymagcal[ros])")
     from rosbags.highlevel import AnyReader
-    from rosbags.rosbag2 import Writer
+    from rosbags.rosbag2 import StoragePlugin, Writer
     from rosbags.typesys import Stores, get_typestore
     ts = get_typestore(Stores.ROS2_HUMBLE)
     T = ts.types
@@ -385,7 +387,8 @@ def test_ros2_vectorised_decoding_equals_rosbags(rng, tmp_path):
     h = rng.normal(size=(60, 3)) * 5e-5
     imu = rng.normal(size=(60, 10))
     bag = tmp_path / "bag"
-    with Writer(bag, version=9) as w:
+    plugin = StoragePlugin.MCAP if storage == "mcap" else StoragePlugin.SQLITE3
+    with Writer(bag, version=9, storage_plugin=plugin) as w:
         cm = w.add_connection("/mag", "sensor_msgs/msg/MagneticField", typestore=ts)
         ci = w.add_connection("/imu", "sensor_msgs/msg/Imu", typestore=ts)
         for i in range(60):
@@ -401,7 +404,11 @@ def test_ros2_vectorised_decoding_equals_rosbags(rng, tmp_path):
                 angular_velocity=Vector3(*map(float, imu[i, 4:7])), angular_velocity_covariance=np.ones(9) * 2,
                 linear_acceleration=Vector3(*map(float, imu[i, 7:10])), linear_acceleration_covariance=np.ones(9) * 3)
             w.write(ci, i, ts.serialize_cdr(u, "sensor_msgs/msg/Imu"))
-    log = readers.read(str(bag))
+    def not_used(*args, **kwargs):
+        raise AssertionError("the bag was read through rosbags' message iteration")
+    with pytest.MonkeyPatch.context() as mp:
+        mp.setattr(AnyReader, "messages", not_used)  # the readers' own path is the one tested
+        log = readers.read(str(bag))
     with AnyReader([bag]) as r:
         ref = [r.deserialize(raw, c.msgtype) for c, _, raw in r.messages() if c.topic == "/mag"]
         ref_imu = [r.deserialize(raw, c.msgtype) for c, _, raw in r.messages() if c.topic == "/imu"]
