@@ -332,7 +332,7 @@ nlohmann::json run_log_speed(const Settings& s, bool& ok) {
       const double t0 = cpu_seconds();
       magcal_cli::LogData log;
       std::string error;
-      const bool read = reader(bytes.data(), bytes.size(), log, error, {});  // no --when fields
+      const bool read = reader(bytes.data(), bytes.size(), log, error, {}, false);  // no --when fields, no IMU
       got = read && !log.mags.empty() ? log.mags[0].t.size() : 0;
       return cpu_seconds() - t0;
     });
