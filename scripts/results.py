@@ -231,7 +231,18 @@ def frag_cost(doc):
             "robust / two-step"]
     targets = "Target: refinement of 10^4 samples < 5x the two-step's time: %s (worst %sx)" % (
         pm(c["worst_ratio"] < 5.0), f(c["worst_ratio"]))
-    return "\n\n".join([provenance(doc, "refine", extra), table(head, rows), targets])
+    parts = [provenance(doc, "refine", extra), table(head, rows), targets]
+    th = c.get("threads")
+    if th:
+        trows = [[r["model"], f(r["one_thread_ms"], "%.1f"), f(r["all_threads_ms"], "%.1f"), f(r["speedup"]),
+                  "%.1e" % r["hard_iron_difference"]] for r in th["rows"]]
+        parts += ["Threads (`RefineOptions::threads`): %d samples on a 90-degree cap, soft-iron truth, 0.5 %% "
+                  "noise, one thread against %d; the hard iron's largest difference between them as a "
+                  "fraction of the field." % (th["samples"], th["hardware_threads"]),
+                  table(["model", "one thread ms", "all threads ms", "speed-up", "hard iron apart"], trows),
+                  "Target: >= 1.7x on 2 or more threads: %s (least %sx)" % (
+                      pm(th["least_speedup"] >= 1.7), f(th["least_speedup"]))]
+    return "\n\n".join(parts)
 
 
 METHODS = ["two_step", "ekf_zero", "ekf_good", "refined"]
@@ -372,7 +383,42 @@ def frag_speed(doc):
                           if v is not None else "n/a", f(v)])
     batch_t = table(["batch two-step (`batch/qr/`: QR; the rest the default solver), F known", "ms per fit",
                      "ns per sample"], batch)
-    return "\n\n".join([provenance(doc, "speed", speed_extra(doc)), per_sample, batch_t, frag_speed_targets(doc)])
+    return "\n\n".join([provenance(doc, "speed", speed_extra(doc)), per_sample, batch_t, frag_speed_targets(doc),
+                        "### The tool", frag_tool_speed(doc)])
+
+
+def frag_tool_speed(doc):
+    """The tool's own speed: the CSV reader and `magcal fit` on a 10^6-row CSV, the native log
+    readers and `magcal fit` on a 10^6-reading DataFlash log (bench/csv_speed.cpp)."""
+    c, lg = doc.get("csv"), doc.get("logs")
+    if not c:
+        return "Not in this run (the tool's speed is timed with the speed study)."
+    out = ["The tool on a generated CSV of %d rows (%.1f MB), the smallest of %d runs:" % (
+        c["rows"], c["megabytes"], c["repetitions"])]
+    rows = [[r["case"], f(r["ms"], "%.1f"), f(r["mb_per_s"], "%.0f")] for r in c["results"]]
+    cli = c.get("cli") or {}
+    if cli:
+        rows.append(["`magcal fit --model axis --no-refine`", f(cli["wall_ms"], "%.1f") + " wall, " +
+                     f(cli["cpu_ms"], "%.1f") + " CPU", "n/a"])
+    d = cli.get("defaults")
+    if d:
+        rows.append(["`magcal fit` defaults, one thread", f(d["one_thread_wall_ms"], "%.1f") + " wall", "n/a"])
+        rows.append(["`magcal fit` defaults, %d threads" % d["hardware_threads"], f(d["wall_ms"], "%.1f") + " wall, " +
+                     f(d["cpu_ms"], "%.1f") + " CPU", "n/a"])
+    out.append(table(["case", "ms", "MB/s"], rows, "lrr"))
+    tg = list(c.get("targets", []))
+    if lg:
+        out.append("Flight logs of %d readings:" % lg["readings"])
+        out.append(table(["reader", "ms", "MB/s", "s per 10^6 readings"],
+                         [[r["case"], f(r["ms"], "%.1f"), f(r["mb_per_s"], "%.0f"), f(r["s_per_million"], "%.3f")]
+                          for r in lg["results"]], "lrrr"))
+        tg += lg.get("targets", [])
+    if tg:
+        n_pass = sum(1 for t in tg if t["result"] == "PASS")
+        out.append("Targets: %d of %d PASS.\n\n%s" % (n_pass, len(tg), table(
+            ["target", "measured", "limit", "result"],
+            [[t["target"], f(t["value"]), "%s %g" % (t["comparison"], t["limit"]), t["result"]] for t in tg], "lrrl")))
+    return "\n\n".join(out)
 
 
 def frag_speed_targets(doc):
