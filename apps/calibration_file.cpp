@@ -115,6 +115,17 @@ bool parse_calibration(std::string_view text, const std::string& name, Calibrati
   if (j.is_discarded() || !j.is_object()) return fail("not a JSON object");
   if (has_repeated)
     return fail("the key " + shown(nlohmann::json(repeated)) + " appears twice in one object");
+  return parse_calibration_json(j, name, out, error);
+}
+
+bool parse_calibration_json(const nlohmann::json& j, const std::string& name, CalibrationFile& out,
+                            std::string& error) {
+  out = CalibrationFile{};
+  const auto fail = [&](const std::string& what) {
+    error = name + ": " + what;
+    return false;
+  };
+  if (!j.is_object()) return fail("not a JSON object");
   const auto status = j.find("status");
   if (status != j.end() && *status != "ok")
     return fail("the calibration's status is " + shown(*status) + ", not \"ok\"");
@@ -197,6 +208,7 @@ bool parse_calibration(std::string_view text, const std::string& name, Calibrati
   }
   const auto unit = j.find("unit");
   if (unit != j.end() && unit->is_string()) out.unit = unit->get<std::string>();
+  if (field != j.end()) out.field = field->get<double>();
   out.hard_iron = b;
   out.correction = w;
   return true;

@@ -6,7 +6,9 @@
 #include "log_input.hpp"
 
 #include <Eigen/Core>
+#include <nlohmann/json.hpp>
 
+#include <limits>
 #include <string>
 #include <string_view>
 #include <vector>
@@ -21,6 +23,7 @@ struct CalibrationFile {
   std::vector<std::string> columns;
   std::string model;
   std::string unit;  ///< the data's unit as the fit wrote it ("" when absent)
+  double field = std::numeric_limits<double>::quiet_NaN();  ///< the field strength (NaN when absent)
 };
 
 /// Reads a calibration from the JSON `text` of a fit. Refuses, with a one-line message in
@@ -35,6 +38,11 @@ struct CalibrationFile {
 /// checked.
 bool parse_calibration(std::string_view text, const std::string& name, CalibrationFile& out,
                        std::string& error);
+
+/// parse_calibration() of a JSON value already parsed (pymagcal passes a dict this way; a
+/// repeated key cannot occur in one, and a non-finite number is refused by the checks).
+bool parse_calibration_json(const nlohmann::json& j, const std::string& name, CalibrationFile& out,
+                            std::string& error);
 
 /// parse_calibration() of the file at `path` (messages begin with the path): its hard iron in
 /// `b`, its correction in `w` and its field columns, when it names them, in `columns` (and its

@@ -1,6 +1,7 @@
 # pymagcal_add_module(<target> <package_dir>): the nanobind extension pymagcal._core, built from
 # python/src against magcal::magcal (and magcal::geomag when that target exists), with the
-# exporter of the CLI (apps/export.cpp: magcal export's conversion, Eigen only) and its log and
+# exporter of the CLI (apps/export.cpp: magcal export's conversion, calibration_file.cpp: its
+# reading of a calibration) and its log and
 # CSV readers and input (apps/log_ulog.cpp, log_dataflash.cpp, log_format.cpp, csv.cpp,
 # log_input.cpp: std, Eigen and nlohmann_json). Used by python/CMakeLists.txt (the wheel,
 # through scikit-build-core) and tests/python.cmake (the module in the build tree that the
@@ -19,6 +20,7 @@ function(pymagcal_add_module target package_dir)
     "${PYMAGCAL_SOURCE_DIR}/src/export.cpp"
     "${PYMAGCAL_SOURCE_DIR}/../apps/export.cpp"
     "${PYMAGCAL_SOURCE_DIR}/src/logs.cpp"
+    "${PYMAGCAL_SOURCE_DIR}/../apps/calibration_file.cpp"
     "${PYMAGCAL_SOURCE_DIR}/../apps/csv.cpp"
     "${PYMAGCAL_SOURCE_DIR}/../apps/log_input.cpp"
     "${PYMAGCAL_SOURCE_DIR}/../apps/log_format.cpp"

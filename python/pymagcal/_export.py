@@ -3,7 +3,7 @@ Betaflight, iNav, ROS 2) by the conversion of ``magcal export`` itself (apps/exp
 compiled into ``pymagcal._core``): one implementation, so that the text is the C++ tool's.
 
 This module reads the calibration (a ``Calibration``, or a dict or JSON file as ``magcal fit``
-writes it, with the checks ``magcal export`` makes: apps/calibration_file.cpp), checks the
+writes it, by ``magcal export``'s own reader, apps/calibration_file.cpp, also compiled in), checks the
 arguments' types and wraps the result. What the firmware cannot carry (an offset beyond a
 bound, a rotation in the correction, a 2-D calibration, a missing unit) comes back as a value,
 ``ExportResult.ok`` False with the exporter's reason; ``raise_for_status()`` raises
@@ -13,7 +13,6 @@ bound, a rotation in the correction, a 2-D calibration, a missing unit) comes ba
 
 from __future__ import annotations
 
-import json
 import math
 import operator
 import os
@@ -86,174 +85,28 @@ class ExportResult:
 
 # ---- reading a calibration as magcal export does (apps/calibration_file.cpp) -----------------
 
-#: How far a correction may stray from its model's shape, relative to its largest entry
-#: (calibration_file.cpp kShapeTolerance).
-_SHAPE_TOLERANCE = 1e-9
-
-
-def _is_number(v: Any) -> bool:
-    return isinstance(v, (int, float, np.integer, np.floating)) and not isinstance(v, (bool, np.bool_))
-
-
-def _is_list(v: Any) -> bool:
-    return isinstance(v, (list, tuple, np.ndarray))
-
-
-def _shown(v: Any) -> str:
-    """A value for a message, as calibration_file.cpp shown(): a string or number as JSON writes
-    it (cut when long), a list or object by its kind."""
-    if _is_list(v):
-        return "a list"
-    if isinstance(v, dict):
-        return "an object"
+def _plain(v: Any) -> Any:
+    """``v`` with numpy arrays and scalars as the lists and numbers JSON holds."""
+    if isinstance(v, np.ndarray):
+        return v.tolist()
     if isinstance(v, np.generic):
-        v = v.item()
-    try:
-        s = json.dumps(v, ensure_ascii=True)
-    except (TypeError, ValueError):
-        s = repr(v)
-    return s[:57] + "..." if len(s) > 60 else s
+        return v.item()
+    if isinstance(v, dict):
+        return {k: _plain(x) for k, x in v.items()}
+    if isinstance(v, (list, tuple)):
+        return [_plain(x) for x in v]
+    return v
 
 
-def _entry(i: int, k: int) -> str:
-    return f"[{i}][{k}]"
-
-
-def _model_contradiction(model: str, w: np.ndarray) -> str:
-    """Why the correction cannot be what ``model`` gives ("" when it can)."""
-    dim = w.shape[0]
-    tol = _SHAPE_TOLERANCE * float(np.max(np.abs(w)))
-    said = f"'model' is \"{model}\" but 'correction' "
-    if model in ("sphere", "axis"):
-        shape = "is not a multiple of the identity: " if model == "sphere" else "is not diagonal: "
-        for i in range(dim):
-            for k in range(dim):
-                if i != k and abs(w[i, k]) > tol:
-                    return said + shape + _entry(i, k) + " is " + "%.6g" % w[i, k]
-        for i in range(dim):
-            if not w[i, i] > 0:
-                return said + "has a diagonal entry that is not positive: " + _entry(i, i) + " is " + "%.6g" % w[i, i]
-            if model == "sphere" and abs(w[i, i] - w[0, 0]) > tol:
-                return said + shape + "its diagonal holds " + "%.6g" % w[0, 0] + " and " + "%.6g" % w[i, i]
-        return ""
-    if model == "full":
-        for i in range(dim):
-            for k in range(i + 1, dim):
-                if abs(w[i, k] - w[k, i]) > tol:
-                    return (said + "is not symmetric: " + _entry(i, k) + " is " + "%.6g" % w[i, k] + " and "
-                            + _entry(k, i) + " is " + "%.6g" % w[k, i])
-        unit = w / np.max(np.abs(w))
-        try:
-            np.linalg.cholesky(0.5 * (unit + unit.T))
-        except np.linalg.LinAlgError:
-            return said + "is not positive definite"
-        return ""
-    if model == "aligned":
-        return "" if dim == 3 else "'model' is \"aligned\" but the calibration is 2-D (an alignment is 3-D)"
-    return "unknown 'model' " + _shown(model) + " (sphere, axis, full or aligned)"
-
-
-def _parse(j: Any, name: str) -> Tuple[np.ndarray, np.ndarray, str, float]:
-    """calibration_file.cpp parse_calibration() of the parsed JSON ``j``, then the unit and the
-    field as cmd_export.cpp read_unit_and_field() takes them."""
-    def fail(what: str) -> CalibrationFileError:
-        return CalibrationFileError(f"{name}: {what}")
-
-    if not isinstance(j, dict):
-        raise fail("not a JSON object")
-    if "status" in j and j["status"] != "ok":
-        raise fail(f"the calibration's status is {_shown(j['status'])}, not \"ok\"")
-    for key in ("hard_iron", "correction"):
-        if key not in j:
-            raise fail(f"missing key '{key}'")
-    jb, jw = j["hard_iron"], j["correction"]
-    if not _is_list(jb) or len(jb) not in (2, 3):
-        raise fail("'hard_iron' must be a list of 2 or 3 numbers")
-    dim = len(jb)
-    sized_by = f"'hard_iron' holds {dim} numbers"
-    if "dim" in j:
-        jdim = j["dim"]
-        if not isinstance(jdim, (int, np.integer)) or isinstance(jdim, (bool, np.bool_)) or jdim not in (2, 3):
-            raise fail(f"'dim' must be 2 or 3, not {_shown(jdim)}")
-        if jdim != dim:
-            raise fail(f"'dim' is {_shown(jdim)} but {sized_by}")
-        sized_by = f"'dim' is {dim}"
-    b = np.zeros(dim)
-    w = np.zeros((dim, dim))
-    for i in range(dim):
-        if not _is_number(jb[i]):
-            raise fail(f"'hard_iron' holds a non-number at [{i}]")
-        b[i] = float(jb[i])
-    if not _is_list(jw):
-        raise fail(f"'correction' must be {dim} rows (it is {_shown(jw)}), as {sized_by}")
-    if len(jw) != dim:
-        raise fail(f"'correction' must be {dim} rows (it has {len(jw)}), as {sized_by}")
-    for i in range(dim):
-        row = jw[i]
-        if not _is_list(row) or len(row) != dim:
-            it = f"holds {len(row)}" if _is_list(row) else f"is {_shown(row)}"
-            raise fail(f"'correction' row {i} must hold {dim} numbers (it {it}): the matrix must be square")
-        for k in range(dim):
-            if not _is_number(row[k]):
-                raise fail("'correction' holds a non-number at " + _entry(i, k))
-            w[i, k] = float(row[k])
-    if not (np.all(np.isfinite(b)) and np.all(np.isfinite(w))):
-        raise fail("the calibration holds non-finite numbers")
-    largest = float(np.max(np.abs(w)))
-    det = float(np.linalg.det(w / largest)) if largest > 0 else 0.0
-    if not math.isfinite(det):
-        raise fail("the correction matrix has no finite determinant")
-    if not abs(det) > 1e-12:
-        raise fail("the correction matrix is singular (determinant %.3g relative to its largest entry)" % det)
-    if det < 0:
-        raise fail("the correction matrix has a negative determinant (%.3g relative to its largest "
-                   "entry): a reflection, which no fit gives" % det)
-    if "model" in j:
-        model = j["model"]
-        if not isinstance(model, str):
-            raise fail(f"'model' must be a name (sphere, axis, full or aligned), not {_shown(model)}")
-        why = _model_contradiction(model, w)
-        if why:
-            raise fail(why)
-    if "field" in j:
-        f = j["field"]
-        if not (_is_number(f) and math.isfinite(float(f)) and float(f) > 0):
-            raise fail(f"'field' (the field strength) must be a positive number, not {_shown(f)}")
-    if "columns" in j:
-        columns = j["columns"]
-        if not _is_list(columns):
-            raise fail(f"'columns' must be a list of column names, not {_shown(columns)}")
-        seen: List[str] = []
-        for c in columns:
-            if not isinstance(c, str):
-                raise fail(f"'columns' holds {_shown(c)}, not a column name")
-            if c in seen:
-                raise fail(f"'columns' names {_shown(c)} twice")
-            seen.append(c)
-        if seen and len(seen) != dim:
-            raise fail(f"'columns' names {len(seen)} columns but {sized_by}")
-    unit = j["unit"] if isinstance(j.get("unit"), str) else ""
-    field = float(j["field"]) if _is_number(j.get("field")) else math.nan
-    return b, w, unit, field
-
-
-def _no_repeated_keys(pairs: List[Tuple[str, Any]]) -> Dict[str, Any]:
-    d: Dict[str, Any] = {}
-    for k, v in pairs:
-        if k in d:
-            raise _RepeatedKey(k)
-        d[k] = v
-    return d
-
-
-class _RepeatedKey(Exception):
-    def __init__(self, key: str) -> None:
-        super().__init__(key)
-        self.key = key
-
-
-def _reject_constant(name: str) -> Any:
-    raise ValueError(name)  # NaN, Infinity: not JSON, which magcal's reader refuses
+def _read(source: Any, name: str) -> Tuple[np.ndarray, np.ndarray, str, float]:
+    """magcal export's reading of a calibration (apps/calibration_file.cpp parse_calibration(),
+    compiled into the module: the same checks and messages): the hard iron, correction, unit
+    ("" when not given) and field strength (NaN when not given)."""
+    r = _core.read_calibration(source, name)
+    if r["error"] is not None:
+        raise CalibrationFileError(r["error"])
+    return (np.asarray(r["hard_iron"], dtype=np.float64), np.asarray(r["correction"], dtype=np.float64),
+            r["unit"], float(r["field"]))
 
 
 def read_calibration_file(path: Union[str, "os.PathLike[str]"]) -> Tuple[np.ndarray, np.ndarray, str, float]:
@@ -263,14 +116,7 @@ def read_calibration_file(path: Union[str, "os.PathLike[str]"]) -> Tuple[np.ndar
     name = os.fspath(path)
     with open(name, "rb") as f:
         raw = f.read()
-    try:
-        j = json.loads(raw.decode("utf-8"), object_pairs_hook=_no_repeated_keys,
-                       parse_constant=_reject_constant)
-    except _RepeatedKey as e:
-        raise CalibrationFileError(f"{name}: the key {_shown(e.key)} appears twice in one object") from None
-    except ValueError:  # not UTF-8, not JSON
-        raise CalibrationFileError(f"{name}: not a JSON object") from None
-    return _parse(j, name)
+    return _read(raw, name)
 
 
 def _calibration_input(calibration: Any) -> Tuple[np.ndarray, np.ndarray, str, float]:
@@ -285,7 +131,7 @@ def _calibration_input(calibration: Any) -> Tuple[np.ndarray, np.ndarray, str, f
         f = float(calibration.field_strength)
         return b, w, calibration.unit or "", f if math.isfinite(f) else math.nan
     if isinstance(calibration, dict):
-        return _parse(calibration, "calibration")
+        return _read(_plain(calibration), "calibration")
     if isinstance(calibration, (str, os.PathLike)):
         return read_calibration_file(calibration)
     raise TypeError("calibration must be a pymagcal.Calibration, a dict or the path of a JSON file "
