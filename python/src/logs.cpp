@@ -118,6 +118,35 @@ nb::dict read_log(const nb::bytes& data, const std::string& format, bool imu) {
   return d;
 }
 
+/// The kept rows' times: the table's time column (t, else t_s; `tcol`), NaN without one or
+/// where a cell is not a number.
+std::vector<double> row_times(const magcal_cli::LoadedSamples& out, std::optional<std::size_t>& tcol) {
+  tcol = magcal_cli::time_column(out.table);
+  std::vector<double> times(out.rows.size(), std::numeric_limits<double>::quiet_NaN());
+  if (tcol)
+    for (std::size_t i = 0; i < out.rows.size(); ++i) {
+      double v;
+      if (magcal_cli::parse_number(out.table.cell(out.rows[i], *tcol), v)) times[i] = v;
+    }
+  return times;
+}
+
+/// The samples `out` holds into `d`: values (N, dim), t, the columns' names and unit, the
+/// table's counts.
+void put_samples(magcal_cli::LoadedSamples& out, std::vector<double>&& times, std::optional<std::size_t> tcol,
+                 nb::dict& d) {
+  const std::size_t n = out.rows.size(), dim = out.columns.size();
+  d["values"] = owned_array(std::move(out.values), {n, dim});
+  d["t"] = column(std::move(times));
+  d["names"] = out.names;
+  d["unit"] = out.unit;
+  d["rows"] = out.table.row_count();
+  d["in_window"] = out.in_window;
+  d["skipped"] = out.skipped;
+  d["first_skipped_line"] = out.first_skipped_line;
+  d["time_column"] = tcol ? nb::cast(out.table.header[*tcol]) : nb::none();
+}
+
 /// `magcal fit`'s CSV input (load_samples(): the strict reader, the field columns given or found
 /// by name, the window on t or t_s, non-finite rows skipped or refused): the kept rows' values
 /// (N, dim) and times (NaN without a time column), or the CLI's error text.
@@ -137,29 +166,12 @@ nb::dict load_csv(const std::string& path, const std::vector<std::string>& colum
   {
     nb::gil_scoped_release release;
     ok = magcal_cli::load_samples(path, selection, out, error);
-    if (ok) {
-      tcol = magcal_cli::time_column(out.table);
-      times.assign(out.rows.size(), std::numeric_limits<double>::quiet_NaN());
-      if (tcol)
-        for (std::size_t i = 0; i < out.rows.size(); ++i) {
-          double v;
-          if (magcal_cli::parse_number(out.table.cell(out.rows[i], *tcol), v)) times[i] = v;
-        }
-    }
+    if (ok) times = row_times(out, tcol);
   }
   nb::dict d;
   d["error"] = ok ? nb::none() : nb::cast(error);
   if (!ok) return d;
-  const std::size_t n = out.rows.size(), dim = out.columns.size();
-  d["values"] = owned_array(std::move(out.values), {n, dim});
-  d["t"] = column(std::move(times));
-  d["names"] = out.names;
-  d["unit"] = out.unit;
-  d["rows"] = out.table.row_count();
-  d["in_window"] = out.in_window;
-  d["skipped"] = out.skipped;
-  d["first_skipped_line"] = out.first_skipped_line;
-  d["time_column"] = tcol ? nb::cast(out.table.header[*tcol]) : nb::none();
+  put_samples(out, std::move(times), tcol, d);
   return d;
 }
 
@@ -195,28 +207,11 @@ nb::dict load_input(const std::string& path, const std::vector<std::string>& col
   {
     nb::gil_scoped_release release;
     ok = magcal_cli::load_input(path, selection, options, out, description, error);
-    if (ok) {
-      tcol = magcal_cli::time_column(out.table);
-      times.assign(out.rows.size(), std::numeric_limits<double>::quiet_NaN());
-      if (tcol)
-        for (std::size_t i = 0; i < out.rows.size(); ++i) {
-          double v;
-          if (magcal_cli::parse_number(out.table.cell(out.rows[i], *tcol), v)) times[i] = v;
-        }
-    }
+    if (ok) times = row_times(out, tcol);
   }
   d["error"] = ok ? nb::none() : nb::cast(error);
   if (!ok) return d;
-  const std::size_t n = out.rows.size(), cols = out.columns.size();
-  d["values"] = owned_array(std::move(out.values), {n, cols});
-  d["t"] = column(std::move(times));
-  d["names"] = out.names;
-  d["unit"] = out.unit;
-  d["rows"] = out.table.row_count();
-  d["in_window"] = out.in_window;
-  d["skipped"] = out.skipped;
-  d["first_skipped_line"] = out.first_skipped_line;
-  d["time_column"] = tcol ? nb::cast(out.table.header[*tcol]) : nb::none();
+  put_samples(out, std::move(times), tcol, d);
   d["format"] = format_name(description.format);
   d["log"] = description.log.is_null() ? nb::none() : nb::cast(description.log.dump());
   d["location"] = description.location ? nb::cast(*description.location) : nb::none();
