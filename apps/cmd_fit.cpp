@@ -167,7 +167,7 @@ nlohmann::json fit_samples(const std::vector<double>& values, const std::string&
 /// object: source auto, t0, t1, samples, segments). A time column that does not increase is an
 /// error for an explicit `--window auto` and a warning otherwise (then all rows are used, as
 /// when no segment's fit is Ok).
-std::string auto_window(const FitArgs& a, int dim, LoadedSamples& loaded, nlohmann::json& window) {
+std::string auto_window(const FitArgs& a, int dim, bool log, LoadedSamples& loaded, nlohmann::json& window) {
   const bool asked = a.window == "auto";
   const auto tcol = a.time.empty() ? time_column(loaded.table) : column_index(loaded.table, a.time);
   window = {{"source", "all"}};
@@ -197,11 +197,18 @@ std::string auto_window(const FitArgs& a, int dim, LoadedSamples& loaded, nlohma
     w = magcal::calibration_window<double, 2>(
         Eigen::Map<const Eigen::Matrix2Xd>(loaded.values.data(), 2, static_cast<Eigen::Index>(n)), time, {},
         fit_options);
-  if (!w.ok())
-    return fallback(std::string(w.reason) + (w.status == magcal::Status::Degenerate &&
-                                                     std::string(w.reason).find("increase") != std::string::npos
-                                                 ? " (column '" + loaded.table.header[*tcol] + "')"
-                                                 : std::string()));
+  if (!w.ok()) {
+    std::string why = w.reason;
+    // A flight log's times are seconds: readings too sparse for the windows are the logger's
+    // rate, not a unit (segments.hpp asks about the unit, as a CSV's times may be ms).
+    const std::string unit_question = ": are the times in seconds?";
+    const auto at = why.find(unit_question);
+    if (log && at != std::string::npos)
+      why = why.substr(0, at) + ": the magnetometer was logged at a low rate (the log's times are seconds)";
+    if (w.status == magcal::Status::Degenerate && why.find("increase") != std::string::npos)
+      why += " (column '" + loaded.table.header[*tcol] + "')";
+    return fallback(why);
+  }
   nlohmann::json segments = nlohmann::json::array();
   for (const auto& s : w.segments)
     segments.push_back({{"t0", s.t0}, {"t1", s.t1}, {"samples", s.end - s.begin},
@@ -280,7 +287,7 @@ std::string read_input(const FitArgs& a, FitInput& in) {
   if (in.t0) {
     in.window = {{"source", "given"}, {"t0", *in.t0}, {"t1", *in.t1}, {"samples", loaded.rows.size()}};
   } else if (a.window != "all") {
-    const std::string why = auto_window(a, a.dim, loaded, in.window);
+    const std::string why = auto_window(a, a.dim, in.description.format != LogFormat::Csv, loaded, in.window);
     if (!why.empty()) return why;
   }
   // The unit a column name carries (mx_uT) is the data's unit unless --unit says otherwise.

@@ -253,10 +253,11 @@ def _plot(path: str, h: np.ndarray, cal: Calibration) -> None:
 
 
 def _auto_window(args: argparse.Namespace, h: np.ndarray, t: Optional[np.ndarray],
-                 time_column: Optional[str]) -> Tuple[np.ndarray, Dict[str, Any]]:
+                 time_column: Optional[str], log: bool) -> Tuple[np.ndarray, Dict[str, Any]]:
     """``--window auto`` (the default with a time column), as magcal fit does it: the rows of
     the window segments.hpp finds, and the JSON's ``window`` object. ``t``: the times of the
-    rows of ``h`` (None: no time column; a CSV's ``time_column`` names it in messages)."""
+    rows of ``h`` (None: no time column; ``time_column`` names it in messages); ``log``: a
+    flight log (its times are seconds)."""
     asked = args.window == "auto"
     window_json: Dict[str, Any] = {"source": "all"}
     if t is None:
@@ -276,6 +277,10 @@ def _auto_window(args: argparse.Namespace, h: np.ndarray, t: Optional[np.ndarray
     w = calibration_window(h, t, args.min_coverage)
     if w["status"] != "ok":
         why = w["reason"]
+        # As magcal fit: a flight log's sparse readings are the logger's rate, not a unit.
+        if log and ": are the times in seconds?" in why:
+            why = why[:why.index(": are the times in seconds?")] + (
+                ": the magnetometer was logged at a low rate (the log's times are seconds)")
         if "increase" in why and time_column is not None:
             why += f" (column '{time_column}')"
         return fallback(why)
@@ -485,7 +490,7 @@ def run_fit(args: argparse.Namespace) -> int:
     elif args.window == "all":
         window_json = {"source": "all"}
     else:
-        h, window_json = _auto_window(args, h, times, time_column)
+        h, window_json = _auto_window(args, h, times, time_column, kind != "csv")
 
     try:
         cal = fit_samples(h, field=args.field,

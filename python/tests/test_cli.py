@@ -497,3 +497,25 @@ def test_fit_when_matches_the_cli(rng, tmp_path):
                 assert_same_json(json.loads(p.stdout), json.loads(out))
             else:
                 assert p.stderr == err
+
+
+def test_fit_sparse_log_names_the_rate_not_the_unit(rng, tmp_path):
+    # A ULog whose magnetometer is logged at 2 Hz: too sparse for the window search's 2-s
+    # windows. Its times are seconds, so neither tool asks whether they are.
+    from test_readers import SENSOR_MAG, ulog_bytes
+    import struct
+    h = simulate(rng, 200, *TRUTHS["axis"], 0.5, 0.0005)
+    ulg = tmp_path / "sparse.ulg"
+    ulg.write_bytes(ulog_bytes([SENSOR_MAG], {0: (0, b"sensor_mag")},
+                               [(0, struct.pack("<QI3f", 1_000_000 + 500_000 * k, 0, *map(float, v)))
+                                for k, v in enumerate(h)]))
+    args = ["fit", "--field", "0.5", "--model", "axis", str(ulg)]
+    code, out, err = run(*args)
+    assert code == 0, err
+    assert "logged at a low rate" in err and "are the times in seconds" not in err
+    assert json.loads(out)["window"]["source"] == "all"
+    cli = os.environ.get("MAGCAL_CLI")
+    if cli:
+        p = subprocess.run([cli, *cli_args(args)], capture_output=True, text=True)
+        assert p.returncode == 0 and p.stderr == err, p.stderr
+        assert_same_json(json.loads(p.stdout), json.loads(out))
