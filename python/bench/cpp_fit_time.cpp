@@ -1,6 +1,8 @@
-// The C++ side of python/bench/speed.py: times magcal's batch fit (TwoStep, no diagnostics) and
-// the accumulator on the same samples the Python side fits, read from a raw little-endian file
-// of N x 3 doubles (row-major, as numpy's tofile() writes them). Prints one JSON line.
+// The C++ side of python/bench/speed.py: times magcal's batch fit (TwoStep, no diagnostics), the
+// same fit with what pymagcal.fit(refine=False) does beside it (diagnose() and the acceptance
+// gates' assess(), as python/src/scalar_impl.hpp fit_one() calls them), and the accumulator, on
+// the same samples the Python side fits, read from a raw little-endian file of N x 3 doubles
+// (row-major, as numpy's tofile() writes them). Prints one JSON line.
 //   cpp_fit_time FILE N REPEATS
 #include <magcal/magcal.hpp>
 
@@ -9,6 +11,7 @@
 #include <cstdio>
 #include <cstdlib>
 #include <fstream>
+#include <type_traits>
 #include <vector>
 
 template <typename F>
@@ -48,13 +51,26 @@ int main(int argc, char** argv) {
   const double axis_f = best_seconds(repeats, [&] {
     sink += magcal::TwoStep<float, 3, magcal::model::Axis>().fit(hf, of).residual_rms;
   });
+  // The fit as pymagcal.fit(model, refine=False) makes it: the two-step, its diagnosis and gates.
+  const auto gated = [&](auto model, const auto& samples, const auto& options) {
+    using M = decltype(model);
+    using S = typename std::decay_t<decltype(samples)>::Scalar;
+    const auto r = magcal::TwoStep<S, 3, M>().fit(samples, options);
+    const auto d = magcal::diagnose<M>(r, samples);
+    const auto q = magcal::assess(r, d, samples, magcal::QualityOptions<S>{});
+    return static_cast<double>(r.residual_rms) + (q.accepted() ? 1.0 : 0.0);
+  };
+  const double axis_d_gated = best_seconds(repeats, [&] { sink += gated(magcal::model::Axis{}, h, o); });
+  const double full_d_gated = best_seconds(repeats, [&] { sink += gated(magcal::model::Full{}, h, o); });
+  const double axis_f_gated = best_seconds(repeats, [&] { sink += gated(magcal::model::Axis{}, hf, of); });
   const double acc_d = best_seconds(repeats, [&] {
     magcal::TwoStepAccumulator<double, 3> a;
     for (long k = 0; k < n; ++k) a.add(h.col(k));
     sink += a.solve(o).residual_rms;
   });
   std::printf("{\"axis_double\": %.6f, \"full_double\": %.6f, \"axis_float\": %.6f, "
+              "\"axis_double_gated\": %.6f, \"full_double_gated\": %.6f, \"axis_float_gated\": %.6f, "
               "\"accumulator_axis_double\": %.6f, \"sink\": %g}\n",
-              axis_d, full_d, axis_f, acc_d, sink);
+              axis_d, full_d, axis_f, axis_d_gated, full_d_gated, axis_f_gated, acc_d, sink);
   return 0;
 }

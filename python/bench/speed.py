@@ -2,9 +2,12 @@
 
     python python/bench/speed.py [--samples 1000000] [--repeats 5] [--readers 100000]
 
-1. ``fit`` on 10^6 samples from a numpy array against magcal's C++ batch fit (TwoStep) on the
-   same samples, both without diagnostics; the C++ side is python/bench/cpp_fit_time.cpp,
-   compiled here with the flags the module is built with (-O3, the system compiler).
+1. ``fit(refine=False, diagnostics=False)`` on 10^6 samples from a numpy array against the same
+   work in C++ on the same samples: the two-step, diagnose() and the acceptance gates' assess(),
+   which pymagcal.fit always runs (its ``quality``); the ratio of the two is the binding's cost
+   (target 1.3x). The bare two-step is printed beside it. The C++ side is
+   python/bench/cpp_fit_time.cpp, compiled here with the flags the module is built with (-O3,
+   the system compiler).
 2. The streaming accumulator fed in blocks of 10^4 from Python against the C++ loop.
 3. What each log reader costs per million samples and its MB/s, measured on ``--readers``
    samples written by the readers' tests' writers and scaled linearly, with the targets of
@@ -136,9 +139,16 @@ def main():
     with tempfile.TemporaryDirectory() as work:
         cpp = cpp_times(h, args.repeats, work, args.cpp)
         print(f"pymagcal speed, {args.samples} samples (N, 3), best of {args.repeats}")
-        print(f"{'':28s} {'python s':>10s} {'C++ s':>10s} {'ratio':>7s}")
-        for k in ("axis_double", "full_double", "axis_float", "accumulator_axis_double"):
-            print(f"{k:28s} {py[k]:10.4f} {cpp[k]:10.4f} {py[k] / cpp[k]:7.3f}")
+        print(f"{'':28s} {'python s':>10s} {'C++ s':>10s} {'ratio':>7s} {'C++ two-step alone s':>21s}")
+        worst = 0.0
+        for k in ("axis_double", "full_double", "axis_float"):
+            ratio = py[k] / cpp[k + "_gated"]
+            worst = max(worst, ratio)
+            print(f"{k:28s} {py[k]:10.4f} {cpp[k + '_gated']:10.4f} {ratio:7.3f} {cpp[k]:21.4f}")
+        k = "accumulator_axis_double"
+        print(f"{k:28s} {py[k]:10.4f} {cpp[k]:10.4f} {py[k] / cpp[k]:7.3f}")
+        print(f"target: fit within 1.3x of the same work in C++  {'PASS' if worst <= 1.3 else 'MISS'} "
+              f"(worst {worst:.2f}x)")
         print(f"{'auto_with_diagnostics_double':28s} {py['auto_with_diagnostics_double']:10.4f}")
         if args.readers:
             costs = reader_costs(args.readers, work)
