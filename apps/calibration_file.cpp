@@ -214,16 +214,20 @@ bool parse_calibration_json(const nlohmann::json& j, const std::string& name, Ca
   return true;
 }
 
-bool load_calibration(const std::string& path, Eigen::VectorXd& b, Eigen::MatrixXd& w,
-                      std::vector<std::string>& columns, std::string& error, std::string* unit) {
+bool load_calibration(const std::string& path, CalibrationFile& out, std::string& error) {
   std::ifstream in(path, std::ios::binary);
   if (!in) {
     error = "cannot open calibration '" + path + "'";
     return false;
   }
   const std::string text((std::istreambuf_iterator<char>(in)), std::istreambuf_iterator<char>());
+  return parse_calibration(text, path, out, error);
+}
+
+bool load_calibration(const std::string& path, Eigen::VectorXd& b, Eigen::MatrixXd& w,
+                      std::vector<std::string>& columns, std::string& error, std::string* unit) {
   CalibrationFile cal;
-  if (!parse_calibration(text, path, cal, error)) return false;
+  if (!load_calibration(path, cal, error)) return false;
   b = std::move(cal.hard_iron);
   w = std::move(cal.correction);
   columns = std::move(cal.columns);

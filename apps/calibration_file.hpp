@@ -44,6 +44,9 @@ bool parse_calibration(std::string_view text, const std::string& name, Calibrati
 bool parse_calibration_json(const nlohmann::json& j, const std::string& name, CalibrationFile& out,
                             std::string& error);
 
+/// parse_calibration() of the file at `path` (messages begin with the path) into `out`.
+bool load_calibration(const std::string& path, CalibrationFile& out, std::string& error);
+
 /// parse_calibration() of the file at `path` (messages begin with the path): its hard iron in
 /// `b`, its correction in `w` and its field columns, when it names them, in `columns` (and its
 /// unit in `*unit`, when asked).

@@ -46,26 +46,18 @@ int export_usage_error(const std::string& message) {
   return kExitUsage;
 }
 
-/// The unit and the field strength of the calibration file, when it says them (load_calibration
-/// has already checked the file is a JSON object with a usable calibration).
-void read_unit_and_field(const std::string& path, std::string& unit, double& field) {
-  std::ifstream in(path, std::ios::binary);
-  const nlohmann::json j = nlohmann::json::parse(in, nullptr, /*allow_exceptions=*/false);
-  if (j.is_discarded() || !j.is_object()) return;
-  if (j.contains("unit") && j["unit"].is_string()) unit = j["unit"].get<std::string>();
-  if (j.contains("field") && j["field"].is_number()) field = j["field"].get<double>();
-}
-
 int run_export(const ExportArgs& a) {
   ExportOptions opt;
   if (!parse_firmware(a.to, opt.to))
     return export_usage_error("--to must be ardupilot, px4, px4-shell, betaflight, inav or ros2, not '" + a.to + "'");
   ExportInput in;
-  std::vector<std::string> columns;
   std::string error;
-  if (!load_calibration(a.calibration, in.hard_iron, in.correction, columns, error))
-    return export_usage_error(error);
-  read_unit_and_field(a.calibration, in.unit, in.field);
+  CalibrationFile cal;
+  if (!load_calibration(a.calibration, cal, error)) return export_usage_error(error);
+  in.hard_iron = std::move(cal.hard_iron);
+  in.correction = std::move(cal.correction);
+  in.unit = std::move(cal.unit);
+  in.field = cal.field;
   if (!a.units.empty()) {
     if (!tesla_per_unit(a.units)) return export_usage_error("unknown --units '" + a.units + "' (nT, uT, mG, G or T)");
     if (!in.unit.empty() && in.unit != a.units)
