@@ -369,7 +369,7 @@ def export_fit(args: argparse.Namespace, j: Dict[str, Any], kind: str, meta: Dic
     return EXIT_OK
 
 
-def _read_ros(args: argparse.Namespace, window: Optional[Tuple[float, float]]) -> Tuple[Any, ...]:
+def _read_ros(args: argparse.Namespace, kind: str, window: Optional[Tuple[float, float]]) -> Tuple[Any, ...]:
     """A ROS 1 or 2 bag (rosbags, pymagcal.readers; magcal fit does not read them): the rows in
     the window with finite readings, in the unit asked for, and the JSON's log object."""
     if args.when:
@@ -388,7 +388,7 @@ def _read_ros(args: argparse.Namespace, window: Optional[Tuple[float, float]]) -
         raise UsageError(f"{args.file}: non-finite value in the magnetometer samples (--strict)")
     skipped = int((keep & ~finite).sum())
     keep &= finite
-    log_info = {"format": "ROS 2 bag" if readers.detect(args.file) == "ros2" else "ROS 1 bag",
+    log_info = {"format": "ROS 2 bag" if kind == "ros2" else "ROS 1 bag",
                 "source": loaded.source, "unit": loaded.unit, "samples": len(loaded.mag),
                 "frame_id": loaded.meta.get("frame_id")}
     if unit != loaded.unit:
@@ -432,7 +432,7 @@ def run_fit(args: argparse.Namespace) -> int:
     try:
         kind = "csv" if args.file == "-" else readers.detect(args.file)
         if kind in ("ros1", "ros2"):
-            h, unit, times, names, skipped, rows, in_window, log_info = _read_ros(args, window)
+            h, unit, times, names, skipped, rows, in_window, log_info = _read_ros(args, kind, window)
             unit_known = True
         else:
             # CSV, ULog and DataFlash: magcal fit's own input (apps/log_input.cpp), its

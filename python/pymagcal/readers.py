@@ -97,7 +97,6 @@ class LogSamples:
         return self.mag * unit_factor(self.unit, unit)
 
 
-_FORMATS = ("csv", "ulog", "dataflash", "dataflash_text", "ros1", "ros2", "unknown")
 _KNOWN = ("pymagcal reads CSV text, PX4 ULog (.ulg, starting with 'ULog' 01 12 35), ArduPilot "
           "DataFlash (.bin starting with A3 95, or a text .log with 'FMT, ...' lines), ROS 2 bags "
           "(a directory, .db3 or .mcap) and ROS 1 bags (.bag)")
@@ -148,10 +147,10 @@ def read(path: str, instance: int = 0) -> LogSamples:
         data, label = _data(path)
         kind = detect_bytes(data, "")
     else:
-        data, label, kind = b"", path, detect(path)
+        kind, label = detect(path), path
     if kind in ("ulog", "dataflash", "dataflash_text"):
         if path != "-":
-            data, label = _data(path)
+            data, label = _data(path)  # a ROS bag is never read whole
         return _read_native(data, label, kind, instance)
     if kind in ("ros1", "ros2"):
         if path == "-":

@@ -147,17 +147,25 @@ void put_samples(magcal_cli::LoadedSamples& out, std::vector<double>&& times, st
   d["time_column"] = tcol ? nb::cast(out.table.header[*tcol]) : nb::none();
 }
 
+/// The rows a fit reads: the field columns (empty: `dim` of them found by name), the window on
+/// t or t_s, non-finite rows refused (`strict`) or skipped.
+magcal_cli::SampleSelection selection_of(const std::vector<std::string>& columns, int dim, std::optional<double> t0,
+                                         std::optional<double> t1, bool strict) {
+  magcal_cli::SampleSelection selection;
+  selection.columns = columns;
+  selection.find_dim = dim;
+  selection.t0 = t0;
+  selection.t1 = t1;
+  selection.strict = strict;
+  return selection;
+}
+
 /// `magcal fit`'s CSV input (load_samples(): the strict reader, the field columns given or found
 /// by name, the window on t or t_s, non-finite rows skipped or refused): the kept rows' values
 /// (N, dim) and times (NaN without a time column), or the CLI's error text.
 nb::dict load_csv(const std::string& path, const std::vector<std::string>& columns, int find_dim,
                   std::optional<double> t0, std::optional<double> t1, bool strict) {
-  magcal_cli::SampleSelection selection;
-  selection.columns = columns;
-  selection.find_dim = columns.empty() ? find_dim : 0;
-  selection.t0 = t0;
-  selection.t1 = t1;
-  selection.strict = strict;
+  const magcal_cli::SampleSelection selection = selection_of(columns, find_dim, t0, t1, strict);
   magcal_cli::LoadedSamples out;
   std::string error;
   std::vector<double> times;
@@ -182,12 +190,7 @@ nb::dict load_csv(const std::string& path, const std::vector<std::string>& colum
 nb::dict load_input(const std::string& path, const std::vector<std::string>& columns, int dim,
                     std::optional<double> t0, std::optional<double> t1, bool strict, int instance,
                     const std::string& unit, const std::string& when) {
-  magcal_cli::SampleSelection selection;
-  selection.columns = columns;
-  selection.find_dim = dim;
-  selection.t0 = t0;
-  selection.t1 = t1;
-  selection.strict = strict;
+  const magcal_cli::SampleSelection selection = selection_of(columns, dim, t0, t1, strict);
   magcal_cli::LogOptions options;
   options.instance = instance;
   options.unit = unit;
